@@ -44,15 +44,30 @@ def _radau(prob, duration_s, dt_s=0.01):
 ])
 def test_integrator_agrees_with_solve_ivp_radau(controller, reference, duration_s):
     # The default fixed-step integrators against an adaptive stiff solver at rtol = atol = 1e-8.
-    # Measured worst position error over all drones and samples: 1.0e-4 m (LQR-I, ETD2 at
-    # h = 10 ms, second order: 1.2e-5 m at 5 ms) and 2.6e-6 m (SMC-PD, RK4 at 0.833 ms).
-    # The bound is 2x the LQR-I figure: a 1e-4 m error is a tenth of the 1e-3 m to which the
-    # paper prints its distances.
+    # Measured worst errors over all drones and samples: LQR-I (ETD2 at h = 10 ms, second order:
+    # 1.2e-5 m at 5 ms) 1.0e-4 m; SMC-PD (ROS34PW2 at h = 10 ms) 5.1e-5 m and 2.65e-4 m/s, the
+    # latter in the leader's vz during its first 0.1 s of saturated climb (explicit there: 3rd
+    # order at h * 13.7 1/s = 0.14; 1.6e-4 m/s at h = 5 ms). The position bound is 2x the LQR-I
+    # figure: a 1e-4 m error is a tenth of the 1e-3 m to which the paper prints its distances;
+    # the velocity bound 2x the SMC-PD figure (5e-4 m/s moves KE_max by about 1e-3 J).
     prob = closed_loop_problem(paper_formation(), controller, reference)
     ref = _radau(prob, duration_s)
     res = simulate(paper_formation(), controller, reference, duration_s)
     np.testing.assert_allclose(res.x[:, :, 9:12], ref[:, :, 9:12], rtol=0, atol=2e-4)
-    np.testing.assert_allclose(res.x[:, :, 0:3], ref[:, :, 0:3], rtol=0, atol=2e-4)
+    vel_atol = 2e-4 if controller == "lqr-i" else 5.3e-4
+    np.testing.assert_allclose(res.x[:, :, 0:3], ref[:, :, 0:3], rtol=0, atol=vel_atol)
+
+
+def test_smc_rosw_converges_and_matches_fine_rk4():
+    # ROS34PW2 is third order away from mode changes: halving h cuts the error about 8x.
+    a = simulate(None, "smc-pd", "step", 8.0)
+    b = simulate(None, "smc-pd", "step", 8.0, substeps=2)
+    fine = simulate(None, "smc-pd", "step", 8.0, method="rk4", substeps=48)
+    ea = np.abs(a.pos_w - fine.pos_w).max()
+    eb = np.abs(b.pos_w - fine.pos_w).max()
+    assert ea < 1e-4 and eb < ea / 4, (ea, eb)
+    assert abs(metrics.t_pe(a) - metrics.t_pe(b)) < 1e-3
+    assert abs(metrics.ke_max(a) - metrics.ke_max(fine)) < 1e-3
 
 
 def test_lqr_etd2_is_second_order():

@@ -23,6 +23,25 @@ Integrators (``method``):
   The stiff rate loops of LQR-I (poles near -2.2e4 1/s) are then stable at h = 0.01 s. The
   matrices are stored sparse (CSR): at hover the drone's channels decouple, so most entries are 0.
 * ``1`` -- classic fixed-step RK4 (for comparisons and non-stiff laws).
+* ``2`` -- ROS34PW2 (Rang & Angermann 2005), a four-stage L-stable Rosenbrock-W method of
+  order 3, linearly implicit on the law's *stiff thrust gradient* only. SMC-PD's stiffness
+  (about 2.7e3 1/s) sits in one scalar loop: inside its boundary layer the thrust feeds the
+  vertical speed back through :math:`-K_T m s_T/(\\beta_T \\cos\\theta\\cos\\phi)`. With
+  :math:`a = \\partial \\dot v_z / \\partial T` of the plant and ``g`` the gradient of that term
+  (:func:`hiform._laws.call_thrust_gradient`), the step's matrix is the rank-one
+  :math:`W = I - \\gamma h\\, e_{v_z} a\\, g^T`, plus the same term's dependence on the leader's
+  state, which is lower triangular along the hierarchy: one forward sweep in ``order`` with
+  Sherman-Morrison per drone solves it exactly, for the cost of a few dot products. The rest of
+  the Jacobian (below about 40 1/s) stays explicit, which a W-method allows without losing its
+  order. Where a drone's law changes mode within a step (a sliding variable enters or leaves its
+  boundary layer, a kink of the right-hand side that a fixed step cannot resolve) that drone and
+  its followers redo the step with RK4 substeps, as many as keep RK4 stable on the fast loop
+  (chosen by the caller per tree); on the paper's step case that is 22 of 2,500 steps.
+  Laws without a stiff gradient run ROS34PW2 explicitly (``W = I``).
+
+The reference grids: ``ref_r``/``ref_rd`` hold every ``h / (2 mfb)`` (``mfb = 1`` for methods 0
+and 1: every half step); ``ref_sr``/``ref_srd`` the two interior stage times of each ROS34PW2
+step (``2 * step`` and ``2 * step + 1``).
 """
 
 from __future__ import annotations
@@ -33,7 +52,7 @@ import numpy as np
 from numba import prange
 
 from hiform._jit import njit
-from hiform._laws import call_law
+from hiform._laws import call_law, call_thrust_gradient
 from hiform.dynamics import derivatives_into
 
 __all__ = ["run_kernel", "drone_rhs"]
@@ -41,6 +60,18 @@ __all__ = ["run_kernel", "drone_rhs"]
 STATUS_OK = 0
 STATUS_NONFINITE = 1
 STATUS_RANGE = 2
+
+# ROS34PW2 (Rang & Angermann, BIT 45, 2005): stage coefficients alpha_ij, gamma_ij, weights b_i.
+ROSW_GAMMA = 0.435866521508459
+ROSW_A21 = 0.87173304301691801
+ROSW_A31, ROSW_A32 = 0.84457060015369423, -0.11299064236484185
+ROSW_G21 = -0.87173304301691801
+ROSW_G31, ROSW_G32 = -0.90338057013044082, 0.054180672388095326
+ROSW_G41, ROSW_G42, ROSW_G43 = 0.24212380706095346, -1.2232505839045147, 0.54526025533510214
+ROSW_B1, ROSW_B2, ROSW_B3, ROSW_B4 = (0.24212380706095346, -1.2232505839045147,
+                                      1.5452602553351020, 0.435866521508459)
+ROSW_C2 = ROSW_A21
+ROSW_C3 = ROSW_A31 + ROSW_A32
 
 
 @njit(inline="always")
@@ -60,8 +91,16 @@ def drone_rhs(law, t, x, c, sp, spdot, x0, cp, p, gain, dist_amp, dist_onset, u,
 
 
 @njit
+def make_scratch(ns, na):
+    """Per-drone scratch buffers of :func:`_eval_range`, allocated once per run (and thread)."""
+    nc = ns - 12
+    return (np.zeros(12), np.zeros(nc), np.zeros(12), np.zeros(nc), np.zeros(3), np.zeros(3),
+            np.zeros(3), np.zeros(4), np.zeros(max(na, 1)), np.zeros(4))
+
+
+@njit
 def _eval_range(law, t, gi, z, order, lo, hi, wv, use_wv, leader, root_id, offset, x0, cp, plant,
-                gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, ubuf):
+                gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr):
     """Closed-loop derivative ``F`` of drones ``order[lo:hi]`` at time ``t`` (reference index ``gi``).
 
     A follower's setpoint velocity is its leader's world velocity: ``wv[leader]`` when ``use_wv``,
@@ -71,15 +110,7 @@ def _eval_range(law, t, gi, z, order, lo, hi, wv, use_wv, leader, root_id, offse
     n, ns = z.shape
     nc = ns - 12
     na = AUX.shape[1]
-    xb = np.empty(12)
-    cb = np.empty(nc)
-    fx = np.empty(12)
-    fc = np.empty(nc)
-    spb = np.empty(3)
-    spdb = np.empty(3)
-    x0b = np.empty(3)
-    ub = np.empty(4)
-    ab = np.zeros(max(na, 1))
+    xb, cb, fx, fc, spb, spdb, x0b, ub, ab, ubuf = scr
     for j in range(lo, hi):
         i = order[j]
         ld = leader[i]
@@ -113,10 +144,10 @@ def _eval_range(law, t, gi, z, order, lo, hi, wv, use_wv, leader, root_id, offse
 
 @njit
 def _eval_all(law, t, gi, z, order, leader, root_id, offset, x0, cp, plant, gain, dist_amp,
-              dist_onset, ref_r, ref_rd, F, U, AUX, sp, ubuf):
+              dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr):
     """Closed-loop derivative ``F`` (N, ns) of all drones at time ``t``, on one thread."""
     _eval_range(law, t, gi, z, order, 0, z.shape[0], F, False, leader, root_id, offset, x0, cp,
-                plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, ubuf)
+                plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr)
 
 
 @njit
@@ -140,18 +171,18 @@ def _eval_chunks(law, t, gi, z, order, bounds, wv, leader, root_id, offset, x0, 
     for c in prange(nch):
         _world_velocity_range(z, bounds[c], bounds[c + 1], wv)
     for c in prange(nch):
-        ubuf = np.empty(4)
+        scr = make_scratch(z.shape[1], AUX.shape[1])
         _eval_range(law, t, gi, z, order, bounds[c], bounds[c + 1], wv, True, leader, root_id,
                     offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX,
-                    sp, ubuf)
+                    sp, scr)
 
 
 @njit
 def _eval(law, t, gi, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant, gain,
-          dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, ubuf):
+          dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr):
     if bounds.shape[0] <= 2:
         _eval_all(law, t, gi, z, order, leader, root_id, offset, x0, cp, plant, gain, dist_amp,
-                  dist_onset, ref_r, ref_rd, F, U, AUX, sp, ubuf)
+                  dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr)
     else:
         _eval_chunks(law, t, gi, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
                      gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp)
@@ -247,6 +278,174 @@ def _rk4_combine(lo, hi, z, F0, F1, F2, F3, h):
             z[i, r] += h / 6.0 * (F0[i, r] + 2.0 * F1[i, r] + 2.0 * F2[i, r] + F3[i, r])
 
 
+@njit(inline="always")
+def _coupling_row(z, ld, i, RSP, RSPD, RC):
+    """``RC[i]``: derivative of drone i's stiff thrust term w.r.t. its leader's state ``z[ld]``,
+    through the setpoint (the leader's position) and its velocity (the leader's world velocity,
+    Eq. 5, differentiated in the leader's body velocities and angles)."""
+    vx, vy, vz = z[ld, 0], z[ld, 1], z[ld, 2]
+    ct, st = math.cos(z[ld, 6]), math.sin(z[ld, 6])
+    cp, sp = math.cos(z[ld, 7]), math.sin(z[ld, 7])
+    cs, ss = math.cos(z[ld, 8]), math.sin(z[ld, 8])
+    w0, w1, w2 = RSPD[i, 0], RSPD[i, 1], RSPD[i, 2]
+    for r in range(z.shape[1]):
+        RC[i, r] = 0.0
+    RC[i, 0] = w0 * cs * ct + w1 * ss * ct + w2 * st
+    RC[i, 1] = (w0 * (-ss * cp + cs * st * sp) + w1 * (cs * cp + ss * st * sp) - w2 * ct * sp)
+    RC[i, 2] = (w0 * (ss * sp + cs * st * cp) + w1 * (-cs * sp + ss * st * cp) - w2 * ct * cp)
+    RC[i, 6] = (w0 * (-vx * cs * st + vy * cs * ct * sp + vz * cs * ct * cp)
+                + w1 * (-vx * ss * st + vy * ss * ct * sp + vz * ss * ct * cp)
+                + w2 * (vx * ct + vy * st * sp + vz * st * cp))
+    RC[i, 7] = (w0 * (vy * (ss * sp + cs * st * cp) + vz * (ss * cp - cs * st * sp))
+                + w1 * (vy * (-cs * sp + ss * st * cp) + vz * (-cs * cp - ss * st * sp))
+                + w2 * (-vy * ct * cp + vz * ct * sp))
+    RC[i, 8] = (w0 * (-vx * ss * ct + vy * (-cs * cp - ss * st * sp) + vz * (cs * sp - ss * st * cp))
+                + w1 * (vx * cs * ct + vy * (-ss * cp + cs * st * sp) + vz * (ss * sp + cs * st * cp)))
+    RC[i, 9] = RSP[i, 0]
+    RC[i, 10] = RSP[i, 1]
+    RC[i, 11] = RSP[i, 2]
+
+
+@njit
+def _rosw_gradients(law, t, gi, z, order, leader, root_id, x0, cp, plant, gain, ref_rd, F0, AUX,
+                    sp, RA, RG, RSP, RSPD, RC):
+    """Per drone: ``RA`` = d(vz')/dT of the plant (0 if the law has no stiff gradient here), the
+    law's thrust gradient w.r.t. its own state ``RG`` and w.r.t. its leader's state ``RC`` (from
+    the gradients w.r.t. setpoint ``RSP`` and setpoint velocity ``RSPD``)."""
+    n, ns = z.shape
+    nc = ns - 12
+    na = AUX.shape[1]
+    xb = np.empty(12)
+    cb = np.empty(nc)
+    spb = np.empty(3)
+    spdb = np.empty(3)
+    x0b = np.empty(3)
+    ab = np.zeros(max(na, 1))
+    gx = np.empty(ns)
+    gsp = np.empty(3)
+    gspd = np.empty(3)
+    for j in range(n):
+        i = order[j]
+        ld = leader[i]
+        for k in range(3):
+            spb[k] = sp[i, k]
+            spdb[k] = ref_rd[root_id[i], gi, k] if ld < 0 else F0[ld, 9 + k]
+            x0b[k] = x0[i, k]
+        for k in range(12):
+            xb[k] = z[i, k]
+        for k in range(nc):
+            cb[k] = z[i, 12 + k]
+        for k in range(na):
+            ab[k] = AUX[i, k]
+        RA[i] = 0.0
+        if call_thrust_gradient(law, t, xb, cb, spb, spdb, x0b, cp[i], ab, gx, gsp, gspd):
+            RA[i] = -gain[i] / plant[i, 0]
+            for k in range(ns):
+                RG[i, k] = gx[k]
+            for k in range(3):
+                RSP[i, k] = gsp[k]
+                RSPD[i, k] = gspd[k]
+            if ld >= 0:
+                _coupling_row(z, ld, i, RSP, RSPD, RC)
+
+
+@njit
+def stiff_rates(law, cp, plant, gain, ns, na):
+    """Rate [1/s] of each drone's stiff thrust loop at hover (0 for laws without one)."""
+    n = cp.shape[0]
+    x = np.zeros(12)
+    c = np.zeros(ns - 12)
+    zero3 = np.zeros(3)
+    u = np.zeros(4)
+    cdot = np.zeros(ns - 12)
+    aux = np.zeros(max(na, 1))
+    gx = np.zeros(ns)
+    gsp = np.zeros(3)
+    gspd = np.zeros(3)
+    rate = np.zeros(n)
+    for i in range(n):
+        call_law(law, 0.0, x, c, zero3, zero3, zero3, cp[i], u, cdot, aux)
+        if call_thrust_gradient(law, 0.0, x, c, zero3, zero3, zero3, cp[i], aux, gx, gsp, gspd):
+            rate[i] = abs(gain[i] / plant[i, 0] * gx[2])
+    return rate
+
+
+@njit
+def tree_ids(order, leader, root_id):
+    """The tree (index of its root in ``root_id``) of every drone."""
+    tree = np.zeros(order.shape[0], dtype=np.int64)
+    for j in range(order.shape[0]):
+        i = order[j]
+        tree[i] = root_id[i] if leader[i] < 0 else tree[leader[i]]
+    return tree
+
+
+@njit
+def _rosw_solve(order, leader, z, RA, RG, RC, gh, V, K):
+    """``K = W^{-1} V`` for the rank-one-per-drone, lower-triangular ``W`` (module docstring)."""
+    n, ns = z.shape
+    for j in range(n):
+        i = order[j]
+        for r in range(ns):
+            K[i, r] = V[i, r]
+        a = RA[i]
+        if a != 0.0:
+            ld = leader[i]
+            if ld >= 0:
+                acc = 0.0
+                for r in range(ns):
+                    acc += RC[i, r] * K[ld, r]
+                K[i, 2] += gh * a * acc
+            acc = 0.0
+            for r in range(ns):
+                acc += RG[i, r] * K[i, r]
+            K[i, 2] += gh * a * acc / (1.0 - gh * a * RG[i, 2])
+
+
+@njit
+def _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F, S, V):
+    """``V = h F + h J S`` with the stiff Jacobian ``J`` (only the vz rows are non-zero)."""
+    n, ns = z.shape
+    for i in range(n):
+        for r in range(ns):
+            V[i, r] = h * F[i, r]
+    for i in range(n):
+        a = RA[i]
+        if a != 0.0:
+            acc = 0.0
+            for r in range(ns):
+                acc += RG[i, r] * S[i, r]
+            ld = leader[i]
+            if ld >= 0:
+                for r in range(ns):
+                    acc += RC[i, r] * S[ld, r]
+            V[i, 2] += h * a * acc
+
+
+@njit
+def _lincomb(out, z, c1, K1, c2, K2, c3, K3):
+    """``out = z + c1 K1 + c2 K2 + c3 K3``."""
+    for i in range(z.shape[0]):
+        for r in range(z.shape[1]):
+            out[i, r] = z[i, r] + c1 * K1[i, r] + c2 * K2[i, r] + c3 * K3[i, r]
+
+
+@njit
+def _comb(out, c1, K1, c2, K2, c3, K3):
+    """``out = c1 K1 + c2 K2 + c3 K3``."""
+    for i in range(out.shape[0]):
+        for r in range(out.shape[1]):
+            out[i, r] = c1 * K1[i, r] + c2 * K2[i, r] + c3 * K3[i, r]
+
+
+@njit
+def _flag_mode_changes(AUX, AUX1, mode_slot, flag):
+    """Flag every drone whose law mode differs between ``AUX`` and ``AUX1``."""
+    for i in range(AUX.shape[0]):
+        if AUX[i, mode_slot] != AUX1[i, mode_slot]:
+            flag[i] = True
+
+
 @njit(parallel=True)
 def _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col, e1_val):
     for c in prange(bounds.shape[0] - 1):
@@ -261,22 +460,91 @@ def _etd_correct_par(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, 
                      e2_ptr, e2_col, e2_val)
 
 
+@njit
+def _rk4_steps(law, t, q, gq, m, h, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
+               gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1, scr,
+               have_f0):
+    """``m`` RK4 steps of size ``h`` from time ``t`` (reference index ``gq``, ``q`` indices per
+    step; the midpoint is ``q // 2`` further). ``F0`` holds F(t, z) when ``have_f0``."""
+    n = z.shape[0]
+    half = q // 2
+    for j in range(m):
+        tj = t + j * h
+        g0 = gq + j * q
+        if j > 0 or not have_f0:
+            _eval(law, tj, g0, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
+                  gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U1, AUX1, sp1, scr)
+        _axpy(0, n, A, z, F0, 0.5 * h)
+        _eval(law, tj + 0.5 * h, g0 + half, A, order, bounds, wv, leader, root_id, offset, x0, cp,
+              plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1, scr)
+        _axpy(0, n, A, z, F1, 0.5 * h)
+        _eval(law, tj + 0.5 * h, g0 + half, A, order, bounds, wv, leader, root_id, offset, x0, cp,
+              plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F2, U1, AUX1, sp1, scr)
+        _axpy(0, n, A, z, F2, h)
+        _eval(law, tj + h, g0 + q, A, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
+              gain, dist_amp, dist_onset, ref_r, ref_rd, F3, U1, AUX1, sp1, scr)
+        _rk4_combine(0, n, z, F0, F1, F2, F3, h)
+
+
+@njit
+def _rk4_subset(law, t, gq, m, stride, h, z, sel, nsel, leader, root_id, offset, x0, cp, plant,
+                gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1, scr):
+    """``m`` RK4 steps of size ``h`` for the drones ``sel[:nsel]`` (whole trees, leaders first),
+    on the reference grid from index ``gq``, ``2 stride`` indices per step."""
+    ns = z.shape[1]
+    for j in range(m):
+        tj = t + j * h
+        g0 = gq + 2 * stride * j
+        if j > 0:  # F0 holds F(t, z) on entry
+            _eval_range(law, tj, g0, z, sel, 0, nsel, F0, False, leader, root_id, offset, x0, cp,
+                        plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U1, AUX1, sp1, scr)
+        for q in range(nsel):
+            i = sel[q]
+            for r in range(ns):
+                A[i, r] = z[i, r] + 0.5 * h * F0[i, r]
+        _eval_range(law, tj + 0.5 * h, g0 + stride, A, sel, 0, nsel, F1, False, leader, root_id,
+                    offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1,
+                    AUX1, sp1, scr)
+        for q in range(nsel):
+            i = sel[q]
+            for r in range(ns):
+                A[i, r] = z[i, r] + 0.5 * h * F1[i, r]
+        _eval_range(law, tj + 0.5 * h, g0 + stride, A, sel, 0, nsel, F2, False, leader, root_id,
+                    offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F2, U1,
+                    AUX1, sp1, scr)
+        for q in range(nsel):
+            i = sel[q]
+            for r in range(ns):
+                A[i, r] = z[i, r] + h * F2[i, r]
+        _eval_range(law, tj + h, g0 + 2 * stride, A, sel, 0, nsel, F3, False, leader, root_id, offset,
+                    x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F3, U1, AUX1, sp1,
+                    scr)
+        for q in range(nsel):
+            i = sel[q]
+            for r in range(ns):
+                z[i, r] += h / 6.0 * (F0[i, r] + 2.0 * F1[i, r] + 2.0 * F2[i, r] + F3[i, r])
+
+
 @njit(nogil=True)
-def run_kernel(law, method, h, substeps, n_out, record_every, z, order, bounds, leader, root_id,
-               offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, cls, n_modes,
-               mode_slot, l_ptr, l_col, l_val, e1_ptr, e1_col, e1_val, e2_ptr, e2_col, e2_val,
-               out_z, out_u, out_sp, out_aux):
+def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, order, bounds,
+               leader, root_id, offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, ref_sr,
+               ref_srd, cls, n_modes, mode_slot, l_ptr, l_col, l_val, e1_ptr, e1_col, e1_val,
+               e2_ptr, e2_col, e2_val, out_z, out_u, out_sp, out_aux):
     """Integrate all drones over ``n_out`` output steps of ``substeps`` steps of size ``h``.
 
     ``z`` (N, ns) is advanced in place. Sample j of ``out_*`` holds output step
-    ``j * record_every``. The linear part of drone i is the sparse matrix number
+    ``j * record_every``. The linear part of drone i (ETD2) is the sparse matrix number
     ``cls[i] * n_modes + mode``, where ``mode`` is read from ``AUX[i, mode_slot]`` (written by the
-    law) when ``n_modes > 1``. ``bounds`` splits the drones into chunks run on separate threads
-    (``[0, N]``: one thread). Returns ``(status, n_recorded, drone, step, component)``.
+    law) when ``n_modes > 1``. ``mtree``: RK4 substeps of a ROS34PW2 step redone at a mode change,
+    per tree (powers of two); ``mfb`` their maximum (1 for the other methods); ``ref_r`` has
+    ``2 mfb`` entries per step. ``bounds`` splits the
+    drones into chunks run on separate threads (``[0, N]``: one thread). Returns
+    ``(status, n_recorded, drone, step, component)``.
     """
     n, ns = z.shape
     na = max(out_aux.shape[2], mode_slot + 1, 1)
     par = bounds.shape[0] > 2
+    q = 2 * mfb
     F0 = np.zeros((n, ns))
     F1 = np.zeros((n, ns))
     F2 = np.zeros((n, ns))
@@ -290,15 +558,33 @@ def run_kernel(law, method, h, substeps, n_out, record_every, z, order, bounds, 
     sp = np.zeros((n, 3))
     sp1 = np.zeros((n, 3))
     wv = np.zeros((n, 3))
-    ubuf = np.zeros(4)
+    scr = make_scratch(ns, na)
     mat = np.zeros(n, dtype=np.int64)
+    rosw = method == 2
+    m2 = n if rosw else 0
+    K1 = np.zeros((m2, ns))
+    K2 = np.zeros((m2, ns))
+    K3 = np.zeros((m2, ns))
+    K4 = np.zeros((m2, ns))
+    RA = np.zeros(m2)
+    RG = np.zeros((m2, ns))
+    RSP = np.zeros((m2, 3))
+    RSPD = np.zeros((m2, 3))
+    RC = np.zeros((m2, ns))
+    check_modes = n_modes > 1
+    tree = tree_ids(order, leader, root_id)
+    flag = np.zeros(m2, dtype=np.bool_)
+    need = np.zeros(m2, dtype=np.bool_)
+    sel = np.zeros(n if rosw else 0, dtype=np.int64)
+    gh = ROSW_GAMMA * h
     rec = 0
     for k in range(n_out + 1):
         for s in range(substeps):
-            gi = k * substeps + s
-            t = gi * h
-            _eval(law, t, 2 * gi, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
-                  gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U, AUX, sp, ubuf)
+            gs = k * substeps + s
+            gi = gs * q
+            t = gs * h
+            _eval(law, t, gi, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
+                  gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U, AUX, sp, scr)
             if s == 0 and k % record_every == 0:
                 _record(rec, z, U, sp, AUX, out_z, out_u, out_sp, out_aux)
                 rec += 1
@@ -311,28 +597,99 @@ def run_kernel(law, method, h, substeps, n_out, record_every, z, order, bounds, 
                 else:
                     _etd_predict(0, n, z, F0, A, cls, n_modes, mode_slot, AUX, mat,
                                  e1_ptr, e1_col, e1_val)
-                _eval(law, t + h, 2 * gi + 2, A, order, bounds, wv, leader, root_id, offset, x0,
-                      cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1, ubuf)
+                _eval(law, t + h, gi + q, A, order, bounds, wv, leader, root_id, offset, x0,
+                      cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1, scr)
                 if par:
                     _etd_correct_par(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val,
                                      e2_ptr, e2_col, e2_val)
                 else:
                     _etd_correct(0, n, z, F0, F1, A, D, mat, l_ptr, l_col, l_val,
                                  e2_ptr, e2_col, e2_val)
+            elif method == 1:
+                # RK4; the reference grid has every half step.
+                _rk4_steps(law, t, q, gi, 1, h, z, order, bounds, wv, leader, root_id, offset, x0,
+                           cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2, F3,
+                           A, U1, AUX1, sp1, scr, True)
             else:
-                # RK4; the reference grid has every half step (index 2 gi + 1 is the midpoint).
-                _axpy(0, n, A, z, F0, 0.5 * h)
-                _eval(law, t + 0.5 * h, 2 * gi + 1, A, order, bounds, wv, leader, root_id, offset,
-                      x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1,
-                      ubuf)
-                _axpy(0, n, A, z, F1, 0.5 * h)
-                _eval(law, t + 0.5 * h, 2 * gi + 1, A, order, bounds, wv, leader, root_id, offset,
-                      x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F2, U1, AUX1, sp1,
-                      ubuf)
-                _axpy(0, n, A, z, F2, h)
-                _eval(law, t + h, 2 * gi + 2, A, order, bounds, wv, leader, root_id, offset, x0,
-                      cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F3, U1, AUX1, sp1, ubuf)
-                _rk4_combine(0, n, z, F0, F1, F2, F3, h)
+                # ROS34PW2 with the stiff thrust gradient (module docstring).
+                _rosw_gradients(law, t, gi, z, order, leader, root_id, x0, cp, plant, gain,
+                                ref_rd, F0, AUX, sp, RA, RG, RSP, RSPD, RC)
+                _comb(D, h, F0, 0.0, F0, 0.0, F0)
+                _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K1)
+                for r in range(flag.shape[0]):
+                    flag[r] = False
+                # Stage 2.
+                _lincomb(A, z, ROSW_A21, K1, 0.0, K1, 0.0, K1)
+                _eval(law, t + ROSW_C2 * h, 2 * gs, A, order, bounds, wv, leader, root_id,
+                      offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_sr, ref_srd, F1, U1,
+                      AUX1, sp1, scr)
+                if check_modes:
+                    _flag_mode_changes(AUX, AUX1, mode_slot, flag)
+                _comb(F2, ROSW_G21, K1, 0.0, K1, 0.0, K1)
+                _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F1, F2, D)
+                _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K2)
+                # Stage 3.
+                _lincomb(A, z, ROSW_A31, K1, ROSW_A32, K2, 0.0, K2)
+                _eval(law, t + ROSW_C3 * h, 2 * gs + 1, A, order, bounds, wv, leader, root_id,
+                      offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_sr, ref_srd, F1, U1,
+                      AUX1, sp1, scr)
+                if check_modes:
+                    _flag_mode_changes(AUX, AUX1, mode_slot, flag)
+                _comb(F2, ROSW_G31, K1, ROSW_G32, K2, 0.0, K2)
+                _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F1, F2, D)
+                _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K3)
+                # Stage 4 (alpha_4 = (0, 0, 1)).
+                _lincomb(A, z, 0.0, K1, 0.0, K2, 1.0, K3)
+                _eval(law, t + h, gi + q, A, order, bounds, wv, leader, root_id, offset, x0,
+                      cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1,
+                      scr)
+                if check_modes:
+                    _flag_mode_changes(AUX, AUX1, mode_slot, flag)
+                _comb(F2, ROSW_G41, K1, ROSW_G42, K2, ROSW_G43, K3)
+                _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F1, F2, D)
+                _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K4)
+                # A law changed mode within the step (a kink of the right-hand side): that drone
+                # and its followers redo the step with RK4 (mtree[tree] substeps, a power of two
+                # dividing mfb); their leaders are integrated alongside for the setpoints only
+                # and keep their ROS34PW2 step. No other drone is touched, so a drone's flight
+                # does not depend on drones that are not its leaders.
+                any_flag = False
+                for j in range(n):
+                    i = order[j]
+                    ld = leader[i]
+                    if ld >= 0 and flag[ld]:
+                        flag[i] = True
+                    any_flag = any_flag or flag[i]
+                if any_flag:
+                    for i in range(n):
+                        need[i] = flag[i]
+                    for j in range(n - 1, -1, -1):
+                        i = order[j]
+                        if need[i] and leader[i] >= 0:
+                            need[leader[i]] = True
+                for i in range(n):
+                    if not need[i] or not flag[i]:
+                        for r in range(ns):
+                            D[i, r] = z[i, r] + (ROSW_B1 * K1[i, r] + ROSW_B2 * K2[i, r]
+                                                 + ROSW_B3 * K3[i, r] + ROSW_B4 * K4[i, r])
+                m = mfb
+                while any_flag and m >= 1:
+                    nsel = 0
+                    for j in range(n):
+                        i = order[j]
+                        if need[i] and mtree[tree[i]] == m:
+                            sel[nsel] = i
+                            nsel += 1
+                    if nsel > 0:
+                        _rk4_subset(law, t, gi, m, mfb // m, h / m, z, sel, nsel, leader,
+                                    root_id, offset, x0, cp, plant, gain, dist_amp, dist_onset,
+                                    ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1, scr)
+                    m //= 2
+                for i in range(n):
+                    if not need[i] or not flag[i]:
+                        for r in range(ns):
+                            z[i, r] = D[i, r]
+                    need[i] = False
         if k == n_out:
             break
         status, drone, comp = _check(z)

@@ -12,9 +12,9 @@ from numba import types
 from numba.extending import overload
 
 from hiform.control.lqr_integral import lqr_integral_law
-from hiform.control.smc_pd import smc_pd_law
+from hiform.control.smc_pd import smc_pd_law, smc_pd_thrust_gradient
 
-__all__ = ["BUILTIN_LAWS", "call_law", "law_argument"]
+__all__ = ["BUILTIN_LAWS", "call_law", "call_thrust_gradient", "law_argument"]
 
 BUILTIN_LAWS = (lqr_integral_law, smc_pd_law)
 """Built-in laws; the kernel's integer law code is the index in this tuple."""
@@ -40,6 +40,31 @@ def _call_law_overload(law, t, x, c, sp, spdot, x0, cp, u, cdot, aux):
 
     def impl_fn(law, t, x, c, sp, spdot, x0, cp, u, cdot, aux):
         law(t, x, c, sp, spdot, x0, cp, u, cdot, aux)
+    return impl_fn
+
+
+def call_thrust_gradient(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
+    """The stiff thrust gradient of ``law`` (see :func:`hiform.control.smc_pd.smc_pd_thrust_gradient`).
+
+    Returns False, with nothing written, for laws that have none (LQR-I, user laws): the
+    Rosenbrock-W integrator then runs explicitly for them.
+    """
+    if isinstance(law, int) and law == 1:
+        return smc_pd_thrust_gradient(t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd)
+    return False
+
+
+@overload(call_thrust_gradient, inline="always")
+def _call_thrust_gradient_overload(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
+    if isinstance(law, types.Integer):
+        def impl_int(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
+            if law == 1:
+                return smc_pd_thrust_gradient(t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd)
+            return False
+        return impl_int
+
+    def impl_fn(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
+        return False
     return impl_fn
 
 

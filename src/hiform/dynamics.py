@@ -87,8 +87,11 @@ def derivatives_into(x, u, p, out):
     out[6] = wy * cp - wz * sp
     out[7] = wx + wy * sp * tt + wz * cp * tt
     out[8] = (wy * sp + wz * cp) / ct
-    # Eq. 5: world position rates.
-    world_velocity_into(x, out[9:12])
+    # Eq. 5: world position rates (as world_velocity_into, reusing the angles' sines and cosines).
+    cs, ss = math.cos(x[8]), math.sin(x[8])
+    out[9] = vx * cs * ct + vy * (-ss * cp + cs * st * sp) + vz * (ss * sp + cs * st * cp)
+    out[10] = vx * ss * ct + vy * (cs * cp + ss * st * sp) + vz * (-cs * sp + ss * st * cp)
+    out[11] = vx * st - vy * ct * sp - vz * ct * cp
 
 
 @njit

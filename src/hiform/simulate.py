@@ -43,18 +43,23 @@ def _smc():
 CONTROLLERS = {"lqr-i": _lqr, "smc-pd": _smc}
 """Controllers by the names users type."""
 
-METHODS = {"etd2": 0, "rk4": 1}
+METHODS = {"etd2": 0, "rk4": 1, "rosw": 2}
 """Fixed-step integrators of the compiled loop (see :mod:`hiform._kernel`)."""
 
-DEFAULT_INTEGRATION = {"lqr-i": ("etd2", 1), "smc-pd": ("rk4", 12)}
+ROSW_RK4_STABILITY = 2.4
+"""h * rate kept by the RK4 substeps that redo a ROS34PW2 step at a mode change (RK4 is stable
+up to 2.78 on the real axis)."""
+
+DEFAULT_INTEGRATION = {"lqr-i": ("etd2", 1), "smc-pd": ("rosw", 1)}
 """(method, substeps per output step) by controller name; others default to ("rk4", 4).
 
 LQR-I is stiff (poles near -2.2e4 1/s): ETD2 at h = 10 ms, one step per output sample (KE_max
 within 8e-4 J of h = 1.25 ms on the paper's runs). SMC-PD switches between its boundary
-layer and saturation, where a frozen linear part is a poor guide; inside the layer its altitude
-surface of levels 3-4 is fast (about 2.7e3 1/s with the default gains), so RK4 runs at
-h = 0.833 ms, 12 steps per sample: 2.6e-6 m from a Radau reference at rtol 1e-9 on the paper's
-step (10 steps: 1.5e-4 m, near RK4's stability limit; 8: 6 mm)."""
+layer and saturation, where a frozen linear part is a poor guide (ETD2: 0.34 m off at one step
+per sample); inside the layer its altitude surface of levels 3-4 is fast (about 2.7e3 1/s with
+the default gains), which pins explicit RK4 at 12 steps per sample. ROS34PW2, linearly implicit
+on that one loop, takes one step per sample and redoes the few steps where a mode changes with
+RK4 substeps: 5.1e-5 m from RK4 at 48 substeps on the paper's step (2 steps: 5.9e-6 m)."""
 
 _CONTROLLER_CACHE: dict[str, Controller] = {}
 
@@ -161,7 +166,8 @@ class ClosedLoopProblem:
         self.kernel._eval_all(law_argument(self.controller.law), t, 0, z, self.order, self.leader,
                               self.root_id, self.offset, self.x0_pos, self.cp, p.params,
                               p.thrust_gain, p.disturbance_N, p.disturbance_onset_s, ref_r, ref_rd,
-                              F, U, AUX, np.zeros((n, 3)), np.zeros(4))
+                              F, U, AUX, np.zeros((n, 3)),
+                              self.kernel.make_scratch(ns, AUX.shape[1]))
         return F.reshape(-1)
 
     def jacobian_sparsity(self) -> np.ndarray:
@@ -371,13 +377,32 @@ def _integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, met
                record_every: int, model: QuadParams, threads: int | None, outs=None):
     """Run the compiled loop on ``prob``; returns the kernel's status tuple, the final state and
     the recorded arrays ``(z, u, setpoint, aux)`` (``outs``, when given, is written in place)."""
-    t_fine = np.arange(2 * n_out * substeps + 3) * (0.5 * h)
-    ref_r, ref_rd = prob.reference_grid(t_fine)
-    n_rec = n_out // record_every + 1
     n, ns = prob.z0.shape
     ctrl = prob.controller
     na = len(ctrl.aux_names)
     n_modes = int(getattr(ctrl, "n_modes", 1))
+    p = prob.plant
+    law = law_argument(ctrl.law)
+    n_steps = n_out * substeps
+    mtree = np.ones(len(prob.roots), dtype=np.int64)
+    if METHODS[method] == 2:
+        # RK4 substeps at a mode change, per tree: the smallest power of two that keeps RK4
+        # stable on the tree's fastest thrust loop (16 for the paper's drones at h = 10 ms).
+        rates = prob.kernel.stiff_rates(law, prob.cp, p.params, p.thrust_gain, ns, _aux_size(ctrl))
+        tree = prob.kernel.tree_ids(prob.order, prob.leader, prob.root_id)
+        tree_rate = np.zeros(len(prob.roots))
+        np.maximum.at(tree_rate, tree, rates)
+        need = np.maximum(1.0, h * tree_rate / ROSW_RK4_STABILITY)
+        mtree = (2 ** np.ceil(np.log2(need) - 1e-12)).astype(np.int64)
+        stage_t = (np.arange(n_steps)[:, None] + np.array([_kernel.ROSW_C2, _kernel.ROSW_C3])) * h
+        ref_sr, ref_srd = prob.reference_grid(stage_t.reshape(-1))
+    else:
+        ref_sr, ref_srd = (np.zeros((len(prob.references), 1, 3)),) * 2
+    mfb = int(mtree.max())
+    # i / (2 mfb) * h: the same times, bit for bit, whatever power of two mfb is (batch = single).
+    t_fine = np.arange(2 * mfb * n_steps + 2 * mfb + 1) / (2 * mfb) * h
+    ref_r, ref_rd = prob.reference_grid(t_fine)
+    n_rec = n_out // record_every + 1
     if METHODS[method] == 0:
         cls, csr = _linear_parts(prob, h, model)
     else:
@@ -388,12 +413,11 @@ def _integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, met
                 np.zeros((n_rec, n, na)))
     out_z, out_u, out_sp, out_aux = outs
     z = prob.z0.copy()
-    p = prob.plant
     status, rec, drone, step, comp = prob.kernel.run_kernel(
-        law_argument(ctrl.law), METHODS[method], h, substeps, n_out, record_every, z,
+        law, METHODS[method], h, substeps, mfb, mtree, n_out, record_every, z,
         prob.order, _thread_chunks(n, threads), prob.leader, prob.root_id, prob.offset,
         prob.x0_pos, prob.cp, p.params, p.thrust_gain, p.disturbance_N, p.disturbance_onset_s,
-        ref_r, ref_rd, cls, n_modes, na, *csr, out_z, out_u, out_sp, out_aux)
+        ref_r, ref_rd, ref_sr, ref_srd, cls, n_modes, na, *csr, out_z, out_u, out_sp, out_aux)
     return status, rec, drone, step, comp, z, (out_z, out_u, out_sp, out_aux)
 
 
@@ -432,9 +456,10 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         Plant case (the controllers keep the nominal model).
     substeps : int, optional
         Integration steps per output step (default from :data:`DEFAULT_INTEGRATION`).
-    method : {"etd2", "rk4"}, optional
+    method : {"etd2", "rk4", "rosw"}, optional
         Fixed-step integrator (see :mod:`hiform._kernel`; default from
-        :data:`DEFAULT_INTEGRATION`). ETD2 is stable for the stiff LQR-I.
+        :data:`DEFAULT_INTEGRATION`). ETD2 is stable for the stiff LQR-I, ROS34PW2 ("rosw")
+        for the stiff thrust loop of SMC-PD.
     record_every : int
         Keep every k-th output sample (large formations).
     model : QuadParams

@@ -132,15 +132,25 @@ def lqr_integral_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
     cdot[1] = sp[1] - x[10]
     cdot[2] = rz - x[11]
     aux[0] = rz
-    for j in range(4):
-        acc = 0.0
-        for k in range(3):
-            acc += cp[_KI + 3 * j + k] * c[k]
-        for k in range(9):
-            acc -= cp[_KP + 12 * j + k] * x[k]
-        for k in range(3):
-            acc -= cp[_KP + 12 * j + 9 + k] * (x[9 + k] - x0[k])
-        u[j] = acc
+    # The four inputs accumulate side by side (independent chains; the same order of terms
+    # within each input as a row-by-row loop).
+    a0 = a1 = a2 = a3 = 0.0
+    for k in range(3):
+        v = c[k]
+        a0 += cp[_KI + k] * v
+        a1 += cp[_KI + 3 + k] * v
+        a2 += cp[_KI + 6 + k] * v
+        a3 += cp[_KI + 9 + k] * v
+    for k in range(12):
+        v = x[k] if k < 9 else x[k] - x0[k - 9]
+        a0 -= cp[_KP + k] * v
+        a1 -= cp[_KP + 12 + k] * v
+        a2 -= cp[_KP + 24 + k] * v
+        a3 -= cp[_KP + 36 + k] * v
+    u[0] = a0
+    u[1] = a1
+    u[2] = a2
+    u[3] = a3
 
 
 @dataclass(frozen=True, eq=False)

@@ -44,7 +44,8 @@ from hiform.control.filters import lead_compensator
 from hiform.errors import ConfigError
 from hiform.params import QuadParams, PAPER_PARAMS
 
-__all__ = ["TABLE9_GAINS", "APPENDIX_A", "SmcPd", "smc_pd_law", "SMC_OPTIONS"]
+__all__ = ["TABLE9_GAINS", "APPENDIX_A", "SmcPd", "smc_pd_law", "smc_pd_thrust_gradient",
+           "SMC_OPTIONS"]
 
 # Table 9, per level (1 = L, 2 = f1/f2, 3 = f3-f7, 4 = f8/f9). Deeper levels use level 4's row.
 TABLE9_GAINS = {
@@ -175,6 +176,53 @@ def smc_pd_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
         if abs(s_z) > cp[_BETA + 3]:
             mode += 8
     aux[4] = mode
+
+
+@njit(inline="always")
+def smc_pd_thrust_gradient(t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
+    r"""Gradient of the thrust's switching term inside the boundary layer, for stiff integrators.
+
+    Inside the layer the thrust carries :math:`-K_T m/(\cos\theta\cos\phi)\, s_T/\beta_T`,
+    whose gradient makes the altitude loop fast (about 2.7e3 1/s with the default gains). This
+    writes that term's gradient with respect to the drone's state ``gx`` (``len(x) + len(c)``,),
+    its setpoint ``gsp`` (3,) and setpoint velocity ``gspd`` (3,), and returns True; it returns
+    False when the thrust channel is saturated (the term is then locally constant). ``aux`` is
+    what :func:`smc_pd_law` wrote for the same arguments. The rest of the law's Jacobian is slow
+    (below about 40 1/s) and is left to the integrator's explicit part (:mod:`hiform._kernel`).
+    """
+    beta = cp[_BETA]
+    if cp[_SMODE] < 0.5 and abs(aux[0]) > beta:
+        return False
+    vx, vy, vz = x[0], x[1], x[2]
+    th, ph = x[6], x[7]
+    ct, st = math.cos(th), math.sin(th)
+    cph, sph = math.cos(ph), math.sin(ph)
+    keff = cp[_K] * cp[_M] / (ct * cph * beta)
+    z_p, z_d, c_t = cp[_ZP], cp[_ZD], cp[_C]
+    mode = int(cp[_TMODE] + 0.5)
+    # s_T = a_zd * zdot + a_z * Z + a_sp * sp_z + a_spd * spdot_z (see smc_pd_law).
+    if mode == 0:
+        a_zd, a_z, a_sp, a_spd = 1.0 + z_d, z_p, -z_p, -z_d
+    elif mode == 1:
+        a_zd, a_z, a_sp, a_spd = 1.0, c_t, -c_t, -1.0
+    else:
+        a_zd, a_z, a_sp, a_spd = 1.0 + c_t * z_d, c_t * z_p, -c_t * z_p, -c_t * z_d
+    for k in range(gx.shape[0]):
+        gx[k] = 0.0
+    # zdot = vx st - vy ct sph - vz ct cph (Eq. 5, third row).
+    f = -keff * a_zd
+    gx[0] = f * st
+    gx[1] = -f * ct * sph
+    gx[2] = -f * ct * cph
+    gx[6] = f * (vx * ct + vy * st * sph + vz * st * cph)
+    gx[7] = f * (-vy * ct * cph + vz * ct * sph)
+    gx[11] = -keff * a_z
+    for k in range(3):
+        gsp[k] = 0.0
+        gspd[k] = 0.0
+    gsp[2] = -keff * a_sp
+    gspd[2] = -keff * a_spd
+    return True
 
 
 def _option_code(name: str, value: str) -> float:
