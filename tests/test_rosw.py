@@ -4,6 +4,7 @@ solve against a dense one, and the stiff rates against the closed loop's eigenva
 import numpy as np
 
 from hiform import _kernel
+from hiform._laws import LAW_CODES
 from hiform.control.smc_pd import SmcPd, smc_pd_law, smc_pd_thrust_gradient
 from hiform.formation import paper_formation
 from hiform.params import PAPER_PARAMS
@@ -146,7 +147,7 @@ def test_stiff_rate_is_the_closed_loops_fastest_pole():
     # boundary layer) to 0.5 %: 774 vs 772 1/s on the leader, 2762 vs 2759 on levels 3-4.
     prob = closed_loop_problem(paper_formation(), "smc-pd", "step")
     p = prob.plant
-    rates = _kernel.stiff_rates(1, prob.cp, p.params, p.thrust_gain, 14, 5)
+    rates = _kernel.stiff_rates(LAW_CODES[1], prob.cp, p.params, p.thrust_gain, 14, 5)
     for i in range(prob.cp.shape[0]):
         J = prob.own_jacobian(prob.cp[i], PAPER_PARAMS.as_array())
         fastest = np.abs(np.linalg.eigvals(J)).max()
@@ -154,4 +155,4 @@ def test_stiff_rate_is_the_closed_loops_fastest_pole():
     assert 2e3 < rates.max() < 4e3
     # LQR-I has no stiff thrust gradient.
     lqr = closed_loop_problem(paper_formation(), "lqr-i", "step")
-    assert not _kernel.stiff_rates(0, lqr.cp, p.params, p.thrust_gain, 16, 1).any()
+    assert not _kernel.stiff_rates(LAW_CODES[0], lqr.cp, p.params, p.thrust_gain, 16, 1).any()

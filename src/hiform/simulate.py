@@ -109,7 +109,7 @@ def _kernel_variant(compiled: bool) -> types.ModuleType:
 
 
 def _select_kernel(law) -> types.ModuleType:
-    if isinstance(law_argument(law), int):
+    if isinstance(law_argument(law), np.integer):
         return _kernel
     return _kernel_variant(compiled=_is_compiled(law))
 

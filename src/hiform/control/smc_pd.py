@@ -133,6 +133,10 @@ def smc_pd_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
     pdz = cp[_ZP] * ez + cp[_ZD] * (spdot[2] - zd)
     m, g, jx, jy, jz = cp[_M], cp[_G], cp[_JX], cp[_JY], cp[_JZ]
     cc = ct * cph
+    # Reciprocals once (a division costs several multiplications).
+    ict = 1.0 / ct
+    icph = 1.0 / cph
+    icc = ict * icph
     c_t, c_x, c_y, c_z = cp[_C], cp[_C + 1], cp[_C + 2], cp[_C + 3]
     mode = int(cp[_TMODE] + 0.5)
     if mode == 0:
@@ -143,23 +147,24 @@ def smc_pd_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
         s_t = -c_t * pdz + zd
     grav = -vy * wx + vx * wy + g * cc
     if cp[_UFORM] > 0.5:
-        uhat_t = -m * c_t / cc * zd + m * grav
+        uhat_t = -m * c_t * icc * zd + m * grav
     else:
-        uhat_t = -m * c_t / cc * zd + m * grav / cc
-    u[0] = uhat_t - cp[_K] * m / cc * _sat(s_t / cp[_BETA], lin)
+        uhat_t = -m * c_t * icc * zd + m * grav * icc
+    u[0] = uhat_t - cp[_K] * m * icc * _sat(s_t / cp[_BETA], lin)
     # Roll (Mx).
-    phd = wx + wy * sph * st / ct + wz * cph * st / ct
+    phd = wx + (wy * sph + wz * cph) * st * ict
     s_x = c_x * (ph - phi_ref) + phd
     u[1] = -c_x * jx * phd + wy * wz * (jz - jy) - cp[_K + 1] * jx * _sat(s_x / cp[_BETA + 1], lin)
     # Pitch (My).
     thd = wy * cph - wz * sph
     s_y = c_y * (th - theta_ref) + thd
-    u[2] = (-c_y * jy / cph * thd + wx * wz * (jx - jz)
-            - cp[_K + 2] * jy / cph * _sat(s_y / cp[_BETA + 2], lin))
+    u[2] = (-c_y * jy * icph * thd + wx * wz * (jx - jz)
+            - cp[_K + 2] * jy * icph * _sat(s_y / cp[_BETA + 2], lin))
     # Yaw (Mz), reference 0.
-    psd = (wy * sph + wz * cph) / ct
+    psd = (wy * sph + wz * cph) * ict
     s_z = c_z * ps + psd
-    u[3] = -c_z * jz * (wy * sph / cph + wz) - cp[_K + 3] * jz * ct / cph * _sat(s_z / cp[_BETA + 3], lin)
+    u[3] = (-c_z * jz * (wy * sph * icph + wz)
+            - cp[_K + 3] * jz * ct * icph * _sat(s_z / cp[_BETA + 3], lin))
     aux[0] = s_t
     aux[1] = s_x
     aux[2] = s_y
