@@ -213,3 +213,14 @@ def test_compiled_code_equals_the_same_code_without_jit():
     for c in ("lqr-i", "smc-pd"):
         compiled = simulate(None, c, "spiral", 0.2)
         np.testing.assert_allclose(compiled.x, np.array(plain[c]), rtol=1e-12, atol=1e-12)
+
+
+def test_row_classes_equal_numpy_unique():
+    from hiform.simulate import _row_classes
+
+    rows = np.random.default_rng(0).integers(0, 3, (200, 4)).astype(float)
+    rows[50:120] = rows[50]  # a long run, as in a formation of identical drones
+    uniq, cls = _row_classes(rows)
+    np.testing.assert_array_equal(uniq[cls], rows)
+    assert len(uniq) == len(np.unique(rows, axis=0))
+    assert cls[0] == 0 and np.all(np.diff(np.maximum.accumulate(cls)) <= 1)  # first-seen order

@@ -248,17 +248,18 @@ def _etd_predict(lo, hi, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1
 
 @njit
 def _etd_correct(lo, hi, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col, e2_val):
-    """ETD2 stage 2 for drones ``lo:hi``: ``z += (a - z) + h phi2(hL) [F(a) - F(z) - L (a - z)]``."""
+    """ETD2 stage 2 for drones ``lo:hi``: ``z += (a - z) + h phi2(hL) [F(a) - F(z) - L (a - z)]``.
+
+    One pass per drone (its rows of ``A`` and ``D`` are used as scratch), so that large
+    formations stream through memory once.
+    """
     ns = z.shape[1]
     for i in range(lo, hi):
+        m = mat[i]
         for r in range(ns):
             A[i, r] -= z[i, r]
-    for i in range(lo, hi):
-        m = mat[i]
         for r in range(ns):
             D[i, r] = F1[i, r] - F0[i, r] - _csr_row_dot(l_ptr, l_col, l_val, m, r, A, i)
-    for i in range(lo, hi):
-        m = mat[i]
         for r in range(ns):
             z[i, r] += A[i, r] + _csr_row_dot(e2_ptr, e2_col, e2_val, m, r, D, i)
 

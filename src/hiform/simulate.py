@@ -321,6 +321,25 @@ def _class_matrices(prob: ClosedLoopProblem, cp_row: np.ndarray, h: float, model
     return _LINEAR_CACHE[key]
 
 
+def _row_classes(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct rows (in order of first appearance) and each row's class, like
+    ``np.unique(rows, axis=0, return_inverse=True)`` without its sort (1.9 s at 100,000 drones):
+    runs of equal neighbours are found at once, and only the runs' first rows are hashed."""
+    n = rows.shape[0]
+    starts = np.flatnonzero(np.r_[True, np.any(rows[1:] != rows[:-1], axis=1)])
+    index: dict[bytes, int] = {}
+    firsts = []
+    run_cls = np.empty(len(starts), dtype=np.int64)
+    for k, i in enumerate(starts):
+        key = rows[i].tobytes()
+        if key not in index:
+            index[key] = len(firsts)
+            firsts.append(i)
+        run_cls[k] = index[key]
+    cls = np.repeat(run_cls, np.diff(np.r_[starts, n]))
+    return rows[firsts], cls
+
+
 def _linear_parts(prob: ClosedLoopProblem, h: float, model: QuadParams):
     """Linear parts of ETD2: one class per distinct controller parameter row, times its modes.
 
@@ -328,7 +347,7 @@ def _linear_parts(prob: ClosedLoopProblem, h: float, model: QuadParams):
     what a robustness case changes in the plant stays in the explicit remainder, which is not
     stiff (the mass and thrust gain only scale the altitude loop).
     """
-    uniq, cls = np.unique(prob.cp, axis=0, return_inverse=True)
+    uniq, cls = _row_classes(prob.cp)
     model_row = model.as_array()
     mats = [m for row in uniq for m in _class_matrices(prob, np.ascontiguousarray(row), h, model_row)]
     L = np.stack([m[0] for m in mats])
