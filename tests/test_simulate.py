@@ -224,3 +224,20 @@ def test_row_classes_equal_numpy_unique():
     np.testing.assert_array_equal(uniq[cls], rows)
     assert len(uniq) == len(np.unique(rows, axis=0))
     assert cls[0] == 0 and np.all(np.diff(np.maximum.accumulate(cls)) <= 1)  # first-seen order
+
+
+def test_a_fresh_process_runs_the_kernels_this_one_cached():
+    # Compile here (writing the on-disk cache), then load that cache in a new process. A cached
+    # kernel that called Numba's parallel code once segfaulted there (exit -11).
+    for c in ("lqr-i", "smc-pd"):
+        simulate(None, c, "step", 0.1)
+    code = ("import numpy as np, hiform\n"
+            "from hiform.batch import simulate_batch\n"
+            "m = np.random.default_rng(1).uniform(0.8, 1.2, (2, 10))\n"
+            "for c in ('lqr-i', 'smc-pd'):\n"
+            "    hiform.simulate(None, c, 'step', 0.1)\n"
+            "    simulate_batch(None, c, 'step', 0.1, plant_mass_kg=m, threads=1)\n"
+            "    simulate_batch(None, c, 'step', 0.1, plant_mass_kg=m, threads=2)\n"
+            "print('ok')\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", (proc.returncode, proc.stderr[-2000:])

@@ -99,7 +99,7 @@ def make_scratch(ns, na):
 
 
 @njit
-def _eval_range(law, t, gi, z, order, lo, hi, wv, use_wv, leader, root_id, offset, x0, cp, plant,
+def _eval_range(law, t, gi, z, order, lo, hi, wv, use_wv, leader, ref_id, offset, x0, cp, plant,
                 gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr):
     """Closed-loop derivative ``F`` of drones ``order[lo:hi]`` at time ``t`` (reference index ``gi``).
 
@@ -115,7 +115,7 @@ def _eval_range(law, t, gi, z, order, lo, hi, wv, use_wv, leader, root_id, offse
         i = order[j]
         ld = leader[i]
         if ld < 0:
-            r = root_id[i]
+            r = ref_id[i]
             for k in range(3):
                 spb[k] = ref_r[r, gi, k]
                 spdb[k] = ref_rd[r, gi, k]
@@ -143,10 +143,10 @@ def _eval_range(law, t, gi, z, order, lo, hi, wv, use_wv, leader, root_id, offse
 
 
 @njit
-def _eval_all(law, t, gi, z, order, leader, root_id, offset, x0, cp, plant, gain, dist_amp,
+def _eval_all(law, t, gi, z, order, leader, ref_id, offset, x0, cp, plant, gain, dist_amp,
               dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr):
     """Closed-loop derivative ``F`` (N, ns) of all drones at time ``t``, on one thread."""
-    _eval_range(law, t, gi, z, order, 0, z.shape[0], F, False, leader, root_id, offset, x0, cp,
+    _eval_range(law, t, gi, z, order, 0, z.shape[0], F, False, leader, ref_id, offset, x0, cp,
                 plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr)
 
 
@@ -164,7 +164,7 @@ def _world_velocity_range(z, lo, hi, wv):
 
 
 @njit(parallel=True)
-def _eval_chunks(law, t, gi, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant, gain,
+def _eval_chunks(law, t, gi, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant, gain,
                  dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp):
     """:func:`_eval_all` on ``len(bounds) - 1`` threads, each taking a contiguous chunk of drones."""
     nch = bounds.shape[0] - 1
@@ -172,20 +172,29 @@ def _eval_chunks(law, t, gi, z, order, bounds, wv, leader, root_id, offset, x0, 
         _world_velocity_range(z, bounds[c], bounds[c + 1], wv)
     for c in prange(nch):
         scr = make_scratch(z.shape[1], AUX.shape[1])
-        _eval_range(law, t, gi, z, order, bounds[c], bounds[c + 1], wv, True, leader, root_id,
+        _eval_range(law, t, gi, z, order, bounds[c], bounds[c + 1], wv, True, leader, ref_id,
                     offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX,
                     sp, scr)
 
 
 @njit
-def _eval(law, t, gi, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant, gain,
-          dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr):
+def _eval_threaded(law, t, gi, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant, gain,
+                   dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr):
+    """:func:`_eval_all`, or on several threads when ``bounds`` has more than one chunk."""
     if bounds.shape[0] <= 2:
-        _eval_all(law, t, gi, z, order, leader, root_id, offset, x0, cp, plant, gain, dist_amp,
+        _eval_all(law, t, gi, z, order, leader, ref_id, offset, x0, cp, plant, gain, dist_amp,
                   dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr)
     else:
-        _eval_chunks(law, t, gi, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
+        _eval_chunks(law, t, gi, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
                      gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp)
+
+
+@njit
+def _eval_serial(law, t, gi, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant, gain,
+                 dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr):
+    """:func:`_eval_all` with :func:`_eval_threaded`'s signature (``bounds`` ignored)."""
+    _eval_all(law, t, gi, z, order, leader, ref_id, offset, x0, cp, plant, gain, dist_amp,
+              dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr)
 
 
 @njit
@@ -308,7 +317,7 @@ def _coupling_row(z, ld, i, RSP, RSPD, RC):
 
 
 @njit
-def _rosw_gradients(law, t, gi, z, order, leader, root_id, x0, cp, plant, gain, ref_rd, F0, AUX,
+def _rosw_gradients(law, t, gi, z, order, leader, ref_id, x0, cp, plant, gain, ref_rd, F0, AUX,
                     sp, RA, RG, RSP, RSPD, RC):
     """Per drone: ``RA`` = d(vz')/dT of the plant (0 if the law has no stiff gradient here), the
     law's thrust gradient w.r.t. its own state ``RG`` and w.r.t. its leader's state ``RC`` (from
@@ -330,7 +339,7 @@ def _rosw_gradients(law, t, gi, z, order, leader, root_id, x0, cp, plant, gain, 
         ld = leader[i]
         for k in range(3):
             spb[k] = sp[i, k]
-            spdb[k] = ref_rd[root_id[i], gi, k] if ld < 0 else F0[ld, 9 + k]
+            spdb[k] = ref_rd[ref_id[i], gi, k] if ld < 0 else F0[ld, 9 + k]
             x0b[k] = x0[i, k]
         for k in range(12):
             xb[k] = z[i, k]
@@ -372,12 +381,12 @@ def stiff_rates(law, cp, plant, gain, ns, na):
 
 
 @njit
-def tree_ids(order, leader, root_id):
-    """The tree (index of its root in ``root_id``) of every drone."""
+def tree_ids(order, leader):
+    """The tree of every drone: the index of its root."""
     tree = np.zeros(order.shape[0], dtype=np.int64)
     for j in range(order.shape[0]):
         i = order[j]
-        tree[i] = root_id[i] if leader[i] < 0 else tree[leader[i]]
+        tree[i] = i if leader[i] < 0 else tree[leader[i]]
     return tree
 
 
@@ -462,7 +471,53 @@ def _etd_correct_par(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, 
 
 
 @njit
-def _rk4_steps(law, t, q, gq, m, h, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
+def _etd_predict_threaded(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
+                          e1_val):
+    if bounds.shape[0] > 2:
+        _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
+                         e1_val)
+    else:
+        _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
+                     e1_val)
+
+
+@njit
+def _etd_predict_serial(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
+                        e1_val):
+    _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
+                 e1_val)
+
+
+@njit
+def _etd_correct_threaded(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
+                          e2_val):
+    if bounds.shape[0] > 2:
+        _etd_correct_par(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
+                         e2_val)
+    else:
+        _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
+                     e2_val)
+
+
+@njit
+def _etd_correct_serial(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
+                        e2_val):
+    _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
+                 e2_val)
+
+
+# The loop's stage functions, frozen into run_kernel when it compiles. This module (cached on
+# disk) takes the serial ones: a cached function that calls Numba's parallel (prange) code was
+# seen to segfault when another process loaded it from the cache. hiform.simulate runs a copy
+# of this module, compiled in the session and not cached, with the threaded ones when a single
+# formation is split over threads (threads > 1).
+_EVAL = _eval_serial
+_ETD_PREDICT = _etd_predict_serial
+_ETD_CORRECT = _etd_correct_serial
+
+
+@njit
+def _rk4_steps(law, t, q, gq, m, h, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
                gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1, scr,
                have_f0):
     """``m`` RK4 steps of size ``h`` from time ``t`` (reference index ``gq``, ``q`` indices per
@@ -473,22 +528,22 @@ def _rk4_steps(law, t, q, gq, m, h, z, order, bounds, wv, leader, root_id, offse
         tj = t + j * h
         g0 = gq + j * q
         if j > 0 or not have_f0:
-            _eval(law, tj, g0, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
+            _EVAL(law, tj, g0, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
                   gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U1, AUX1, sp1, scr)
         _axpy(0, n, A, z, F0, 0.5 * h)
-        _eval(law, tj + 0.5 * h, g0 + half, A, order, bounds, wv, leader, root_id, offset, x0, cp,
+        _EVAL(law, tj + 0.5 * h, g0 + half, A, order, bounds, wv, leader, ref_id, offset, x0, cp,
               plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1, scr)
         _axpy(0, n, A, z, F1, 0.5 * h)
-        _eval(law, tj + 0.5 * h, g0 + half, A, order, bounds, wv, leader, root_id, offset, x0, cp,
+        _EVAL(law, tj + 0.5 * h, g0 + half, A, order, bounds, wv, leader, ref_id, offset, x0, cp,
               plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F2, U1, AUX1, sp1, scr)
         _axpy(0, n, A, z, F2, h)
-        _eval(law, tj + h, g0 + q, A, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
+        _EVAL(law, tj + h, g0 + q, A, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
               gain, dist_amp, dist_onset, ref_r, ref_rd, F3, U1, AUX1, sp1, scr)
         _rk4_combine(0, n, z, F0, F1, F2, F3, h)
 
 
 @njit
-def _rk4_subset(law, t, gq, m, stride, h, z, sel, nsel, leader, root_id, offset, x0, cp, plant,
+def _rk4_subset(law, t, gq, m, stride, h, z, sel, nsel, leader, ref_id, offset, x0, cp, plant,
                 gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1, scr):
     """``m`` RK4 steps of size ``h`` for the drones ``sel[:nsel]`` (whole trees, leaders first),
     on the reference grid from index ``gq``, ``2 stride`` indices per step."""
@@ -497,27 +552,27 @@ def _rk4_subset(law, t, gq, m, stride, h, z, sel, nsel, leader, root_id, offset,
         tj = t + j * h
         g0 = gq + 2 * stride * j
         if j > 0:  # F0 holds F(t, z) on entry
-            _eval_range(law, tj, g0, z, sel, 0, nsel, F0, False, leader, root_id, offset, x0, cp,
+            _eval_range(law, tj, g0, z, sel, 0, nsel, F0, False, leader, ref_id, offset, x0, cp,
                         plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U1, AUX1, sp1, scr)
         for q in range(nsel):
             i = sel[q]
             for r in range(ns):
                 A[i, r] = z[i, r] + 0.5 * h * F0[i, r]
-        _eval_range(law, tj + 0.5 * h, g0 + stride, A, sel, 0, nsel, F1, False, leader, root_id,
+        _eval_range(law, tj + 0.5 * h, g0 + stride, A, sel, 0, nsel, F1, False, leader, ref_id,
                     offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1,
                     AUX1, sp1, scr)
         for q in range(nsel):
             i = sel[q]
             for r in range(ns):
                 A[i, r] = z[i, r] + 0.5 * h * F1[i, r]
-        _eval_range(law, tj + 0.5 * h, g0 + stride, A, sel, 0, nsel, F2, False, leader, root_id,
+        _eval_range(law, tj + 0.5 * h, g0 + stride, A, sel, 0, nsel, F2, False, leader, ref_id,
                     offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F2, U1,
                     AUX1, sp1, scr)
         for q in range(nsel):
             i = sel[q]
             for r in range(ns):
                 A[i, r] = z[i, r] + h * F2[i, r]
-        _eval_range(law, tj + h, g0 + 2 * stride, A, sel, 0, nsel, F3, False, leader, root_id, offset,
+        _eval_range(law, tj + h, g0 + 2 * stride, A, sel, 0, nsel, F3, False, leader, ref_id, offset,
                     x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F3, U1, AUX1, sp1,
                     scr)
         for q in range(nsel):
@@ -528,7 +583,7 @@ def _rk4_subset(law, t, gq, m, stride, h, z, sel, nsel, leader, root_id, offset,
 
 @njit(nogil=True)
 def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, order, bounds,
-               leader, root_id, offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, ref_sr,
+               leader, ref_id, offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, ref_sr,
                ref_srd, cls, n_modes, mode_slot, l_ptr, l_col, l_val, e1_ptr, e1_col, e1_val,
                e2_ptr, e2_col, e2_val, out_z, out_u, out_sp, out_aux):
     """Integrate all drones over ``n_out`` output steps of ``substeps`` steps of size ``h``.
@@ -544,7 +599,6 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
     """
     n, ns = z.shape
     na = max(out_aux.shape[2], mode_slot + 1, 1)
-    par = bounds.shape[0] > 2
     q = 2 * mfb
     F0 = np.zeros((n, ns))
     F1 = np.zeros((n, ns))
@@ -573,7 +627,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
     RSPD = np.zeros((m2, 3))
     RC = np.zeros((m2, ns))
     check_modes = n_modes > 1
-    tree = tree_ids(order, leader, root_id)
+    tree = tree_ids(order, leader)
     flag = np.zeros(m2, dtype=np.bool_)
     need = np.zeros(m2, dtype=np.bool_)
     sel = np.zeros(n if rosw else 0, dtype=np.int64)
@@ -584,7 +638,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
             gs = k * substeps + s
             gi = gs * q
             t = gs * h
-            _eval(law, t, gi, z, order, bounds, wv, leader, root_id, offset, x0, cp, plant,
+            _EVAL(law, t, gi, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
                   gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U, AUX, sp, scr)
             if s == 0 and k % record_every == 0:
                 _record(rec, z, U, sp, AUX, out_z, out_u, out_sp, out_aux)
@@ -592,28 +646,20 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
             if k == n_out:
                 break
             if method == 0:
-                if par:
-                    _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat,
-                                     e1_ptr, e1_col, e1_val)
-                else:
-                    _etd_predict(0, n, z, F0, A, cls, n_modes, mode_slot, AUX, mat,
-                                 e1_ptr, e1_col, e1_val)
-                _eval(law, t + h, gi + q, A, order, bounds, wv, leader, root_id, offset, x0,
+                _ETD_PREDICT(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
+                             e1_val)
+                _EVAL(law, t + h, gi + q, A, order, bounds, wv, leader, ref_id, offset, x0,
                       cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1, scr)
-                if par:
-                    _etd_correct_par(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val,
-                                     e2_ptr, e2_col, e2_val)
-                else:
-                    _etd_correct(0, n, z, F0, F1, A, D, mat, l_ptr, l_col, l_val,
-                                 e2_ptr, e2_col, e2_val)
+                _ETD_CORRECT(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
+                             e2_val)
             elif method == 1:
                 # RK4; the reference grid has every half step.
-                _rk4_steps(law, t, q, gi, 1, h, z, order, bounds, wv, leader, root_id, offset, x0,
+                _rk4_steps(law, t, q, gi, 1, h, z, order, bounds, wv, leader, ref_id, offset, x0,
                            cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2, F3,
                            A, U1, AUX1, sp1, scr, True)
             else:
                 # ROS34PW2 with the stiff thrust gradient (module docstring).
-                _rosw_gradients(law, t, gi, z, order, leader, root_id, x0, cp, plant, gain,
+                _rosw_gradients(law, t, gi, z, order, leader, ref_id, x0, cp, plant, gain,
                                 ref_rd, F0, AUX, sp, RA, RG, RSP, RSPD, RC)
                 _comb(D, h, F0, 0.0, F0, 0.0, F0)
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K1)
@@ -621,7 +667,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                     flag[r] = False
                 # Stage 2.
                 _lincomb(A, z, ROSW_A21, K1, 0.0, K1, 0.0, K1)
-                _eval(law, t + ROSW_C2 * h, 2 * gs, A, order, bounds, wv, leader, root_id,
+                _EVAL(law, t + ROSW_C2 * h, 2 * gs, A, order, bounds, wv, leader, ref_id,
                       offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_sr, ref_srd, F1, U1,
                       AUX1, sp1, scr)
                 if check_modes:
@@ -631,7 +677,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K2)
                 # Stage 3.
                 _lincomb(A, z, ROSW_A31, K1, ROSW_A32, K2, 0.0, K2)
-                _eval(law, t + ROSW_C3 * h, 2 * gs + 1, A, order, bounds, wv, leader, root_id,
+                _EVAL(law, t + ROSW_C3 * h, 2 * gs + 1, A, order, bounds, wv, leader, ref_id,
                       offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_sr, ref_srd, F1, U1,
                       AUX1, sp1, scr)
                 if check_modes:
@@ -641,7 +687,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K3)
                 # Stage 4 (alpha_4 = (0, 0, 1)).
                 _lincomb(A, z, 0.0, K1, 0.0, K2, 1.0, K3)
-                _eval(law, t + h, gi + q, A, order, bounds, wv, leader, root_id, offset, x0,
+                _EVAL(law, t + h, gi + q, A, order, bounds, wv, leader, ref_id, offset, x0,
                       cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1,
                       scr)
                 if check_modes:
@@ -683,7 +729,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                             nsel += 1
                     if nsel > 0:
                         _rk4_subset(law, t, gi, m, mfb // m, h / m, z, sel, nsel, leader,
-                                    root_id, offset, x0, cp, plant, gain, dist_amp, dist_onset,
+                                    ref_id, offset, x0, cp, plant, gain, dist_amp, dist_onset,
                                     ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1, scr)
                     m //= 2
                 for i in range(n):

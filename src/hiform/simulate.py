@@ -88,9 +88,10 @@ _KERNEL_VARIANTS: dict[str, types.ModuleType] = {}
 
 
 def _kernel_variant(compiled: bool) -> types.ModuleType:
-    """The kernel module's very source, re-executed for user laws: compiled without the on-disk
-    cache (a kernel specialised on a user function cannot be cached, numba issue #6264), or as plain
-    Python for laws that are not Numba functions."""
+    """The kernel module's very source, re-executed: compiled in the session without the on-disk
+    cache, with the threaded stage functions (for user laws: a kernel specialised on a user
+    function cannot be cached, numba issue #6264; and for one formation split over threads),
+    or as plain Python for laws that are not Numba functions."""
     key = "compiled" if compiled else "python"
     if key not in _KERNEL_VARIANTS:
         import numba
@@ -104,6 +105,13 @@ def _kernel_variant(compiled: bool) -> types.ModuleType:
             mod.__dict__["njit"] = lambda fn=None, **kw: fn if fn is not None else (lambda f: f)
         src = src.replace("from hiform._jit import njit\n", "")
         exec(compile(src, spec.origin, "exec"), mod.__dict__)
+        if compiled:
+            # parallel=True must reach numba for the chunked functions
+            for name in ("_eval_chunks", "_etd_predict_par", "_etd_correct_par"):
+                mod.__dict__[name] = numba.njit(parallel=True)(mod.__dict__[name].py_func)
+            mod._EVAL = mod._eval_threaded
+            mod._ETD_PREDICT = mod._etd_predict_threaded
+            mod._ETD_CORRECT = mod._etd_correct_threaded
         _KERNEL_VARIANTS[key] = mod
     return _KERNEL_VARIANTS[key]
 
@@ -142,29 +150,43 @@ class ClosedLoopProblem:
     def n_states(self) -> int:
         return self.z0.shape[1]
 
-    def reference_grid(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Setpoints and their derivatives of every root at times ``t``: two (roots, M, 3) arrays."""
-        cache: dict[int, tuple] = {}
-        rs, rds = [], []
-        for ref in self.references:
-            if id(ref) not in cache:
-                cache[id(ref)] = ref.evaluate(t)
-            r, rd = cache[id(ref)]
-            rs.append(r)
-            rds.append(rd)
-        return np.ascontiguousarray(np.stack(rs)), np.ascontiguousarray(np.stack(rds))
+    def reference_rows(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The distinct references at times ``t`` and which one each root follows.
+
+        Returns ``(r, rd, ref_id)``: setpoints and their derivatives, two (K, M, 3) arrays for
+        the K distinct references (equal reference objects are evaluated once: a batch of 1,000
+        samples on the same curve stores it once), and ``ref_id`` (N,): the row of each root's
+        reference, -1 for followers.
+        """
+        rows: dict = {}
+        ref_row = np.empty(len(self.references), dtype=np.int64)
+        evaluated = []
+        for k, ref in enumerate(self.references):
+            try:
+                key = ("eq", ref)
+                hash(key)
+            except TypeError:
+                key = ("id", id(ref))
+            if key not in rows:
+                rows[key] = len(evaluated)
+                evaluated.append(ref.evaluate(t))
+            ref_row[k] = rows[key]
+        ref_id = np.full(self.z0.shape[0], -1, dtype=np.int64)
+        ref_id[self.roots] = ref_row[self.root_id[self.roots]]
+        return (np.ascontiguousarray(np.stack([e[0] for e in evaluated])),
+                np.ascontiguousarray(np.stack([e[1] for e in evaluated])), ref_id)
 
     def rhs(self, t: float, zflat: np.ndarray) -> np.ndarray:
         """Closed-loop derivative of the whole formation (for :func:`scipy.integrate.solve_ivp`)."""
         n, ns = self.z0.shape
         z = np.ascontiguousarray(zflat.reshape(n, ns))
-        ref_r, ref_rd = self.reference_grid(np.array([t]))
+        ref_r, ref_rd, ref_id = self.reference_rows(np.array([t]))
         F = np.zeros((n, ns))
         U = np.zeros((n, 4))
         AUX = np.zeros((n, _aux_size(self.controller)))
         p = self.plant
         self.kernel._eval_all(law_argument(self.controller.law), t, 0, z, self.order, self.leader,
-                              self.root_id, self.offset, self.x0_pos, self.cp, p.params,
+                              ref_id, self.offset, self.x0_pos, self.cp, p.params,
                               p.thrust_gain, p.disturbance_N, p.disturbance_onset_s, ref_r, ref_rd,
                               F, U, AUX, np.zeros((n, 3)),
                               self.kernel.make_scratch(ns, AUX.shape[1]))
@@ -403,24 +425,26 @@ def _integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, met
     p = prob.plant
     law = law_argument(ctrl.law)
     n_steps = n_out * substeps
-    mtree = np.ones(len(prob.roots), dtype=np.int64)
+    # mtree[root]: RK4 substeps of the root's tree (read at its root's index) when ROS34PW2
+    # redoes a step at a mode change.
+    mtree = np.ones(n, dtype=np.int64)
     if METHODS[method] == 2:
-        # RK4 substeps at a mode change, per tree: the smallest power of two that keeps RK4
-        # stable on the tree's fastest thrust loop (16 for the paper's drones at h = 10 ms).
+        # The smallest power of two that keeps RK4 stable on the tree's fastest thrust loop
+        # (16 for the paper's drones at h = 10 ms).
         rates = prob.kernel.stiff_rates(law, prob.cp, p.params, p.thrust_gain, ns, _aux_size(ctrl))
-        tree = prob.kernel.tree_ids(prob.order, prob.leader, prob.root_id)
-        tree_rate = np.zeros(len(prob.roots))
+        tree = prob.kernel.tree_ids(prob.order, prob.leader)
+        tree_rate = np.zeros(n)
         np.maximum.at(tree_rate, tree, rates)
         need = np.maximum(1.0, h * tree_rate / ROSW_RK4_STABILITY)
         mtree = (2 ** np.ceil(np.log2(need) - 1e-12)).astype(np.int64)
         stage_t = (np.arange(n_steps)[:, None] + np.array([_kernel.ROSW_C2, _kernel.ROSW_C3])) * h
-        ref_sr, ref_srd = prob.reference_grid(stage_t.reshape(-1))
+        ref_sr, ref_srd, _ = prob.reference_rows(stage_t.reshape(-1))
     else:
-        ref_sr, ref_srd = (np.zeros((len(prob.references), 1, 3)),) * 2
+        ref_sr = ref_srd = np.zeros((1, 1, 3))
     mfb = int(mtree.max())
     # i / (2 mfb) * h: the same times, bit for bit, whatever power of two mfb is (batch = single).
     t_fine = np.arange(2 * mfb * n_steps + 2 * mfb + 1) / (2 * mfb) * h
-    ref_r, ref_rd = prob.reference_grid(t_fine)
+    ref_r, ref_rd, ref_id = prob.reference_rows(t_fine)
     n_rec = n_out // record_every + 1
     if METHODS[method] == 0:
         cls, csr = _linear_parts(prob, h, model)
@@ -432,9 +456,13 @@ def _integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, met
                 np.zeros((n_rec, n, na)))
     out_z, out_u, out_sp, out_aux = outs
     z = prob.z0.copy()
-    status, rec, drone, step, comp = prob.kernel.run_kernel(
+    bounds = _thread_chunks(n, threads)
+    kernel = prob.kernel
+    if len(bounds) > 2 and kernel is _kernel:
+        kernel = _kernel_variant(compiled=True)  # threaded stages: compiled in the session
+    status, rec, drone, step, comp = kernel.run_kernel(
         law, METHODS[method], h, substeps, mfb, mtree, n_out, record_every, z,
-        prob.order, _thread_chunks(n, threads), prob.leader, prob.root_id, prob.offset,
+        prob.order, bounds, prob.leader, ref_id, prob.offset,
         prob.x0_pos, prob.cp, p.params, p.thrust_gain, p.disturbance_N, p.disturbance_onset_s,
         ref_r, ref_rd, ref_sr, ref_srd, cls, n_modes, na, *csr, out_z, out_u, out_sp, out_aux)
     return status, rec, drone, step, comp, z, (out_z, out_u, out_sp, out_aux)
@@ -487,7 +515,8 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         Per-drone plant masses overriding the case's (Monte Carlo).
     threads : int, optional
         Threads to split the drones over (default 1; see :func:`_thread_chunks` for when more
-        pay). Results do not depend on it.
+        pay). Results do not depend on it. More than one runs a kernel compiled in the session
+        (not cached on disk), which costs about half a minute on the first such call.
 
     Returns
     -------
