@@ -64,6 +64,11 @@ class BatchResult:
     def n_samples(self) -> int:
         return self.x.shape[0]
 
+    @property
+    def pos_w(self) -> np.ndarray:
+        """World positions [X, Y, Z], shape (B, T, N, 3) [m]."""
+        return self.x[..., 9:12]
+
     def result(self, b: int) -> SimResult:
         """Sample ``b`` as a :class:`SimResult`."""
         return SimResult(t=self.t, x=self.x[b], u=self.u[b], setpoint=self.setpoint[b],
@@ -306,15 +311,18 @@ def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples:
         m = masses[start:start + chunk]
         batch = simulate_batch(formation, controller, reference, duration_s, plant_mass_kg=m,
                                **kwargs)
+        ok = batch.status == ExitStatus.SUCCESS and len(batch.t) >= 2
+        # The metrics of a whole chunk at once, with the same functions as for one flight.
+        ke_max = metrics.kinetic_energy(batch).max(axis=1)
+        pe = metrics.potential_energy(batch)
+        err = np.linalg.norm(batch.pos_w[:, -1] - batch.setpoint[:, -1], axis=-1).max(axis=1)
         for j in range(m.shape[0]):
             res = batch.result(j)
-            ok = res.success and len(res.t) >= 2
-            err = np.linalg.norm(res.pos_w[-1] - res.setpoint[-1], axis=1).max()
             row = {"sample": start + j, "status": res.status.value,
-                   "KE_max_J": metrics.ke_max(res) if ok else np.nan,
-                   "t_PE_s": metrics.t_pe(res) if ok else np.nan,
+                   "KE_max_J": float(ke_max[j]) if ok else np.nan,
+                   "t_PE_s": metrics.stepinfo(batch.t, pe[j]).settling_time if ok else np.nan,
                    "min_separation_m": metrics.min_separation(res).distance_m if ok else np.nan,
-                   "max_final_error_m": float(err)}
+                   "max_final_error_m": float(err[j])}
             row.update({f"mass_{name}_kg": float(v) for name, v in zip(formation.names, m[j])})
             rows.append(row)
     return pd.DataFrame(rows)

@@ -18,12 +18,14 @@ mutates its input.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple, Protocol
 
 import numpy as np
 
+from hiform._jit import njit
 from hiform.control.lqr_integral import APPENDIX_B_Q_DIAG, APPENDIX_B_R_DIAG
 from hiform.dynamics import POS, VX, VZ
 from hiform.result import SimResult
@@ -254,20 +256,20 @@ def kinetic_energy(result: SimResult, *, per_drone: bool = False) -> np.ndarray:
 
     Parameters
     ----------
-    result : SimResult
-        Simulated flight; masses from ``result.mass_kg``.
+    result : SimResult or BatchResult
+        Simulated flight; masses from ``result.mass_kg``. A batch gives a leading sample axis.
     per_drone : bool, optional
         Return each drone's energy instead of the total.
 
     Returns
     -------
-    ndarray, shape (T,) or (T, N)
+    ndarray, shape (T,) or (T, N) (batch: (B, T) or (B, T, N))
         Translational kinetic energy [J]. The body velocity ``[vx vy vz]`` is the world velocity
         rotated into the body frame, so its norm is the speed.
     """
     v_b = result.x[..., VX:VZ + 1]
-    ke = 0.5 * result.mass_kg[np.newaxis, :] * np.sum(v_b * v_b, axis=-1)
-    return ke if per_drone else ke.sum(axis=1)
+    ke = 0.5 * np.asarray(result.mass_kg)[..., np.newaxis, :] * np.sum(v_b * v_b, axis=-1)
+    return ke if per_drone else ke.sum(axis=-1)
 
 
 def potential_energy(result: SimResult, *, per_drone: bool = False) -> np.ndarray:
@@ -275,18 +277,18 @@ def potential_energy(result: SimResult, *, per_drone: bool = False) -> np.ndarra
 
     Parameters
     ----------
-    result : SimResult
-        Simulated flight.
+    result : SimResult or BatchResult
+        Simulated flight (a batch gives a leading sample axis).
     per_drone : bool, optional
         Return each drone's energy instead of the total.
 
     Returns
     -------
-    ndarray, shape (T,) or (T, N)
+    ndarray, shape (T,) or (T, N) (batch: (B, T) or (B, T, N))
         Gravitational potential energy [J].
     """
-    pe = result.mass_kg[np.newaxis, :] * result.g * result.pos_w[..., 2]
-    return pe if per_drone else pe.sum(axis=1)
+    pe = np.asarray(result.mass_kg)[..., np.newaxis, :] * result.g * result.pos_w[..., 2]
+    return pe if per_drone else pe.sum(axis=-1)
 
 
 def ke_max(result: SimResult) -> float:
@@ -583,13 +585,32 @@ def trapezoid(y: np.ndarray, x: np.ndarray, axis: int = 0) -> np.ndarray:
     return np.sum(dx * (y[1:] + y[:-1]) / 2.0, axis=0)
 
 
+@njit
+def _closest_pairs(p, dist, pair):
+    """Closest pair of drones at every sample of ``p`` (T, N, 3): distance and indices (i < j)."""
+    n_t, n = p.shape[0], p.shape[1]
+    for s in range(n_t):
+        best, bi, bj = np.inf, 0, 1
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx = p[s, i, 0] - p[s, j, 0]
+                dy = p[s, i, 1] - p[s, j, 1]
+                dz = p[s, i, 2] - p[s, j, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 < best:
+                    best, bi, bj = d2, i, j
+        dist[s] = math.sqrt(best)
+        pair[s, 0] = bi
+        pair[s, 1] = bj
+
+
 def min_separation(result: SimResult, *, every: int = 1) -> MinSeparation:
     """Minimum distance between any two drones, with a k-d tree per sample.
 
     Each evaluated sample builds a :class:`scipy.spatial.cKDTree` of the positions and queries the
     nearest neighbour of every drone (``k=2``: itself and the nearest other), so the cost is
     O(N log N) per sample instead of the O(N^2) of all pairs; it scales to 10 000+ drones.
-    Formations of at most 40 drones take all pairs of all samples in one vectorised step.
+    Formations of at most 40 drones take all pairs of every sample in a compiled loop.
 
     Parameters
     ----------
@@ -614,12 +635,7 @@ def min_separation(result: SimResult, *, every: int = 1) -> MinSeparation:
     self_idx = np.arange(n)
     if n <= _BRUTE_FORCE_MAX_DRONES:
         # Small formations: all pairs of all samples at once is cheaper than a tree per sample.
-        iu, ju = np.triu_indices(n, k=1)
-        p = result.pos_w[samples]
-        d = np.linalg.norm(p[:, iu] - p[:, ju], axis=-1)
-        best = np.argmin(d, axis=1)
-        per_sample[:] = d[np.arange(samples.size), best]
-        pair_at[:, 0], pair_at[:, 1] = iu[best], ju[best]
+        _closest_pairs(np.ascontiguousarray(result.pos_w[samples]), per_sample, pair_at)
     else:
         from scipy.spatial import cKDTree  # lazy: keeps `hiform run` start-up short
 

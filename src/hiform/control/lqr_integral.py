@@ -157,6 +157,9 @@ def lqr_integral_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
 class LqrIntegral(Controller):
     """The LQR-I controller: designed once on the nominal model, shared by all drones.
 
+    The design (gains and the prefilter's state space) happens at construction;
+    :meth:`parameters` only lays the numbers out per drone.
+
     Parameters
     ----------
     q_diag : array_like, shape (15,)
@@ -199,6 +202,8 @@ class LqrIntegral(Controller):
         C = np.zeros((3, 12))
         C[0, X], C[1, X + 1], C[2, Z] = 1.0, 1.0, 1.0
         object.__setattr__(self, "_gains", _design_cached(A, B, C, np.diag(q), np.diag(r)))
+        object.__setattr__(self, "_prefilter", None if self.prefilter_tau_s is None
+                           else prefilter(self.prefilter_tau_s))
 
     law = staticmethod(lqr_integral_law)
 
@@ -215,14 +220,14 @@ class LqrIntegral(Controller):
         rows = np.tile(row, (formation.n_drones, 1))
         if self.prefilter_tau_s is not None:
             rows[formation.leader < 0, _PF_ON] = 1.0
-            rows[:, _PF:_PF + 4] = prefilter(self.prefilter_tau_s)
+            rows[:, _PF:_PF + 4] = self._prefilter  # type: ignore[attr-defined]
         return rows
 
     def initial_state(self, formation, model=None):
         """Integrators at zero; the root's prefilter starts at its initial altitude (z = 0 in the paper)."""
         c0 = np.zeros((formation.n_drones, self.n_ctrl_states))
         if self.prefilter_tau_s is not None:
-            _, _, pfc, _ = prefilter(self.prefilter_tau_s)
+            _, _, pfc, _ = self._prefilter  # type: ignore[attr-defined]
             roots = formation.leader < 0
             c0[roots, 3] = np.asarray(formation.initial_position_m)[roots, 2] / pfc
         return c0

@@ -290,6 +290,7 @@ class SmcPd(Controller):
             _option_code(name, getattr(self, name))
         if not self.level_gains:
             raise ConfigError("SMC-PD level_gains must list at least one level")
+        object.__setattr__(self, "_lead", lead_compensator(self.lead_zero, self.lead_pole))
 
     law = staticmethod(smc_pd_law)
 
@@ -315,7 +316,7 @@ class SmcPd(Controller):
     def parameters(self, formation, model=None):
         n = formation.n_drones
         rows = np.zeros((n, N_PARAMS))
-        la, lb, lc, ld = lead_compensator(self.lead_zero, self.lead_pole)
+        la, lb, lc, ld = self._lead  # type: ignore[attr-defined]
         overrides = getattr(formation, "gains", None) or (None,) * n
         for i in range(n):
             gains = self.gains_for_level(int(formation.level[i]))
