@@ -21,7 +21,9 @@ Integrators (``method``):
 
   The coupling to the leader is treated explicitly, which keeps every drone's step local.
   The stiff rate loops of LQR-I (poles near -2.2e4 1/s) are then stable at h = 0.01 s. The
-  matrices are stored sparse (CSR): at hover the drone's channels decouple, so most entries are 0.
+  matrices (ns x ns, ns = 16 for LQR-I) are stored dense and transposed, and multiplied column
+  by column: a contiguous multiply-add the compiler vectorises (the three products took 230 ns
+  a drone step as sparse rows, 170 ns so, although 70 % of the entries are 0).
 * ``1`` -- classic fixed-step RK4 (for comparisons and non-stiff laws).
 * ``2`` -- ROS34PW2 (Rang & Angermann 2005), a four-stage L-stable Rosenbrock-W method of
   order 3, linearly implicit on the law's *stiff thrust gradient* only. SMC-PD's stiffness
@@ -220,12 +222,19 @@ def _check(z):
 
 
 @njit(inline="always")
-def _csr_row_dot(ptr, col, val, c, r, v, i):
-    """Row ``r`` of sparse matrix ``c`` times row ``i`` of ``v``."""
-    acc = 0.0
-    for q in range(ptr[c, r], ptr[c, r + 1]):
-        acc += val[q] * v[i, col[q]]
-    return acc
+def _matvec_t(MT, m, v, i, acc):
+    """``acc = M v[i]`` for the matrix number ``m`` stored transposed (``MT[m, c, r] = M[r, c]``).
+
+    Column by column, so the inner loop is a contiguous multiply-add that the compiler
+    vectorises; each ``acc[r]`` still sums its terms in column order.
+    """
+    ns = acc.shape[0]
+    for r in range(ns):
+        acc[r] = 0.0
+    for c in range(ns):
+        vc = v[i, c]
+        for r in range(ns):
+            acc[r] += MT[m, c, r] * vc
 
 
 @njit
@@ -243,34 +252,39 @@ def _record(rec, z, U, sp, AUX, out_z, out_u, out_sp, out_aux):
 
 
 @njit
-def _etd_predict(lo, hi, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col, e1_val):
+def _etd_predict(lo, hi, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T):
     """ETD2 stage 1 for drones ``lo:hi``: ``a = z + h phi1(hL) F(z)``; stores each drone's matrix."""
     ns = z.shape[1]
+    acc = np.empty(ns)
     for i in range(lo, hi):
         m = cls[i] * n_modes
         if n_modes > 1:
             m += int(AUX[i, mode_slot])
         mat[i] = m
+        _matvec_t(E1T, m, F0, i, acc)
         for r in range(ns):
-            A[i, r] = z[i, r] + _csr_row_dot(e1_ptr, e1_col, e1_val, m, r, F0, i)
+            A[i, r] = z[i, r] + acc[r]
 
 
 @njit
-def _etd_correct(lo, hi, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col, e2_val):
+def _etd_correct(lo, hi, z, F0, F1, A, D, mat, LT, E1T, E2T):
     """ETD2 stage 2 for drones ``lo:hi``: ``z += (a - z) + h phi2(hL) [F(a) - F(z) - L (a - z)]``.
 
     One pass per drone (its rows of ``A`` and ``D`` are used as scratch), so that large
     formations stream through memory once.
     """
     ns = z.shape[1]
+    acc = np.empty(ns)
     for i in range(lo, hi):
         m = mat[i]
         for r in range(ns):
             A[i, r] -= z[i, r]
+        _matvec_t(LT, m, A, i, acc)
         for r in range(ns):
-            D[i, r] = F1[i, r] - F0[i, r] - _csr_row_dot(l_ptr, l_col, l_val, m, r, A, i)
+            D[i, r] = F1[i, r] - F0[i, r] - acc[r]
+        _matvec_t(E2T, m, D, i, acc)
         for r in range(ns):
-            z[i, r] += A[i, r] + _csr_row_dot(e2_ptr, e2_col, e2_val, m, r, D, i)
+            z[i, r] += A[i, r] + acc[r]
 
 
 @njit
@@ -457,53 +471,42 @@ def _flag_mode_changes(AUX, AUX1, mode_slot, flag):
 
 
 @njit(parallel=True)
-def _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col, e1_val):
+def _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T):
     for c in prange(bounds.shape[0] - 1):
         _etd_predict(bounds[c], bounds[c + 1], z, F0, A, cls, n_modes, mode_slot, AUX, mat,
-                     e1_ptr, e1_col, e1_val)
+                     LT, E1T, E2T)
 
 
 @njit(parallel=True)
-def _etd_correct_par(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col, e2_val):
+def _etd_correct_par(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T):
     for c in prange(bounds.shape[0] - 1):
-        _etd_correct(bounds[c], bounds[c + 1], z, F0, F1, A, D, mat, l_ptr, l_col, l_val,
-                     e2_ptr, e2_col, e2_val)
+        _etd_correct(bounds[c], bounds[c + 1], z, F0, F1, A, D, mat, LT, E1T, E2T)
 
 
 @njit
-def _etd_predict_threaded(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
-                          e1_val):
+def _etd_predict_threaded(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T):
     if bounds.shape[0] > 2:
-        _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
-                         e1_val)
+        _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T)
     else:
-        _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
-                     e1_val)
+        _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T)
 
 
 @njit
-def _etd_predict_serial(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
-                        e1_val):
-    _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
-                 e1_val)
+def _etd_predict_serial(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T):
+    _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T)
 
 
 @njit
-def _etd_correct_threaded(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
-                          e2_val):
+def _etd_correct_threaded(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T):
     if bounds.shape[0] > 2:
-        _etd_correct_par(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
-                         e2_val)
+        _etd_correct_par(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T)
     else:
-        _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
-                     e2_val)
+        _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E1T, E2T)
 
 
 @njit
-def _etd_correct_serial(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
-                        e2_val):
-    _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
-                 e2_val)
+def _etd_correct_serial(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T):
+    _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E1T, E2T)
 
 
 # The loop's stage functions, frozen into run_kernel when it compiles. This module (cached on
@@ -584,12 +587,11 @@ def _rk4_subset(law, t, gq, m, stride, h, z, sel, nsel, leader, ref_id, offset, 
 @njit(nogil=True)
 def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, order, bounds,
                leader, ref_id, offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, ref_sr,
-               ref_srd, cls, n_modes, mode_slot, l_ptr, l_col, l_val, e1_ptr, e1_col, e1_val,
-               e2_ptr, e2_col, e2_val, out_z, out_u, out_sp, out_aux):
+               ref_srd, cls, n_modes, mode_slot, LT, E1T, E2T, out_z, out_u, out_sp, out_aux):
     """Integrate all drones over ``n_out`` output steps of ``substeps`` steps of size ``h``.
 
     ``z`` (N, ns) is advanced in place. Sample j of ``out_*`` holds output step
-    ``j * record_every``. The linear part of drone i (ETD2) is the sparse matrix number
+    ``j * record_every``. The linear part of drone i (ETD2) is the matrix number
     ``cls[i] * n_modes + mode``, where ``mode`` is read from ``AUX[i, mode_slot]`` (written by the
     law) when ``n_modes > 1``. ``mtree``: RK4 substeps of a ROS34PW2 step redone at a mode change,
     per tree (powers of two); ``mfb`` their maximum (1 for the other methods); ``ref_r`` has
@@ -646,12 +648,11 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
             if k == n_out:
                 break
             if method == 0:
-                _ETD_PREDICT(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, e1_ptr, e1_col,
-                             e1_val)
+                _ETD_PREDICT(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T,
+                             E2T)
                 _EVAL(law, t + h, gi + q, A, order, bounds, wv, leader, ref_id, offset, x0,
                       cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1, scr)
-                _ETD_CORRECT(bounds, z, F0, F1, A, D, mat, l_ptr, l_col, l_val, e2_ptr, e2_col,
-                             e2_val)
+                _ETD_CORRECT(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T)
             elif method == 1:
                 # RK4; the reference grid has every half step.
                 _rk4_steps(law, t, q, gi, 1, h, z, order, bounds, wv, leader, ref_id, offset, x0,

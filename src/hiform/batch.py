@@ -139,7 +139,8 @@ def _subproblem(prob: ClosedLoopProblem, lo: int, hi: int) -> ClosedLoopProblem:
         references=tuple(prob.references[r] for r in root_ids), kernel=prob.kernel)
 
 
-def _integrate_samples(prob, n, b, n_out, h, substeps, method, record_every, model, threads):
+def _integrate_samples(prob, n, b, n_out, h, substeps, method, record_every, model, threads,
+                       buffers=None):
     """Integrate a forest of ``b`` samples of ``n`` drones, samples split over threads.
 
     Each thread runs the compiled loop (which releases the GIL) on its own block of whole samples,
@@ -152,15 +153,23 @@ def _integrate_samples(prob, n, b, n_out, h, substeps, method, record_every, mod
     if threads is None:
         threads = numba.get_num_threads() if n * b >= PARALLEL_MIN_DRONES else 1
     threads = max(1, min(int(threads), b))
-    if threads == 1:
-        return _integrate(prob, n_out, h, substeps, method, record_every, model, 1)
-    cuts = np.linspace(0, b, threads + 1).round().astype(int) * n
-    subs = [_subproblem(prob, lo, hi) for lo, hi in zip(cuts[:-1], cuts[1:])]
-    # One record for the whole batch; each thread writes its own block of drones into it.
+    # One record for the whole batch; each thread writes its own block of drones into it. A
+    # caller flying chunk after chunk passes ``buffers`` (a dict) to reuse the record: fresh
+    # memory costs a page fault per 4 KiB on first touch (about 0.2 s per 100 samples).
     n_rec = n_out // record_every + 1
     ns, na = prob.z0.shape[1], len(prob.controller.aux_names)
-    full = (np.empty((n_rec, n * b, ns)), np.empty((n_rec, n * b, 4)),
-            np.empty((n_rec, n * b, 3)), np.empty((n_rec, n * b, na)))
+    key = (n_rec, n * b, ns, na)
+    if buffers is not None and buffers.get("key") == key:
+        full = buffers["arrays"]
+    else:
+        full = (np.empty((n_rec, n * b, ns)), np.empty((n_rec, n * b, 4)),
+                np.empty((n_rec, n * b, 3)), np.empty((n_rec, n * b, na)))
+        if buffers is not None:
+            buffers.update(key=key, arrays=full)
+    if threads == 1:
+        return _integrate(prob, n_out, h, substeps, method, record_every, model, 1, outs=full)
+    cuts = np.linspace(0, b, threads + 1).round().astype(int) * n
+    subs = [_subproblem(prob, lo, hi) for lo, hi in zip(cuts[:-1], cuts[1:])]
     views = [tuple(a[:, lo:hi] for a in full) for lo, hi in zip(cuts[:-1], cuts[1:])]
     with ThreadPoolExecutor(max_workers=threads) as pool:
         parts = list(pool.map(lambda job: _integrate(job[0], n_out, h, substeps, method,
@@ -184,7 +193,8 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
                    duration_s: float | None = None, *, n_samples: int | None = None,
                    case="nominal", plant_mass_kg: np.ndarray | None = None, dt_s: float = 0.01,
                    substeps: int | None = None, method: str | None = None, record_every: int = 1,
-                   model: QuadParams = PAPER_PARAMS, threads: int | None = None) -> BatchResult:
+                   model: QuadParams = PAPER_PARAMS, threads: int | None = None,
+                   _buffers: dict | None = None) -> BatchResult:
     """Fly B independent samples of a formation in one compiled call.
 
     Parameters
@@ -245,7 +255,7 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     duration_s, n_out, method, substeps, h = resolve_timing(
         prob.controller, duration_s, dt_s, method, substeps, record_every)
     status, rec, drone, step, comp, z, outs = _integrate_samples(
-        prob, n, b, n_out, h, substeps, method, int(record_every), model, threads)
+        prob, n, b, n_out, h, substeps, method, int(record_every), model, threads, _buffers)
     out_z, out_u, out_sp, out_aux = outs
     if status == _kernel.STATUS_OK:
         exit_status, message = ExitStatus.SUCCESS, f"reached t = {n_out * dt_s:g} s"
@@ -307,10 +317,11 @@ def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples:
     rng = np.random.default_rng(seed)
     masses = rng.uniform(lo, hi, size=(n_samples, formation.n_drones))
     rows = []
+    buffers: dict = {}  # the record, reused by every chunk (its metrics are taken before the next)
     for start in tqdm(range(0, n_samples, chunk), disable=not progress, desc="monte carlo"):
         m = masses[start:start + chunk]
         batch = simulate_batch(formation, controller, reference, duration_s, plant_mass_kg=m,
-                               **kwargs)
+                               _buffers=buffers, **kwargs)
         ok = batch.status == ExitStatus.SUCCESS and len(batch.t) >= 2
         # The metrics of a whole chunk at once, with the same functions as for one flight.
         ke_max = metrics.kinetic_energy(batch).max(axis=1)

@@ -268,7 +268,7 @@ def kinetic_energy(result: SimResult, *, per_drone: bool = False) -> np.ndarray:
         rotated into the body frame, so its norm is the speed.
     """
     v_b = result.x[..., VX:VZ + 1]
-    ke = 0.5 * np.asarray(result.mass_kg)[..., np.newaxis, :] * np.sum(v_b * v_b, axis=-1)
+    ke = 0.5 * np.asarray(result.mass_kg)[..., np.newaxis, :] * np.einsum("...k,...k->...", v_b, v_b)
     return ke if per_drone else ke.sum(axis=-1)
 
 
@@ -635,7 +635,7 @@ def min_separation(result: SimResult, *, every: int = 1) -> MinSeparation:
     self_idx = np.arange(n)
     if n <= _BRUTE_FORCE_MAX_DRONES:
         # Small formations: all pairs of all samples at once is cheaper than a tree per sample.
-        _closest_pairs(np.ascontiguousarray(result.pos_w[samples]), per_sample, pair_at)
+        _closest_pairs(result.pos_w[::every], per_sample, pair_at)
     else:
         from scipy.spatial import cKDTree  # lazy: keeps `hiform run` start-up short
 

@@ -298,31 +298,6 @@ def _phi_matrices(L: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     return h * E[:ns, ns:2 * ns], h * E[:ns, 2 * ns:]
 
 
-def _to_csr(mats: np.ndarray, rel_tol: float = 1e-14):
-    """Stack of dense (K, n, n) matrices as CSR arrays ``(ptr (K, n+1), col, val)``.
-
-    Entries below ``rel_tol`` times the matrix's largest magnitude are dropped (round-off of
-    exactly decoupled channels).
-    """
-    K, n, _ = mats.shape
-    ptr = np.zeros((K, n + 1), dtype=np.int64)
-    cols, vals = [], []
-    pos = 0
-    for c in range(K):
-        M = mats[c]
-        keep = np.abs(M) > rel_tol * max(np.abs(M).max(), 1e-300)
-        for r in range(n):
-            idx = np.flatnonzero(keep[r])
-            ptr[c, r] = pos
-            cols.append(idx)
-            vals.append(M[r, idx])
-            pos += idx.size
-        ptr[c, n] = pos
-    col = np.concatenate(cols).astype(np.int64) if cols else np.zeros(0, np.int64)
-    val = np.concatenate(vals) if vals else np.zeros(0)
-    return ptr, col, val
-
-
 _LINEAR_CACHE: dict[tuple, tuple] = {}
 
 
@@ -372,11 +347,10 @@ def _linear_parts(prob: ClosedLoopProblem, h: float, model: QuadParams):
     uniq, cls = _row_classes(prob.cp)
     model_row = model.as_array()
     mats = [m for row in uniq for m in _class_matrices(prob, np.ascontiguousarray(row), h, model_row)]
-    L = np.stack([m[0] for m in mats])
-    E1 = np.stack([m[1] for m in mats])
-    E2 = np.stack([m[2] for m in mats])
+    # Stored transposed, (K, column, row): the kernel multiplies column by column.
     return (np.ascontiguousarray(cls.reshape(-1).astype(np.int64)),
-            _to_csr(L) + _to_csr(E1) + _to_csr(E2))
+            tuple(np.ascontiguousarray(np.stack([m[k] for m in mats]).transpose(0, 2, 1))
+                  for k in range(3)))
 
 
 def _thread_chunks(n: int, threads: int | None) -> np.ndarray:
@@ -447,10 +421,10 @@ def _integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, met
     ref_r, ref_rd, ref_id = prob.reference_rows(t_fine)
     n_rec = n_out // record_every + 1
     if METHODS[method] == 0:
-        cls, csr = _linear_parts(prob, h, model)
+        cls, lin = _linear_parts(prob, h, model)
     else:
         cls = np.zeros(n, dtype=np.int64)
-        csr = _to_csr(np.zeros((1, ns, ns))) * 3
+        lin = (np.zeros((1, ns, ns)),) * 3
     if outs is None:
         outs = (np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),
                 np.zeros((n_rec, n, na)))
@@ -464,7 +438,7 @@ def _integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, met
         law, METHODS[method], h, substeps, mfb, mtree, n_out, record_every, z,
         prob.order, bounds, prob.leader, ref_id, prob.offset,
         prob.x0_pos, prob.cp, p.params, p.thrust_gain, p.disturbance_N, p.disturbance_onset_s,
-        ref_r, ref_rd, ref_sr, ref_srd, cls, n_modes, na, *csr, out_z, out_u, out_sp, out_aux)
+        ref_r, ref_rd, ref_sr, ref_srd, cls, n_modes, na, *lin, out_z, out_u, out_sp, out_aux)
     return status, rec, drone, step, comp, z, (out_z, out_u, out_sp, out_aux)
 
 
