@@ -94,10 +94,12 @@ def drone_rhs(law, t, x, c, sp, spdot, x0, cp, p, gain, dist_amp, dist_onset, u,
 
 @njit
 def make_scratch(ns, na):
-    """Per-drone scratch buffers of :func:`_eval_range`, allocated once per run (and thread)."""
+    """Per-drone scratch buffers of the stage functions, allocated once per run (and thread):
+    nothing in the time loop allocates (an allocation per step cost up to 0.5 us each)."""
     nc = ns - 12
     return (np.zeros(12), np.zeros(nc), np.zeros(12), np.zeros(nc), np.zeros(3), np.zeros(3),
-            np.zeros(3), np.zeros(4), np.zeros(max(na, 1)), np.zeros(4))
+            np.zeros(3), np.zeros(4), np.zeros(max(na, 1)), np.zeros(4), np.zeros(ns),
+            np.zeros(3), np.zeros(3), np.zeros(ns))
 
 
 @njit
@@ -112,7 +114,8 @@ def _eval_range(law, t, gi, z, order, lo, hi, wv, use_wv, leader, ref_id, offset
     n, ns = z.shape
     nc = ns - 12
     na = AUX.shape[1]
-    xb, cb, fx, fc, spb, spdb, x0b, ub, ab, ubuf = scr
+    xb, cb, fx, fc, spb, spdb, x0b = scr[0], scr[1], scr[2], scr[3], scr[4], scr[5], scr[6]
+    ub, ab, ubuf = scr[7], scr[8], scr[9]
     for j in range(lo, hi):
         i = order[j]
         ld = leader[i]
@@ -252,10 +255,9 @@ def _record(rec, z, U, sp, AUX, out_z, out_u, out_sp, out_aux):
 
 
 @njit
-def _etd_predict(lo, hi, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T):
+def _etd_predict(lo, hi, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc):
     """ETD2 stage 1 for drones ``lo:hi``: ``a = z + h phi1(hL) F(z)``; stores each drone's matrix."""
     ns = z.shape[1]
-    acc = np.empty(ns)
     for i in range(lo, hi):
         m = cls[i] * n_modes
         if n_modes > 1:
@@ -267,14 +269,13 @@ def _etd_predict(lo, hi, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E
 
 
 @njit
-def _etd_correct(lo, hi, z, F0, F1, A, D, mat, LT, E1T, E2T):
+def _etd_correct(lo, hi, z, F0, F1, A, D, mat, LT, E1T, E2T, acc):
     """ETD2 stage 2 for drones ``lo:hi``: ``z += (a - z) + h phi2(hL) [F(a) - F(z) - L (a - z)]``.
 
     One pass per drone (its rows of ``A`` and ``D`` are used as scratch), so that large
     formations stream through memory once.
     """
     ns = z.shape[1]
-    acc = np.empty(ns)
     for i in range(lo, hi):
         m = mat[i]
         for r in range(ns):
@@ -332,22 +333,15 @@ def _coupling_row(z, ld, i, RSP, RSPD, RC):
 
 @njit
 def _rosw_gradients(law, t, gi, z, order, leader, ref_id, x0, cp, plant, gain, ref_rd, F0, AUX,
-                    sp, RA, RG, RSP, RSPD, RC):
+                    sp, RA, RG, RSP, RSPD, RC, scr):
     """Per drone: ``RA`` = d(vz')/dT of the plant (0 if the law has no stiff gradient here), the
     law's thrust gradient w.r.t. its own state ``RG`` and w.r.t. its leader's state ``RC`` (from
     the gradients w.r.t. setpoint ``RSP`` and setpoint velocity ``RSPD``)."""
     n, ns = z.shape
     nc = ns - 12
     na = AUX.shape[1]
-    xb = np.empty(12)
-    cb = np.empty(nc)
-    spb = np.empty(3)
-    spdb = np.empty(3)
-    x0b = np.empty(3)
-    ab = np.zeros(max(na, 1))
-    gx = np.empty(ns)
-    gsp = np.empty(3)
-    gspd = np.empty(3)
+    xb, cb, spb, spdb, x0b, ab = scr[0], scr[1], scr[4], scr[5], scr[6], scr[8]
+    gx, gsp, gspd = scr[10], scr[11], scr[12]
     for j in range(n):
         i = order[j]
         ld = leader[i]
@@ -471,42 +465,43 @@ def _flag_mode_changes(AUX, AUX1, mode_slot, flag):
 
 
 @njit(parallel=True)
-def _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T):
+def _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc):
     for c in prange(bounds.shape[0] - 1):
         _etd_predict(bounds[c], bounds[c + 1], z, F0, A, cls, n_modes, mode_slot, AUX, mat,
-                     LT, E1T, E2T)
+                     LT, E1T, E2T, np.empty(z.shape[1]))
 
 
 @njit(parallel=True)
-def _etd_correct_par(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T):
+def _etd_correct_par(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T, acc):
     for c in prange(bounds.shape[0] - 1):
-        _etd_correct(bounds[c], bounds[c + 1], z, F0, F1, A, D, mat, LT, E1T, E2T)
+        _etd_correct(bounds[c], bounds[c + 1], z, F0, F1, A, D, mat, LT, E1T, E2T,
+                     np.empty(z.shape[1]))
 
 
 @njit
-def _etd_predict_threaded(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T):
+def _etd_predict_threaded(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc):
     if bounds.shape[0] > 2:
-        _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T)
+        _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc)
     else:
-        _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T)
+        _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc)
 
 
 @njit
-def _etd_predict_serial(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T):
-    _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T)
+def _etd_predict_serial(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc):
+    _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc)
 
 
 @njit
-def _etd_correct_threaded(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T):
+def _etd_correct_threaded(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T, acc):
     if bounds.shape[0] > 2:
-        _etd_correct_par(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T)
+        _etd_correct_par(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T, acc)
     else:
-        _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E1T, E2T)
+        _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E1T, E2T, acc)
 
 
 @njit
-def _etd_correct_serial(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T):
-    _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E1T, E2T)
+def _etd_correct_serial(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T, acc):
+    _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E1T, E2T, acc)
 
 
 # The loop's stage functions, frozen into run_kernel when it compiles. This module (cached on
@@ -649,10 +644,10 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                 break
             if method == 0:
                 _ETD_PREDICT(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T,
-                             E2T)
+                             E2T, scr[13])
                 _EVAL(law, t + h, gi + q, A, order, bounds, wv, leader, ref_id, offset, x0,
                       cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1, scr)
-                _ETD_CORRECT(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T)
+                _ETD_CORRECT(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T, scr[13])
             elif method == 1:
                 # RK4; the reference grid has every half step.
                 _rk4_steps(law, t, q, gi, 1, h, z, order, bounds, wv, leader, ref_id, offset, x0,
@@ -661,7 +656,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
             else:
                 # ROS34PW2 with the stiff thrust gradient (module docstring).
                 _rosw_gradients(law, t, gi, z, order, leader, ref_id, x0, cp, plant, gain,
-                                ref_rd, F0, AUX, sp, RA, RG, RSP, RSPD, RC)
+                                ref_rd, F0, AUX, sp, RA, RG, RSP, RSPD, RC, scr)
                 _comb(D, h, F0, 0.0, F0, 0.0, F0)
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K1)
                 for r in range(flag.shape[0]):

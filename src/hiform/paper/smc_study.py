@@ -20,8 +20,8 @@ reading brings Table 5 or the eight/spiral KE_max (ours 45.6 / 44.5 J, paper 55.
 in the paper the step's horizontal move adds nothing to KE_max (its step value is below its
 eight/spiral values), in ours it adds about 10 J at the climb's peak.
 
-Convergence: a figure counts only where halving the integration step (8 RK4 substeps of the
-0.01 s output step instead of 4) moves :math:`t_{PE}` by less than 0.01 s (``converged``).
+Convergence: a figure counts only where halving the integration step (twice the default substeps
+per 0.01 s output step) moves :math:`t_{PE}` by less than 0.01 s (``converged``).
 """
 
 from __future__ import annotations
@@ -186,7 +186,7 @@ def evaluate(settings: dict, reference: str = "step", *, check_convergence: bool
              substeps: int | None = None) -> dict:
     """KE_max, t_PE, d_min deviation vs the SMC column of Tables 5-7, and the step-halving check.
 
-    ``substeps``: RK4 steps per 0.01 s output step (default: :func:`hiform.simulate.simulate`'s);
+    ``substeps``: integration steps per 0.01 s output step (default: :func:`hiform.simulate.simulate`'s);
     the check repeats the run with twice as many.
     """
     r = _run(settings, reference, substeps)

@@ -425,7 +425,7 @@ def _smc_studies(data) -> str:
                          fmt(c["max_delta_d_min_m"], ".5f"),
                          "yes" if c["converged"] else "**no**"])
     if rows:
-        out += ["Every SMC-PD nominal run is repeated with the RK4 step halved (substeps doubled); "
+        out += ["Every SMC-PD nominal run is repeated with the integration step halved (substeps doubled); "
                 "its figures count only if t_PE moves by less than 0.01 s:", "",
                 md_table(["run", "substeps", "t_PE [s]", "t_PE halved step [s]", "change [s]",
                           "KE_max change [J]", "max d_min change [m]", "converged"], rows), ""]
