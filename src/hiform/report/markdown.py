@@ -144,7 +144,10 @@ def _choices(data) -> str:
                          f"(h = {s['dt_s'] / s['substeps'] * 1e3:g} ms)")
     if integ:
         lines.append("* **Integration**: " + "; ".join(integ) + ". The LQR-I loop is stiff "
-                     "(poles near -2.2e4 1/s), hence the exponential integrator.")
+                     "(poles near -2.2e4 1/s), hence the exponential integrator (etd2); so is "
+                     "SMC-PD's thrust loop inside its boundary layer (about 2.7e3 1/s), hence "
+                     "the Rosenbrock-W step (rosw) that is implicit on that loop alone "
+                     "(hiform._kernel).")
     lines += ["", "### Errata and unreliable entries", "",
               "* Table 5, row f4: the printed SMC entries f4-f8, f4-f9 (1.5527, 6.8231) are what "
               "the LQR-I simulation gives, and the printed LQR entries (1.5061, 6.7514) fit "
