@@ -255,7 +255,7 @@ def _record(rec, z, U, sp, AUX, out_z, out_u, out_sp, out_aux):
 
 
 @njit
-def _etd_predict(lo, hi, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc):
+def _etd_predict(lo, hi, z, F0, A, cls, n_modes, mode_slot, AUX, mat, E1T, acc):
     """ETD2 stage 1 for drones ``lo:hi``: ``a = z + h phi1(hL) F(z)``; stores each drone's matrix."""
     ns = z.shape[1]
     for i in range(lo, hi):
@@ -269,7 +269,7 @@ def _etd_predict(lo, hi, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E
 
 
 @njit
-def _etd_correct(lo, hi, z, F0, F1, A, D, mat, LT, E1T, E2T, acc):
+def _etd_correct(lo, hi, z, F0, F1, A, D, mat, LT, E2T, acc):
     """ETD2 stage 2 for drones ``lo:hi``: ``z += (a - z) + h phi2(hL) [F(a) - F(z) - L (a - z)]``.
 
     One pass per drone (its rows of ``A`` and ``D`` are used as scratch), so that large
@@ -294,13 +294,6 @@ def _axpy(lo, hi, out, z, F, a):
     for i in range(lo, hi):
         for r in range(z.shape[1]):
             out[i, r] = z[i, r] + a * F[i, r]
-
-
-@njit
-def _rk4_combine(lo, hi, z, F0, F1, F2, F3, h):
-    for i in range(lo, hi):
-        for r in range(z.shape[1]):
-            z[i, r] += h / 6.0 * (F0[i, r] + 2.0 * F1[i, r] + 2.0 * F2[i, r] + F3[i, r])
 
 
 @njit(inline="always")
@@ -441,11 +434,11 @@ def _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F, S, V):
 
 
 @njit
-def _lincomb(out, z, c1, K1, c2, K2, c3, K3):
-    """``out = z + c1 K1 + c2 K2 + c3 K3``."""
+def _lincomb(out, z, c1, K1, c2, K2):
+    """``out = z + c1 K1 + c2 K2``."""
     for i in range(z.shape[0]):
         for r in range(z.shape[1]):
-            out[i, r] = z[i, r] + c1 * K1[i, r] + c2 * K2[i, r] + c3 * K3[i, r]
+            out[i, r] = z[i, r] + c1 * K1[i, r] + c2 * K2[i, r]
 
 
 @njit
@@ -465,43 +458,43 @@ def _flag_mode_changes(AUX, AUX1, mode_slot, flag):
 
 
 @njit(parallel=True)
-def _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc):
+def _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, E1T, acc):
     for c in prange(bounds.shape[0] - 1):
         _etd_predict(bounds[c], bounds[c + 1], z, F0, A, cls, n_modes, mode_slot, AUX, mat,
-                     LT, E1T, E2T, np.empty(z.shape[1]))
+                     E1T, np.empty(z.shape[1]))
 
 
 @njit(parallel=True)
-def _etd_correct_par(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T, acc):
+def _etd_correct_par(bounds, z, F0, F1, A, D, mat, LT, E2T, acc):
     for c in prange(bounds.shape[0] - 1):
-        _etd_correct(bounds[c], bounds[c + 1], z, F0, F1, A, D, mat, LT, E1T, E2T,
+        _etd_correct(bounds[c], bounds[c + 1], z, F0, F1, A, D, mat, LT, E2T,
                      np.empty(z.shape[1]))
 
 
 @njit
-def _etd_predict_threaded(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc):
+def _etd_predict_threaded(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, E1T, acc):
     if bounds.shape[0] > 2:
-        _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc)
+        _etd_predict_par(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, E1T, acc)
     else:
-        _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc)
+        _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, E1T, acc)
 
 
 @njit
-def _etd_predict_serial(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc):
-    _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T, E2T, acc)
+def _etd_predict_serial(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, E1T, acc):
+    _etd_predict(0, z.shape[0], z, F0, A, cls, n_modes, mode_slot, AUX, mat, E1T, acc)
 
 
 @njit
-def _etd_correct_threaded(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T, acc):
+def _etd_correct_threaded(bounds, z, F0, F1, A, D, mat, LT, E2T, acc):
     if bounds.shape[0] > 2:
-        _etd_correct_par(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T, acc)
+        _etd_correct_par(bounds, z, F0, F1, A, D, mat, LT, E2T, acc)
     else:
-        _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E1T, E2T, acc)
+        _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E2T, acc)
 
 
 @njit
-def _etd_correct_serial(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T, acc):
-    _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E1T, E2T, acc)
+def _etd_correct_serial(bounds, z, F0, F1, A, D, mat, LT, E2T, acc):
+    _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E2T, acc)
 
 
 # The loop's stage functions, frozen into run_kernel when it compiles. This module (cached on
@@ -515,64 +508,53 @@ _ETD_CORRECT = _etd_correct_serial
 
 
 @njit
-def _rk4_steps(law, t, q, gq, m, h, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
-               gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1, scr,
-               have_f0):
-    """``m`` RK4 steps of size ``h`` from time ``t`` (reference index ``gq``, ``q`` indices per
-    step; the midpoint is ``q // 2`` further). ``F0`` holds F(t, z) when ``have_f0``."""
-    n = z.shape[0]
-    half = q // 2
-    for j in range(m):
-        tj = t + j * h
-        g0 = gq + j * q
-        if j > 0 or not have_f0:
-            _EVAL(law, tj, g0, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
-                  gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U1, AUX1, sp1, scr)
-        _axpy(0, n, A, z, F0, 0.5 * h)
-        _EVAL(law, tj + 0.5 * h, g0 + half, A, order, bounds, wv, leader, ref_id, offset, x0, cp,
-              plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1, scr)
-        _axpy(0, n, A, z, F1, 0.5 * h)
-        _EVAL(law, tj + 0.5 * h, g0 + half, A, order, bounds, wv, leader, ref_id, offset, x0, cp,
-              plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F2, U1, AUX1, sp1, scr)
-        _axpy(0, n, A, z, F2, h)
-        _EVAL(law, tj + h, g0 + q, A, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
-              gain, dist_amp, dist_onset, ref_r, ref_rd, F3, U1, AUX1, sp1, scr)
-        _rk4_combine(0, n, z, F0, F1, F2, F3, h)
+def _eval_sel(law, t, gi, z, sel, nsel, bounds, wv, leader, ref_id, offset, x0, cp, plant, gain,
+              dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr):
+    """:func:`_EVAL` on all drones (``sel`` is then ``order``), else serially on ``sel[:nsel]``
+    (whole trees, leaders first)."""
+    if nsel == z.shape[0]:
+        _EVAL(law, t, gi, z, sel, bounds, wv, leader, ref_id, offset, x0, cp, plant, gain,
+              dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr)
+    else:
+        _eval_range(law, t, gi, z, sel, 0, nsel, F, False, leader, ref_id, offset, x0, cp, plant,
+                    gain, dist_amp, dist_onset, ref_r, ref_rd, F, U, AUX, sp, scr)
 
 
 @njit
-def _rk4_subset(law, t, gq, m, stride, h, z, sel, nsel, leader, ref_id, offset, x0, cp, plant,
-                gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1, scr):
-    """``m`` RK4 steps of size ``h`` for the drones ``sel[:nsel]`` (whole trees, leaders first),
-    on the reference grid from index ``gq``, ``2 stride`` indices per step."""
+def _axpy_sel(sel, nsel, out, z, F, a):
+    """``out = z + a F`` on the rows ``sel[:nsel]``."""
+    for q in range(nsel):
+        i = sel[q]
+        for r in range(z.shape[1]):
+            out[i, r] = z[i, r] + a * F[i, r]
+
+
+@njit
+def _rk4_steps(law, t, gq, m, stride, h, z, sel, nsel, bounds, wv, leader, ref_id, offset, x0,
+               cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1,
+               sp1, scr):
+    """``m`` RK4 steps of size ``h`` from time ``t`` for the drones ``sel[:nsel]``, on the
+    reference grid from index ``gq``, ``2 stride`` indices per step. ``F0`` holds F(t, z) on
+    entry."""
     ns = z.shape[1]
     for j in range(m):
         tj = t + j * h
         g0 = gq + 2 * stride * j
-        if j > 0:  # F0 holds F(t, z) on entry
-            _eval_range(law, tj, g0, z, sel, 0, nsel, F0, False, leader, ref_id, offset, x0, cp,
-                        plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U1, AUX1, sp1, scr)
-        for q in range(nsel):
-            i = sel[q]
-            for r in range(ns):
-                A[i, r] = z[i, r] + 0.5 * h * F0[i, r]
-        _eval_range(law, tj + 0.5 * h, g0 + stride, A, sel, 0, nsel, F1, False, leader, ref_id,
-                    offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1,
-                    AUX1, sp1, scr)
-        for q in range(nsel):
-            i = sel[q]
-            for r in range(ns):
-                A[i, r] = z[i, r] + 0.5 * h * F1[i, r]
-        _eval_range(law, tj + 0.5 * h, g0 + stride, A, sel, 0, nsel, F2, False, leader, ref_id,
-                    offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F2, U1,
-                    AUX1, sp1, scr)
-        for q in range(nsel):
-            i = sel[q]
-            for r in range(ns):
-                A[i, r] = z[i, r] + h * F2[i, r]
-        _eval_range(law, tj + h, g0 + 2 * stride, A, sel, 0, nsel, F3, False, leader, ref_id, offset,
-                    x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F3, U1, AUX1, sp1,
-                    scr)
+        if j > 0:
+            _eval_sel(law, tj, g0, z, sel, nsel, bounds, wv, leader, ref_id, offset, x0, cp,
+                      plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U1, AUX1, sp1, scr)
+        _axpy_sel(sel, nsel, A, z, F0, 0.5 * h)
+        _eval_sel(law, tj + 0.5 * h, g0 + stride, A, sel, nsel, bounds, wv, leader, ref_id,
+                  offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1,
+                  sp1, scr)
+        _axpy_sel(sel, nsel, A, z, F1, 0.5 * h)
+        _eval_sel(law, tj + 0.5 * h, g0 + stride, A, sel, nsel, bounds, wv, leader, ref_id,
+                  offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F2, U1, AUX1,
+                  sp1, scr)
+        _axpy_sel(sel, nsel, A, z, F2, h)
+        _eval_sel(law, tj + h, g0 + 2 * stride, A, sel, nsel, bounds, wv, leader, ref_id, offset,
+                  x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F3, U1, AUX1, sp1,
+                  scr)
         for q in range(nsel):
             i = sel[q]
             for r in range(ns):
@@ -589,8 +571,8 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
     ``j * record_every``. The linear part of drone i (ETD2) is the matrix number
     ``cls[i] * n_modes + mode``, where ``mode`` is read from ``AUX[i, mode_slot]`` (written by the
     law) when ``n_modes > 1``. ``mtree``: RK4 substeps of a ROS34PW2 step redone at a mode change,
-    per tree (powers of two); ``mfb`` their maximum (1 for the other methods); ``ref_r`` has
-    ``2 mfb`` entries per step. ``bounds`` splits the
+    per drone (a power of two, the same on a whole tree); ``mfb`` their maximum (1 for the other
+    methods); ``ref_r`` has ``2 mfb`` entries per step. ``bounds`` splits the
     drones into chunks run on separate threads (``[0, N]``: one thread). Returns
     ``(status, n_recorded, drone, step, component)``.
     """
@@ -624,7 +606,6 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
     RSPD = np.zeros((m2, 3))
     RC = np.zeros((m2, ns))
     check_modes = n_modes > 1
-    tree = tree_ids(order, leader)
     flag = np.zeros(m2, dtype=np.bool_)
     need = np.zeros(m2, dtype=np.bool_)
     sel = np.zeros(n if rosw else 0, dtype=np.int64)
@@ -643,16 +624,15 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
             if k == n_out:
                 break
             if method == 0:
-                _ETD_PREDICT(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, LT, E1T,
-                             E2T, scr[13])
+                _ETD_PREDICT(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, E1T, scr[13])
                 _EVAL(law, t + h, gi + q, A, order, bounds, wv, leader, ref_id, offset, x0,
                       cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1, scr)
-                _ETD_CORRECT(bounds, z, F0, F1, A, D, mat, LT, E1T, E2T, scr[13])
+                _ETD_CORRECT(bounds, z, F0, F1, A, D, mat, LT, E2T, scr[13])
             elif method == 1:
                 # RK4; the reference grid has every half step.
-                _rk4_steps(law, t, q, gi, 1, h, z, order, bounds, wv, leader, ref_id, offset, x0,
-                           cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2, F3,
-                           A, U1, AUX1, sp1, scr, True)
+                _rk4_steps(law, t, gi, 1, 1, h, z, order, n, bounds, wv, leader, ref_id, offset,
+                           x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2,
+                           F3, A, U1, AUX1, sp1, scr)
             else:
                 # ROS34PW2 with the stiff thrust gradient (module docstring).
                 _rosw_gradients(law, t, gi, z, order, leader, ref_id, x0, cp, plant, gain,
@@ -662,7 +642,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                 for r in range(flag.shape[0]):
                     flag[r] = False
                 # Stage 2.
-                _lincomb(A, z, ROSW_A21, K1, 0.0, K1, 0.0, K1)
+                _axpy(0, n, A, z, K1, ROSW_A21)
                 _EVAL(law, t + ROSW_C2 * h, 2 * gs, A, order, bounds, wv, leader, ref_id,
                       offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_sr, ref_srd, F1, U1,
                       AUX1, sp1, scr)
@@ -672,7 +652,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                 _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F1, F2, D)
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K2)
                 # Stage 3.
-                _lincomb(A, z, ROSW_A31, K1, ROSW_A32, K2, 0.0, K2)
+                _lincomb(A, z, ROSW_A31, K1, ROSW_A32, K2)
                 _EVAL(law, t + ROSW_C3 * h, 2 * gs + 1, A, order, bounds, wv, leader, ref_id,
                       offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_sr, ref_srd, F1, U1,
                       AUX1, sp1, scr)
@@ -682,7 +662,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                 _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F1, F2, D)
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K3)
                 # Stage 4 (alpha_4 = (0, 0, 1)).
-                _lincomb(A, z, 0.0, K1, 0.0, K2, 1.0, K3)
+                _axpy(0, n, A, z, K3, 1.0)
                 _EVAL(law, t + h, gi + q, A, order, bounds, wv, leader, ref_id, offset, x0,
                       cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1,
                       scr)
@@ -692,7 +672,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                 _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F1, F2, D)
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K4)
                 # A law changed mode within the step (a kink of the right-hand side): that drone
-                # and its followers redo the step with RK4 (mtree[tree] substeps, a power of two
+                # and its followers redo the step with RK4 (mtree[drone] substeps, a power of two
                 # dividing mfb); their leaders are integrated alongside for the setpoints only
                 # and keep their ROS34PW2 step. No other drone is touched, so a drone's flight
                 # does not depend on drones that are not its leaders.
@@ -720,13 +700,14 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                     nsel = 0
                     for j in range(n):
                         i = order[j]
-                        if need[i] and mtree[tree[i]] == m:
+                        if need[i] and mtree[i] == m:
                             sel[nsel] = i
                             nsel += 1
                     if nsel > 0:
-                        _rk4_subset(law, t, gi, m, mfb // m, h / m, z, sel, nsel, leader,
-                                    ref_id, offset, x0, cp, plant, gain, dist_amp, dist_onset,
-                                    ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1, scr)
+                        _rk4_steps(law, t, gi, m, mfb // m, h / m, z, sel, nsel, bounds, wv,
+                                   leader, ref_id, offset, x0, cp, plant, gain, dist_amp,
+                                   dist_onset, ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1,
+                                   scr)
                     m //= 2
                 for i in range(n):
                     if not need[i] or not flag[i]:

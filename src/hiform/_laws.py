@@ -39,23 +39,17 @@ def call_law(law, t, x, c, sp, spdot, x0, cp, u, cdot, aux):
         law(t, x, c, sp, spdot, x0, cp, u, cdot, aux)
 
 
+_LAW_BY_BITWIDTH = {np.dtype(type(code)).itemsize * 8: law for code, law in zip(LAW_CODES, BUILTIN_LAWS)}
+
+
 @overload(call_law, inline="always")
 def _call_law_overload(law, t, x, c, sp, spdot, x0, cp, u, cdot, aux):
     if isinstance(law, types.Integer):
-        if law.bitwidth == 8:
-            def impl_lqr(law, t, x, c, sp, spdot, x0, cp, u, cdot, aux):
-                lqr_integral_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux)
-            return impl_lqr
-        if law.bitwidth == 16:
-            def impl_smc(law, t, x, c, sp, spdot, x0, cp, u, cdot, aux):
-                smc_pd_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux)
-            return impl_smc
-        def impl_int(law, t, x, c, sp, spdot, x0, cp, u, cdot, aux):
-            if law == 0:
-                lqr_integral_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux)
-            else:
-                smc_pd_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux)
-        return impl_int
+        builtin = _LAW_BY_BITWIDTH[law.bitwidth]
+
+        def impl_builtin(law, t, x, c, sp, spdot, x0, cp, u, cdot, aux):
+            builtin(t, x, c, sp, spdot, x0, cp, u, cdot, aux)
+        return impl_builtin
 
     def impl_fn(law, t, x, c, sp, spdot, x0, cp, u, cdot, aux):
         law(t, x, c, sp, spdot, x0, cp, u, cdot, aux)
@@ -68,19 +62,17 @@ def call_thrust_gradient(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
     Returns False, with nothing written, for laws that have none (LQR-I, user laws): the
     Rosenbrock-W integrator then runs explicitly for them.
     """
-    if _is_code(law) and int(law) == 1:
+    if _is_code(law) and BUILTIN_LAWS[int(law)] is smc_pd_law:
         return smc_pd_thrust_gradient(t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd)
     return False
 
 
 @overload(call_thrust_gradient, inline="always")
 def _call_thrust_gradient_overload(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
-    if isinstance(law, types.Integer) and law.bitwidth != 8:
-        def impl_int(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
-            if law == 1:
-                return smc_pd_thrust_gradient(t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd)
-            return False
-        return impl_int
+    if isinstance(law, types.Integer) and _LAW_BY_BITWIDTH[law.bitwidth] is smc_pd_law:
+        def impl_smc(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
+            return smc_pd_thrust_gradient(t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd)
+        return impl_smc
 
     def impl_none(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
         return False

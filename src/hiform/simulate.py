@@ -399,8 +399,7 @@ def _integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, met
     p = prob.plant
     law = law_argument(ctrl.law)
     n_steps = n_out * substeps
-    # mtree[root]: RK4 substeps of the root's tree (read at its root's index) when ROS34PW2
-    # redoes a step at a mode change.
+    # mtree[drone]: RK4 substeps when ROS34PW2 redoes a step of the drone's tree at a mode change.
     mtree = np.ones(n, dtype=np.int64)
     if METHODS[method] == 2:
         # The smallest power of two that keeps RK4 stable on the tree's fastest thrust loop
@@ -410,7 +409,7 @@ def _integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, met
         tree_rate = np.zeros(n)
         np.maximum.at(tree_rate, tree, rates)
         need = np.maximum(1.0, h * tree_rate / ROSW_RK4_STABILITY)
-        mtree = (2 ** np.ceil(np.log2(need) - 1e-12)).astype(np.int64)
+        mtree = (2 ** np.ceil(np.log2(need) - 1e-12)).astype(np.int64)[tree]
         stage_t = (np.arange(n_steps)[:, None] + np.array([_kernel.ROSW_C2, _kernel.ROSW_C3])) * h
         ref_sr, ref_srd, _ = prob.reference_rows(stage_t.reshape(-1))
     else:
