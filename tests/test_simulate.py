@@ -215,6 +215,27 @@ def test_compiled_code_equals_the_same_code_without_jit():
         np.testing.assert_allclose(compiled.x, np.array(plain[c]), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("controller,method", [("lqr-i", "etd2"), ("smc-pd", "etd2")])
+def test_fused_etd2_pass_equals_the_staged_one(monkeypatch, controller, method):
+    # On one thread ETD2 runs each drone's whole step in one pass (_etd2_fused); split over
+    # chunks it runs stage by stage over all drones. Same arithmetic: equal bit for bit. The
+    # cached kernel given chunks runs the staged path serially (no session compile needed).
+    import importlib
+
+    from hiform import _kernel
+    from hiform.formation import tree_formation
+
+    sim = importlib.import_module("hiform.simulate")  # the module (hiform.simulate is the function)
+    monkeypatch.setattr(sim, "_kernel_variant", lambda compiled: _kernel)
+    for form in (paper_formation(), tree_formation(111, branching=10)):
+        one = simulate(form, controller, "eight", 2.0, method=method, threads=1)
+        staged = simulate(form, controller, "eight", 2.0, method=method, threads=2)
+        for a, b in ((one.x, staged.x), (one.u, staged.u), (one.setpoint, staged.setpoint)):
+            np.testing.assert_array_equal(a, b)
+        for k in one.aux:
+            np.testing.assert_array_equal(one.aux[k], staged.aux[k])
+
+
 def test_row_classes_equal_numpy_unique():
     from hiform.simulate import _row_classes
 

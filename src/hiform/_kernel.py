@@ -23,7 +23,10 @@ Integrators (``method``):
   The stiff rate loops of LQR-I (poles near -2.2e4 1/s) are then stable at h = 0.01 s. The
   matrices (ns x ns, ns = 16 for LQR-I) are stored dense and transposed, and multiplied column
   by column: a contiguous multiply-add the compiler vectorises (the three products took 230 ns
-  a drone step as sparse rows, 170 ns so, although 70 % of the entries are 0).
+  a drone step as sparse rows, 170 ns so, although 70 % of the entries are 0). On one thread
+  each drone's whole step is done at once, leaders first (:func:`_etd2_fused`: one pass over
+  memory a step instead of four; 100,000 drones 420 -> 350 ns a drone step); split over threads
+  the step runs stage by stage over all drones, with the same arithmetic.
 * ``1`` -- classic fixed-step RK4 (for comparisons and non-stiff laws).
 * ``2`` -- ROS34PW2 (Rang & Angermann 2005), a four-stage L-stable Rosenbrock-W method of
   order 3, linearly implicit on the law's *stiff thrust gradient* only. SMC-PD's stiffness
@@ -497,6 +500,99 @@ def _etd_correct_serial(bounds, z, F0, F1, A, D, mat, LT, E2T, acc):
     _etd_correct(0, z.shape[0], z, F0, F1, A, D, mat, LT, E2T, acc)
 
 
+@njit(inline="always")
+def _matvec_t1(MT, m, v, acc):
+    """:func:`_matvec_t` on a vector ``v`` (ns,): the same sums in the same order."""
+    ns = acc.shape[0]
+    for r in range(ns):
+        acc[r] = 0.0
+    for c in range(ns):
+        vc = v[c]
+        for r in range(ns):
+            acc[r] += MT[m, c, r] * vc
+
+
+@njit
+def _etd2_fused(law, t, gi, q, h, do_rec, rec, z, order, leader, ref_id, offset, x0, cp, plant,
+                gain, dist_amp, dist_onset, ref_r, ref_rd, cls, n_modes, mode_slot, LT, E1T, E2T,
+                LS, out_z, out_u, out_sp, out_aux, scr, VS):
+    """One ETD2 step of all drones on one thread, each drone done at once, leaders first.
+
+    The same arithmetic as :func:`_eval_range` + :func:`_etd_predict` + :func:`_eval_range` +
+    :func:`_etd_correct` (bit for bit), in one pass over the drones instead of four: a drone's
+    followers only need its position and velocity at the two stages, kept in ``LS`` (N, 12),
+    so large formations stream through memory once a step. Records the step's start when
+    ``do_rec`` (sample ``rec``). ``VS`` (4, ns): the drone's state, stage state and derivatives.
+    """
+    n, ns = z.shape
+    nc = ns - 12
+    xb, cb, fx, fc, spb, spdb, x0b = scr[0], scr[1], scr[2], scr[3], scr[4], scr[5], scr[6]
+    ub, ab, ubuf, acc = scr[7], scr[8], scr[9], scr[13]
+    vz, va, vf = VS[0], VS[1], VS[2]
+    nrec_aux = out_aux.shape[2]
+    for j in range(n):
+        i = order[j]
+        ld = leader[i]
+        for k in range(3):
+            x0b[k] = x0[i, k]
+        for r in range(ns):
+            vz[r] = z[i, r]
+        m = 0
+        # Stage 0: F(z_n) at t; stage 1: F(a) at t + h, a = z_n + h phi1(hL) F(z_n).
+        for stage in range(2):
+            v = vz if stage == 0 else va
+            g = gi + stage * q
+            if ld < 0:
+                r = ref_id[i]
+                for k in range(3):
+                    spb[k] = ref_r[r, g, k]
+                    spdb[k] = ref_rd[r, g, k]
+            else:
+                for k in range(3):
+                    spb[k] = LS[ld, 6 * stage + k] + offset[i, k]
+                    spdb[k] = LS[ld, 6 * stage + 3 + k]
+            for k in range(12):
+                xb[k] = v[k]
+            for k in range(nc):
+                cb[k] = v[12 + k]
+            drone_rhs(law, t + stage * h, xb, cb, spb, spdb, x0b, cp[i], plant[i], gain[i],
+                      dist_amp[i], dist_onset[i], ub, fx, fc, ab, ubuf)
+            for k in range(3):
+                LS[i, 6 * stage + k] = v[9 + k]
+                LS[i, 6 * stage + 3 + k] = fx[9 + k]
+            if stage == 0:
+                if do_rec:
+                    for k in range(ns):
+                        out_z[rec, i, k] = vz[k]
+                    for k in range(4):
+                        out_u[rec, i, k] = ub[k]
+                    for k in range(3):
+                        out_sp[rec, i, k] = spb[k]
+                    for k in range(nrec_aux):
+                        out_aux[rec, i, k] = ab[k]
+                for k in range(12):
+                    vf[k] = fx[k]
+                for k in range(nc):
+                    vf[12 + k] = fc[k]
+                m = cls[i] * n_modes
+                if n_modes > 1:
+                    m += int(ab[mode_slot])
+                _matvec_t1(E1T, m, vf, acc)
+                for r in range(ns):
+                    va[r] = vz[r] + acc[r]
+        # Corrector z += (a - z) + h phi2(hL) [F(a) - F(z_n) - L (a - z)].
+        for r in range(ns):
+            va[r] -= vz[r]
+        _matvec_t1(LT, m, va, acc)
+        for k in range(12):
+            vf[k] = fx[k] - vf[k] - acc[k]
+        for k in range(nc):
+            vf[12 + k] = fc[k] - vf[12 + k] - acc[12 + k]
+        _matvec_t1(E2T, m, vf, acc)
+        for r in range(ns):
+            z[i, r] = vz[r] + (va[r] + acc[r])
+
+
 # The loop's stage functions, frozen into run_kernel when it compiles. This module (cached on
 # disk) takes the serial ones: a cached function that calls Numba's parallel (prange) code was
 # seen to segfault when another process loaded it from the cache. hiform.simulate runs a copy
@@ -610,15 +706,28 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
     need = np.zeros(m2, dtype=np.bool_)
     sel = np.zeros(n if rosw else 0, dtype=np.int64)
     gh = ROSW_GAMMA * h
+    # ETD2 on one thread: one pass over the drones a step (_etd2_fused).
+    fused = method == 0 and bounds.shape[0] <= 2
+    LS = np.zeros((n if fused else 0, 12))
+    VS = np.zeros((3, ns))
     rec = 0
     for k in range(n_out + 1):
         for s in range(substeps):
             gs = k * substeps + s
             gi = gs * q
             t = gs * h
+            do_rec = s == 0 and k % record_every == 0
+            if fused and k < n_out:
+                _etd2_fused(law, t, gi, q, h, do_rec, rec, z, order, leader, ref_id, offset, x0,
+                            cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, cls, n_modes,
+                            mode_slot, LT, E1T, E2T, LS, out_z, out_u, out_sp, out_aux, scr,
+                            VS)
+                if do_rec:
+                    rec += 1
+                continue
             _EVAL(law, t, gi, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
                   gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U, AUX, sp, scr)
-            if s == 0 and k % record_every == 0:
+            if do_rec:
                 _record(rec, z, U, sp, AUX, out_z, out_u, out_sp, out_aux)
                 rec += 1
             if k == n_out:
