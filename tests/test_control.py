@@ -127,6 +127,14 @@ def test_disk_memo_returns_what_was_computed(tmp_path, monkeypatch):
     np.testing.assert_array_equal(a["K"], c["K"])
     memo_arrays("demo", (np.eye(2),), compute, library="numpy")  # loaded library: no memo
     assert len(calls) == 3
+    # What was read from disk stays in memory for the process (and callers get copies).
+    for f in tmp_path.glob("demo-*.npz"):
+        f.unlink()
+    d = memo_arrays("demo", (np.eye(2),), compute, library="a_library_nobody_imports")
+    assert len(calls) == 3
+    d["K"][:] = -1
+    np.testing.assert_array_equal(
+        memo_arrays("demo", (np.eye(2),), compute, library="a_library_nobody_imports")["K"], a["K"])
 
 
 def test_memoised_lqr_design_equals_python_control(tmp_path, monkeypatch):

@@ -4,7 +4,8 @@ Importing python-control or ``scipy.signal`` takes about a second each, several 
 ``hiform run`` of the paper's step needs. Results that depend only on their inputs (LQR gains,
 filter state-space matrices) are therefore remembered in ``$HIFORM_CACHE_DIR`` (default
 ``~/.cache/hiform``), keyed by a hash of every input. A process that has the library loaded anyway
-computes afresh, so in-process timings always include the real design.
+computes afresh, so in-process timings always include the real design. A result read from disk
+is kept in memory for the rest of the process (an ``.npz`` read costs about a millisecond).
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from typing import Callable
 import numpy as np
 
 __all__ = ["cache_dir", "memo_arrays"]
+
+_IN_MEMORY: dict[Path, dict] = {}
 
 
 def cache_dir() -> Path:
@@ -50,9 +53,13 @@ def memo_arrays(kind: str, inputs: tuple, compute: Callable[[], dict], *, librar
         h.update(str(arr.shape).encode())
         h.update(arr.tobytes())
     path = cache_dir() / f"{kind}-{h.hexdigest()[:32]}.npz"
+    if path in _IN_MEMORY:
+        return {k: v.copy() for k, v in _IN_MEMORY[path].items()}
     try:
         with np.load(path) as data:
-            return {k: data[k] for k in data.files}
+            out = {k: data[k] for k in data.files}
+        _IN_MEMORY[path] = {k: v.copy() for k, v in out.items()}
+        return out
     except (OSError, KeyError, ValueError):
         pass
     out = compute()
