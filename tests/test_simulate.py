@@ -215,11 +215,13 @@ def test_compiled_code_equals_the_same_code_without_jit():
         np.testing.assert_allclose(compiled.x, np.array(plain[c]), rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("controller,method", [("lqr-i", "etd2"), ("smc-pd", "etd2")])
-def test_fused_etd2_pass_equals_the_staged_one(monkeypatch, controller, method):
-    # On one thread ETD2 runs each drone's whole step in one pass (_etd2_fused); split over
-    # chunks it runs stage by stage over all drones. Same arithmetic: equal bit for bit. The
-    # cached kernel given chunks runs the staged path serially (no session compile needed).
+@pytest.mark.parametrize("controller,method", [("lqr-i", "etd2"), ("smc-pd", "etd2"),
+                                               ("smc-pd", "rosw"), ("lqr-i", "rosw")])
+def test_one_pass_step_equals_the_staged_one(monkeypatch, controller, method):
+    # On one thread ETD2 and ROS34PW2 run each drone's whole step in one pass (_etd2_fused,
+    # _rosw_fused); split over chunks they run stage by stage over all drones. Same arithmetic:
+    # equal bit for bit (SMC-PD's eight has mode changes, so RK4 redos, in both formations).
+    # The cached kernel given chunks runs the staged path serially (no session compile needed).
     import importlib
 
     from hiform import _kernel

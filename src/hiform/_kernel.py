@@ -42,7 +42,9 @@ Integrators (``method``):
   boundary layer, a kink of the right-hand side that a fixed step cannot resolve) that drone and
   its followers redo the step with RK4 substeps, as many as keep RK4 stable on the fast loop
   (chosen by the caller per tree); on the paper's step case that is 22 of 2,500 steps.
-  Laws without a stiff gradient run ROS34PW2 explicitly (``W = I``).
+  Laws without a stiff gradient run ROS34PW2 explicitly (``W = I``). On one thread each drone's
+  four stages are done at once, leaders first (:func:`_rosw_fused`; paper step 50 -> 44 ms);
+  split over threads the step goes stage by stage, with the same arithmetic.
 
 The reference grids: ``ref_r``/``ref_rd`` hold every ``h / (2 mfb)`` (``mfb = 1`` for methods 0
 and 1: every half step); ``ref_sr``/``ref_srd`` the two interior stage times of each ROS34PW2
@@ -593,6 +595,171 @@ def _etd2_fused(law, t, gi, q, h, do_rec, rec, z, order, leader, ref_id, offset,
             z[i, r] = vz[r] + (va[r] + acc[r])
 
 
+@njit(inline="always")
+def _rosw_solve_drone(i, ld, RA, RG, RC, gh, v, K):
+    """Row ``i`` of :func:`_rosw_solve` from that drone's right-hand side ``v`` (ns,)."""
+    ns = v.shape[0]
+    for r in range(ns):
+        K[i, r] = v[r]
+    a = RA[i]
+    if a != 0.0:
+        if ld >= 0:
+            acc = 0.0
+            for r in range(ns):
+                acc += RC[i, r] * K[ld, r]
+            K[i, 2] += gh * a * acc
+        acc = 0.0
+        for r in range(ns):
+            acc += RG[i, r] * K[i, r]
+        K[i, 2] += gh * a * acc / (1.0 - gh * a * RG[i, 2])
+
+
+@njit
+def _rosw_fused(law, t, gi, q, gs, h, do_rec, rec, z, order, leader, ref_id, offset, x0, cp,
+                plant, gain, dist_amp, dist_onset, ref_r, ref_rd, ref_sr, ref_srd, check_modes,
+                mode_slot, F0, U, AUX, sp, K1, K2, K3, K4, RA, RG, RSP, RSPD, RC, LSR, D, flag,
+                out_z, out_u, out_sp, out_aux, scr, VS):
+    """One ROS34PW2 step of all drones on one thread, each drone's four stages at once.
+
+    The same arithmetic as the staged step of :func:`run_kernel` (bit for bit), in one pass
+    over the drones, leaders first: a drone's stages need only its leader's stage states (its
+    positions and velocities, kept in ``LSR`` (N, 24)) and stage solutions ``K1..K4``. Writes
+    the new states to ``D`` (``z`` is left as it was, for a redo), ``F0``, ``U``, ``AUX``, ``sp``
+    at the step's start and the mode-change ``flag`` of every drone (set too when its leader's
+    is); records the step's start when ``do_rec``. Returns whether any drone is flagged.
+    """
+    n, ns = z.shape
+    nc = ns - 12
+    na = AUX.shape[1]
+    xb, cb, fx, fc, spb, spdb, x0b = scr[0], scr[1], scr[2], scr[3], scr[4], scr[5], scr[6]
+    ub, ab, ubuf, gx, gsp, gspd = scr[7], scr[8], scr[9], scr[10], scr[11], scr[12]
+    va, vv = VS[0], VS[1]
+    nrec_aux = out_aux.shape[2]
+    gh = ROSW_GAMMA * h
+    any_flag = False
+    for j in range(n):
+        i = order[j]
+        ld = leader[i]
+        for k in range(3):
+            x0b[k] = x0[i, k]
+        flag[i] = False
+        for st in range(4):
+            # Stage state, time and reference row (alpha_4 = (0, 0, 1)).
+            if st == 0:
+                for r in range(ns):
+                    va[r] = z[i, r]
+                ts, g, rr, rrd = t, gi, ref_r, ref_rd
+            elif st == 1:
+                for r in range(ns):
+                    va[r] = z[i, r] + ROSW_A21 * K1[i, r]
+                ts, g, rr, rrd = t + ROSW_C2 * h, 2 * gs, ref_sr, ref_srd
+            elif st == 2:
+                for r in range(ns):
+                    va[r] = z[i, r] + ROSW_A31 * K1[i, r] + ROSW_A32 * K2[i, r]
+                ts, g, rr, rrd = t + ROSW_C3 * h, 2 * gs + 1, ref_sr, ref_srd
+            else:
+                for r in range(ns):
+                    va[r] = z[i, r] + 1.0 * K3[i, r]
+                ts, g, rr, rrd = t + h, gi + q, ref_r, ref_rd
+            if ld < 0:
+                rid = ref_id[i]
+                for k in range(3):
+                    spb[k] = rr[rid, g, k]
+                    spdb[k] = rrd[rid, g, k]
+            else:
+                for k in range(3):
+                    spb[k] = LSR[ld, 6 * st + k] + offset[i, k]
+                    spdb[k] = LSR[ld, 6 * st + 3 + k]
+            for k in range(12):
+                xb[k] = va[k]
+            for k in range(nc):
+                cb[k] = va[12 + k]
+            drone_rhs(law, ts, xb, cb, spb, spdb, x0b, cp[i], plant[i], gain[i], dist_amp[i],
+                      dist_onset[i], ub, fx, fc, ab, ubuf)
+            for k in range(3):
+                LSR[i, 6 * st + k] = va[9 + k]
+                LSR[i, 6 * st + 3 + k] = fx[9 + k]
+            if st == 0:
+                for k in range(12):
+                    F0[i, k] = fx[k]
+                for k in range(nc):
+                    F0[i, 12 + k] = fc[k]
+                for k in range(4):
+                    U[i, k] = ub[k]
+                for k in range(na):
+                    AUX[i, k] = ab[k]
+                for k in range(3):
+                    sp[i, k] = spb[k]
+                if do_rec:
+                    for k in range(ns):
+                        out_z[rec, i, k] = va[k]
+                    for k in range(4):
+                        out_u[rec, i, k] = ub[k]
+                    for k in range(3):
+                        out_sp[rec, i, k] = spb[k]
+                    for k in range(nrec_aux):
+                        out_aux[rec, i, k] = ab[k]
+                # The stiff thrust gradient at the step's start (_rosw_gradients).
+                for k in range(12):
+                    xb[k] = va[k]
+                for k in range(nc):
+                    cb[k] = va[12 + k]
+                RA[i] = 0.0
+                if call_thrust_gradient(law, t, xb, cb, spb, spdb, x0b, cp[i], ab, gx, gsp, gspd):
+                    RA[i] = -gain[i] / plant[i, 0]
+                    for k in range(ns):
+                        RG[i, k] = gx[k]
+                    for k in range(3):
+                        RSP[i, k] = gsp[k]
+                        RSPD[i, k] = gspd[k]
+                    if ld >= 0:
+                        _coupling_row(z, ld, i, RSP, RSPD, RC)
+                for r in range(ns):
+                    vv[r] = h * F0[i, r] + 0.0 * F0[i, r] + 0.0 * F0[i, r]
+                _rosw_solve_drone(i, ld, RA, RG, RC, gh, vv, K1)
+                continue
+            if check_modes and AUX[i, mode_slot] != ab[mode_slot]:
+                flag[i] = True
+            # Stage right-hand side h F + h J S (_rosw_stage_rhs), S the gamma combination of
+            # the earlier stage solutions (the drone's and its leader's), then the solve.
+            for k in range(12):
+                vv[k] = h * fx[k]
+            for k in range(nc):
+                vv[12 + k] = h * fc[k]
+            a = RA[i]
+            if a != 0.0:
+                acc = 0.0
+                for r in range(ns):
+                    acc += RG[i, r] * _rosw_gamma_comb(st, K1, K2, K3, i, r)
+                if ld >= 0:
+                    for r in range(ns):
+                        acc += RC[i, r] * _rosw_gamma_comb(st, K1, K2, K3, ld, r)
+                vv[2] += h * a * acc
+            if st == 1:
+                _rosw_solve_drone(i, ld, RA, RG, RC, gh, vv, K2)
+            elif st == 2:
+                _rosw_solve_drone(i, ld, RA, RG, RC, gh, vv, K3)
+            else:
+                _rosw_solve_drone(i, ld, RA, RG, RC, gh, vv, K4)
+        if ld >= 0 and flag[ld]:
+            flag[i] = True
+        any_flag = any_flag or flag[i]
+        for r in range(ns):
+            D[i, r] = z[i, r] + (ROSW_B1 * K1[i, r] + ROSW_B2 * K2[i, r]
+                                 + ROSW_B3 * K3[i, r] + ROSW_B4 * K4[i, r])
+    return any_flag
+
+
+@njit(inline="always")
+def _rosw_gamma_comb(st, K1, K2, K3, i, r):
+    """Entry ``(i, r)`` of stage ``st``'s combination, as :func:`_comb` forms it in the staged step."""
+    if st == 1:
+        return ROSW_G21 * K1[i, r] + 0.0 * K1[i, r] + 0.0 * K1[i, r]
+    if st == 2:
+        return ROSW_G31 * K1[i, r] + ROSW_G32 * K2[i, r] + 0.0 * K2[i, r]
+    return ROSW_G41 * K1[i, r] + ROSW_G42 * K2[i, r] + ROSW_G43 * K3[i, r]
+
+
 # The loop's stage functions, frozen into run_kernel when it compiles. This module (cached on
 # disk) takes the serial ones: a cached function that calls Numba's parallel (prange) code was
 # seen to segfault when another process loaded it from the cache. hiform.simulate runs a copy
@@ -706,10 +873,13 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
     need = np.zeros(m2, dtype=np.bool_)
     sel = np.zeros(n if rosw else 0, dtype=np.int64)
     gh = ROSW_GAMMA * h
-    # ETD2 on one thread: one pass over the drones a step (_etd2_fused).
-    fused = method == 0 and bounds.shape[0] <= 2
-    LS = np.zeros((n if fused else 0, 12))
+    # On one thread ETD2 and ROS34PW2 make one pass over the drones a step (_etd2_fused,
+    # _rosw_fused); split over threads they go stage by stage over all drones.
+    fused = method != 1 and bounds.shape[0] <= 2
+    LS = np.zeros((n if fused and method == 0 else 0, 12))
+    LSR = np.zeros((n if fused and rosw else 0, 24))
     VS = np.zeros((3, ns))
+    any_flag = False
     rec = 0
     for k in range(n_out + 1):
         for s in range(substeps):
@@ -717,7 +887,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
             gi = gs * q
             t = gs * h
             do_rec = s == 0 and k % record_every == 0
-            if fused and k < n_out:
+            if fused and k < n_out and method == 0:
                 _etd2_fused(law, t, gi, q, h, do_rec, rec, z, order, leader, ref_id, offset, x0,
                             cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, cls, n_modes,
                             mode_slot, LT, E1T, E2T, LS, out_z, out_u, out_sp, out_aux, scr,
@@ -725,25 +895,37 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                 if do_rec:
                     rec += 1
                 continue
-            _EVAL(law, t, gi, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
-                  gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U, AUX, sp, scr)
-            if do_rec:
-                _record(rec, z, U, sp, AUX, out_z, out_u, out_sp, out_aux)
-                rec += 1
-            if k == n_out:
-                break
-            if method == 0:
-                _ETD_PREDICT(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, E1T, scr[13])
-                _EVAL(law, t + h, gi + q, A, order, bounds, wv, leader, ref_id, offset, x0,
-                      cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1, scr)
-                _ETD_CORRECT(bounds, z, F0, F1, A, D, mat, LT, E2T, scr[13])
-            elif method == 1:
-                # RK4; the reference grid has every half step.
-                _rk4_steps(law, t, gi, 1, 1, h, z, order, n, bounds, wv, leader, ref_id, offset,
-                           x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F0, F1, F2,
-                           F3, A, U1, AUX1, sp1, scr)
+            if fused and k < n_out:
+                # ROS34PW2 in one pass: D = the new states, flag = mode changes.
+                any_flag = _rosw_fused(law, t, gi, q, gs, h, do_rec, rec, z, order, leader,
+                                       ref_id, offset, x0, cp, plant, gain, dist_amp, dist_onset,
+                                       ref_r, ref_rd, ref_sr, ref_srd, check_modes, mode_slot, F0,
+                                       U, AUX, sp, K1, K2, K3, K4, RA, RG, RSP, RSPD, RC, LSR, D,
+                                       flag, out_z, out_u, out_sp, out_aux, scr, VS)
+                if do_rec:
+                    rec += 1
             else:
-                # ROS34PW2 with the stiff thrust gradient (module docstring).
+                _EVAL(law, t, gi, z, order, bounds, wv, leader, ref_id, offset, x0, cp, plant,
+                      gain, dist_amp, dist_onset, ref_r, ref_rd, F0, U, AUX, sp, scr)
+                if do_rec:
+                    _record(rec, z, U, sp, AUX, out_z, out_u, out_sp, out_aux)
+                    rec += 1
+                if k == n_out:
+                    break
+                if method == 0:
+                    _ETD_PREDICT(bounds, z, F0, A, cls, n_modes, mode_slot, AUX, mat, E1T, scr[13])
+                    _EVAL(law, t + h, gi + q, A, order, bounds, wv, leader, ref_id, offset, x0,
+                          cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd, F1, U1, AUX1, sp1,
+                          scr)
+                    _ETD_CORRECT(bounds, z, F0, F1, A, D, mat, LT, E2T, scr[13])
+                    continue
+                if method == 1:
+                    # RK4; the reference grid has every half step.
+                    _rk4_steps(law, t, gi, 1, 1, h, z, order, n, bounds, wv, leader, ref_id,
+                               offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r, ref_rd,
+                               F0, F1, F2, F3, A, U1, AUX1, sp1, scr)
+                    continue
+                # ROS34PW2 with the stiff thrust gradient (module docstring), stage by stage.
                 _rosw_gradients(law, t, gi, z, order, leader, ref_id, x0, cp, plant, gain,
                                 ref_rd, F0, AUX, sp, RA, RG, RSP, RSPD, RC, scr)
                 _comb(D, h, F0, 0.0, F0, 0.0, F0)
@@ -780,11 +962,6 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                 _comb(F2, ROSW_G41, K1, ROSW_G42, K2, ROSW_G43, K3)
                 _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F1, F2, D)
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K4)
-                # A law changed mode within the step (a kink of the right-hand side): that drone
-                # and its followers redo the step with RK4 (mtree[drone] substeps, a power of two
-                # dividing mfb); their leaders are integrated alongside for the setpoints only
-                # and keep their ROS34PW2 step. No other drone is touched, so a drone's flight
-                # does not depend on drones that are not its leaders.
                 any_flag = False
                 for j in range(n):
                     i = order[j]
@@ -792,37 +969,39 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                     if ld >= 0 and flag[ld]:
                         flag[i] = True
                     any_flag = any_flag or flag[i]
-                if any_flag:
-                    for i in range(n):
-                        need[i] = flag[i]
-                    for j in range(n - 1, -1, -1):
-                        i = order[j]
-                        if need[i] and leader[i] >= 0:
-                            need[leader[i]] = True
+                    for r in range(ns):
+                        D[i, r] = z[i, r] + (ROSW_B1 * K1[i, r] + ROSW_B2 * K2[i, r]
+                                             + ROSW_B3 * K3[i, r] + ROSW_B4 * K4[i, r])
+            # A law changed mode within the step (a kink of the right-hand side): that drone
+            # and its followers redo the step with RK4 (mtree[drone] substeps, a power of two
+            # dividing mfb); their leaders are integrated alongside for the setpoints only
+            # and keep their ROS34PW2 step. No other drone is touched, so a drone's flight
+            # does not depend on drones that are not its leaders.
+            if any_flag:
                 for i in range(n):
-                    if not need[i] or not flag[i]:
-                        for r in range(ns):
-                            D[i, r] = z[i, r] + (ROSW_B1 * K1[i, r] + ROSW_B2 * K2[i, r]
-                                                 + ROSW_B3 * K3[i, r] + ROSW_B4 * K4[i, r])
-                m = mfb
-                while any_flag and m >= 1:
-                    nsel = 0
-                    for j in range(n):
-                        i = order[j]
-                        if need[i] and mtree[i] == m:
-                            sel[nsel] = i
-                            nsel += 1
-                    if nsel > 0:
-                        _rk4_steps(law, t, gi, m, mfb // m, h / m, z, sel, nsel, bounds, wv,
-                                   leader, ref_id, offset, x0, cp, plant, gain, dist_amp,
-                                   dist_onset, ref_r, ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1,
-                                   scr)
-                    m //= 2
-                for i in range(n):
-                    if not need[i] or not flag[i]:
-                        for r in range(ns):
-                            z[i, r] = D[i, r]
-                    need[i] = False
+                    need[i] = flag[i]
+                for j in range(n - 1, -1, -1):
+                    i = order[j]
+                    if need[i] and leader[i] >= 0:
+                        need[leader[i]] = True
+            m = mfb
+            while any_flag and m >= 1:
+                nsel = 0
+                for j in range(n):
+                    i = order[j]
+                    if need[i] and mtree[i] == m:
+                        sel[nsel] = i
+                        nsel += 1
+                if nsel > 0:
+                    _rk4_steps(law, t, gi, m, mfb // m, h / m, z, sel, nsel, bounds, wv, leader,
+                               ref_id, offset, x0, cp, plant, gain, dist_amp, dist_onset, ref_r,
+                               ref_rd, F0, F1, F2, F3, A, U1, AUX1, sp1, scr)
+                m //= 2
+            for i in range(n):
+                if not need[i] or not flag[i]:
+                    for r in range(ns):
+                        z[i, r] = D[i, r]
+                need[i] = False
         if k == n_out:
             break
         status, drone, comp = _check(z)
