@@ -11,7 +11,8 @@ Sections (both controllers, "lqr-i" and "smc-pd", unless said otherwise):
 1. paper step case (10 drones, 25 s), a fresh controller object per call (design included),
    after one warm-up call: median and min of the repeats;
 2. the ``solve_ivp`` BDF reference (rtol = atol = 1e-8) of the same closed loop: wall time,
-   speed-up of hiform, max position difference, KE_max / t_PE of both;
+   speed-up of hiform, max position difference, KE_max / t_PE of both; the time a drone-step
+   may take at the 80x target, next to the cost of one evaluation of one drone's law and plant;
 3. accuracy kept: LQR-I vs Table 4, SMC-PD t_PE with the substeps doubled;
 4. drone-steps per second on trees of branching 10 with 1,000 and 100,000 drones (default
    threads, and on one thread), with the peak RSS before/after and the record size;
@@ -91,6 +92,37 @@ def _reference_energies(prob, z_t):
     return float(ke.max()), pe
 
 
+def _evaluation_ns(name, calls=20000):
+    """Cost [ns] of one closed-loop evaluation (law + plant) of one drone: the compiled
+    evaluation of all 10 drones of the paper case at its start, ``calls`` times in a compiled loop."""
+    from numba import njit
+
+    from hiform import _kernel
+    from hiform._laws import law_argument
+    from hiform.simulate import _aux_size
+
+    @njit
+    def loop(calls, law, z, order, leader, rid, offset, x0, cp, params, gain, dist, onset, r, rd,
+             F, U, AUX, sp, scr):
+        for _ in range(calls):
+            _kernel._eval_all(law, 0.0, 0, z, order, leader, rid, offset, x0, cp, params, gain,
+                              dist, onset, r, rd, F, U, AUX, sp, scr)
+
+    prob = closed_loop_problem(None, new_controller(name), "step")
+    n, ns = prob.z0.shape
+    na = _aux_size(prob.controller)
+    r, rd, rid = prob.reference_rows(np.array([0.0]))
+    p = prob.plant
+    args = (law_argument(prob.controller.law), prob.z0.copy(), prob.order, prob.leader, rid,
+            prob.offset, prob.x0_pos, prob.cp, p.params, p.thrust_gain, p.disturbance_N,
+            p.disturbance_onset_s, r, rd, np.zeros((n, ns)), np.zeros((n, 4)), np.zeros((n, na)),
+            np.zeros((n, 3)), _kernel.make_scratch(ns, na))
+    loop(10, *args)  # compile
+    t0 = time.perf_counter()
+    loop(calls, *args)
+    return (time.perf_counter() - t0) / (calls * n) * 1e9
+
+
 def bench_reference(rows, step_results, step_medians, repeats):
     """Section 2: solve_ivp BDF reference."""
     from scipy.integrate import solve_ivp
@@ -118,6 +150,10 @@ def bench_reference(rows, step_results, step_medians, repeats):
               f"{sol.status}, nfev {sol.nfev}, njev {sol.njev}, nlu {sol.nlu}; {cpu})")
         print(f"        hiform median {fmt_s(step_medians[name])}  ->  speed-up x{ratio:.1f} "
               f"(target >= x{SPEEDUP_TARGET:.0f})")
+        budget_ns = ref_med / SPEEDUP_TARGET / (n * 2500) * 1e9
+        eval_ns = _evaluation_ns(name)
+        print(f"        x{SPEEDUP_TARGET:.0f} leaves {budget_ns:.0f} ns a drone-step (design included); "
+              f"one evaluation of one drone's law and plant costs {eval_ns:.0f} ns")
         print(f"        max |position hiform - solve_ivp| = {dpos.max():.3e} m "
               f"(drone {res.names[int(np.argmax(dpos.max(axis=0)))]}, "
               f"t = {res.t[int(np.argmax(dpos.max(axis=1)))]:.2f} s)")
@@ -126,6 +162,8 @@ def bench_reference(rows, step_results, step_medians, repeats):
         rows.append(Row(f"speed-up vs solve_ivp {name}", f"x{ratio:.1f}", f">= x{SPEEDUP_TARGET:.0f}",
                         ratio >= SPEEDUP_TARGET))
         rows.append(Row(f"max pos. diff vs solve_ivp {name}", f"{dpos.max():.2e} m"))
+        rows.append(Row(f"x{SPEEDUP_TARGET:.0f} budget / one evaluation {name}",
+                        f"{budget_ns:.0f} / {eval_ns:.0f} ns"))
 
 
 def _one_throughput(name, formation, duration_s, record_every, threads):
