@@ -396,6 +396,32 @@ def tree_ids(order, leader):
     return tree
 
 
+@njit(inline="always")
+def _rosw_solve_row(i, ld, RA, RG, RC, gh, K):
+    """Drone ``i``'s row of :func:`_rosw_solve`, in place: ``K[i]`` holds its right-hand side on
+    entry (``ld``: its leader, whose row is already solved)."""
+    ns = K.shape[1]
+    a = RA[i]
+    if a != 0.0:
+        if ld >= 0:
+            acc = 0.0
+            for r in range(ns):
+                acc += RC[i, r] * K[ld, r]
+            K[i, 2] += gh * a * acc
+        acc = 0.0
+        for r in range(ns):
+            acc += RG[i, r] * K[i, r]
+        K[i, 2] += gh * a * acc / (1.0 - gh * a * RG[i, 2])
+
+
+@njit(inline="always")
+def _rosw_solve_drone(i, ld, RA, RG, RC, gh, v, K):
+    """:func:`_rosw_solve_row` from drone ``i``'s right-hand side ``v`` (ns,)."""
+    for r in range(v.shape[0]):
+        K[i, r] = v[r]
+    _rosw_solve_row(i, ld, RA, RG, RC, gh, K)
+
+
 @njit
 def _rosw_solve(order, leader, z, RA, RG, RC, gh, V, K):
     """``K = W^{-1} V`` for the rank-one-per-drone, lower-triangular ``W`` (module docstring)."""
@@ -404,18 +430,7 @@ def _rosw_solve(order, leader, z, RA, RG, RC, gh, V, K):
         i = order[j]
         for r in range(ns):
             K[i, r] = V[i, r]
-        a = RA[i]
-        if a != 0.0:
-            ld = leader[i]
-            if ld >= 0:
-                acc = 0.0
-                for r in range(ns):
-                    acc += RC[i, r] * K[ld, r]
-                K[i, 2] += gh * a * acc
-            acc = 0.0
-            for r in range(ns):
-                acc += RG[i, r] * K[i, r]
-            K[i, 2] += gh * a * acc / (1.0 - gh * a * RG[i, 2])
+        _rosw_solve_row(i, leader[i], RA, RG, RC, gh, K)
 
 
 @njit
@@ -447,11 +462,16 @@ def _lincomb(out, z, c1, K1, c2, K2):
 
 
 @njit
-def _comb(out, c1, K1, c2, K2, c3, K3):
-    """``out = c1 K1 + c2 K2 + c3 K3``."""
+def _comb(out, n_terms, c1, K1, c2, K2, c3, K3):
+    """``out = c1 K1 + c2 K2 + c3 K3``, its first ``n_terms`` terms."""
     for i in range(out.shape[0]):
         for r in range(out.shape[1]):
-            out[i, r] = c1 * K1[i, r] + c2 * K2[i, r] + c3 * K3[i, r]
+            v = c1 * K1[i, r]
+            if n_terms > 1:
+                v += c2 * K2[i, r]
+            if n_terms > 2:
+                v += c3 * K3[i, r]
+            out[i, r] = v
 
 
 @njit
@@ -524,7 +544,7 @@ def _etd2_fused(law, t, gi, q, h, do_rec, rec, z, order, leader, ref_id, offset,
     :func:`_etd_correct` (bit for bit), in one pass over the drones instead of four: a drone's
     followers only need its position and velocity at the two stages, kept in ``LS`` (N, 12),
     so large formations stream through memory once a step. Records the step's start when
-    ``do_rec`` (sample ``rec``). ``VS`` (4, ns): the drone's state, stage state and derivatives.
+    ``do_rec`` (sample ``rec``). ``VS`` (3, ns): the drone's state, stage state and derivative.
     """
     n, ns = z.shape
     nc = ns - 12
@@ -595,25 +615,6 @@ def _etd2_fused(law, t, gi, q, h, do_rec, rec, z, order, leader, ref_id, offset,
             z[i, r] = vz[r] + (va[r] + acc[r])
 
 
-@njit(inline="always")
-def _rosw_solve_drone(i, ld, RA, RG, RC, gh, v, K):
-    """Row ``i`` of :func:`_rosw_solve` from that drone's right-hand side ``v`` (ns,)."""
-    ns = v.shape[0]
-    for r in range(ns):
-        K[i, r] = v[r]
-    a = RA[i]
-    if a != 0.0:
-        if ld >= 0:
-            acc = 0.0
-            for r in range(ns):
-                acc += RC[i, r] * K[ld, r]
-            K[i, 2] += gh * a * acc
-        acc = 0.0
-        for r in range(ns):
-            acc += RG[i, r] * K[i, r]
-        K[i, 2] += gh * a * acc / (1.0 - gh * a * RG[i, 2])
-
-
 @njit
 def _rosw_fused(law, t, gi, q, gs, h, do_rec, rec, z, order, leader, ref_id, offset, x0, cp,
                 plant, gain, dist_amp, dist_onset, ref_r, ref_rd, ref_sr, ref_srd, check_modes,
@@ -659,7 +660,7 @@ def _rosw_fused(law, t, gi, q, gs, h, do_rec, rec, z, order, leader, ref_id, off
                 ts, g, rr, rrd = t + ROSW_C3 * h, 2 * gs + 1, ref_sr, ref_srd
             else:
                 for r in range(ns):
-                    va[r] = z[i, r] + 1.0 * K3[i, r]
+                    va[r] = z[i, r] + K3[i, r]
                 ts, g, rr, rrd = t + h, gi + q, ref_r, ref_rd
             if ld < 0:
                 rid = ref_id[i]
@@ -699,7 +700,9 @@ def _rosw_fused(law, t, gi, q, gs, h, do_rec, rec, z, order, leader, ref_id, off
                         out_sp[rec, i, k] = spb[k]
                     for k in range(nrec_aux):
                         out_aux[rec, i, k] = ab[k]
-                # The stiff thrust gradient at the step's start (_rosw_gradients).
+                # The stiff thrust gradient at the step's start (_rosw_gradients). xb, cb hold
+                # the state still, but copying it again made the step 1.7x faster here (the
+                # compiler then keeps the law's inputs apart from what it wrote).
                 for k in range(12):
                     xb[k] = va[k]
                 for k in range(nc):
@@ -715,13 +718,14 @@ def _rosw_fused(law, t, gi, q, gs, h, do_rec, rec, z, order, leader, ref_id, off
                     if ld >= 0:
                         _coupling_row(z, ld, i, RSP, RSPD, RC)
                 for r in range(ns):
-                    vv[r] = h * F0[i, r] + 0.0 * F0[i, r] + 0.0 * F0[i, r]
+                    vv[r] = h * F0[i, r]
                 _rosw_solve_drone(i, ld, RA, RG, RC, gh, vv, K1)
                 continue
             if check_modes and AUX[i, mode_slot] != ab[mode_slot]:
                 flag[i] = True
-            # Stage right-hand side h F + h J S (_rosw_stage_rhs), S the gamma combination of
-            # the earlier stage solutions (the drone's and its leader's), then the solve.
+            # Stage right-hand side h F + h J S (_rosw_stage_rhs) into the stage's K, S the gamma
+            # combination of the earlier stage solutions (the drone's and its leader's), then
+            # the solve.
             for k in range(12):
                 vv[k] = h * fx[k]
             for k in range(nc):
@@ -735,6 +739,7 @@ def _rosw_fused(law, t, gi, q, gs, h, do_rec, rec, z, order, leader, ref_id, off
                     for r in range(ns):
                         acc += RC[i, r] * _rosw_gamma_comb(st, K1, K2, K3, ld, r)
                 vv[2] += h * a * acc
+            # (Three call sites: choosing the array at run time made the step 1.5x slower.)
             if st == 1:
                 _rosw_solve_drone(i, ld, RA, RG, RC, gh, vv, K2)
             elif st == 2:
@@ -752,11 +757,11 @@ def _rosw_fused(law, t, gi, q, gs, h, do_rec, rec, z, order, leader, ref_id, off
 
 @njit(inline="always")
 def _rosw_gamma_comb(st, K1, K2, K3, i, r):
-    """Entry ``(i, r)`` of stage ``st``'s combination, as :func:`_comb` forms it in the staged step."""
+    """Entry ``(i, r)`` of stage ``st``'s gamma combination (:func:`_comb` in the staged step)."""
     if st == 1:
-        return ROSW_G21 * K1[i, r] + 0.0 * K1[i, r] + 0.0 * K1[i, r]
+        return ROSW_G21 * K1[i, r]
     if st == 2:
-        return ROSW_G31 * K1[i, r] + ROSW_G32 * K2[i, r] + 0.0 * K2[i, r]
+        return ROSW_G31 * K1[i, r] + ROSW_G32 * K2[i, r]
     return ROSW_G41 * K1[i, r] + ROSW_G42 * K2[i, r] + ROSW_G43 * K3[i, r]
 
 
@@ -928,7 +933,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                 # ROS34PW2 with the stiff thrust gradient (module docstring), stage by stage.
                 _rosw_gradients(law, t, gi, z, order, leader, ref_id, x0, cp, plant, gain,
                                 ref_rd, F0, AUX, sp, RA, RG, RSP, RSPD, RC, scr)
-                _comb(D, h, F0, 0.0, F0, 0.0, F0)
+                _comb(D, 1, h, F0, 0.0, F0, 0.0, F0)
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K1)
                 for r in range(flag.shape[0]):
                     flag[r] = False
@@ -939,7 +944,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                       AUX1, sp1, scr)
                 if check_modes:
                     _flag_mode_changes(AUX, AUX1, mode_slot, flag)
-                _comb(F2, ROSW_G21, K1, 0.0, K1, 0.0, K1)
+                _comb(F2, 1, ROSW_G21, K1, 0.0, K1, 0.0, K1)
                 _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F1, F2, D)
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K2)
                 # Stage 3.
@@ -949,7 +954,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                       AUX1, sp1, scr)
                 if check_modes:
                     _flag_mode_changes(AUX, AUX1, mode_slot, flag)
-                _comb(F2, ROSW_G31, K1, ROSW_G32, K2, 0.0, K2)
+                _comb(F2, 2, ROSW_G31, K1, ROSW_G32, K2, 0.0, K2)
                 _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F1, F2, D)
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K3)
                 # Stage 4 (alpha_4 = (0, 0, 1)).
@@ -959,7 +964,7 @@ def run_kernel(law, method, h, substeps, mfb, mtree, n_out, record_every, z, ord
                       scr)
                 if check_modes:
                     _flag_mode_changes(AUX, AUX1, mode_slot, flag)
-                _comb(F2, ROSW_G41, K1, ROSW_G42, K2, ROSW_G43, K3)
+                _comb(F2, 3, ROSW_G41, K1, ROSW_G42, K2, ROSW_G43, K3)
                 _rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F1, F2, D)
                 _rosw_solve(order, leader, z, RA, RG, RC, gh, D, K4)
                 any_flag = False
