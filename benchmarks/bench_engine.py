@@ -51,7 +51,7 @@ from hiform import metrics  # noqa: E402
 from hiform.formation import tree_formation  # noqa: E402
 from hiform.paper.published import table4  # noqa: E402
 from hiform.params import PAPER_PARAMS  # noqa: E402
-from hiform.simulate import closed_loop_problem  # noqa: E402
+from hiform.simulation import closed_loop_problem  # noqa: E402
 
 STEP_TARGET_S = {"lqr-i": 0.030, "smc-pd": 0.060}
 SPEEDUP_TARGET = 80.0
@@ -99,7 +99,7 @@ def _evaluation_ns(name, calls=20000):
 
     from hiform import _kernel
     from hiform._laws import law_argument
-    from hiform.simulate import _aux_size
+    from hiform.simulation import _aux_size
 
     @njit
     def loop(calls, law, z, order, leader, rid, offset, x0, cp, params, gain, dist, onset, r, rd,
@@ -295,7 +295,7 @@ def bench_cli(rows):
         first, p1 = _run(cmd, cwd=tmp)
         second, p2 = _run(cmd, cwd=tmp)
         imp, _ = _run([sys.executable, "-c", "import hiform"], cwd=tmp)
-        imp_sim, p3 = _run([sys.executable, "-c", "import hiform, hiform.simulate"], cwd=tmp)
+        imp_sim, p3 = _run([sys.executable, "-c", "import hiform, hiform.simulation"], cwd=tmp)
         _, pt = _run([sys.executable, "-X", "importtime", "-c", "import hiform"], cwd=tmp)
     sim_wall = json.loads(p2.stdout)["wall_time_s"] if p2.returncode == 0 else float("nan")
     print(f"command: {' '.join(cmd)}")

@@ -6,7 +6,7 @@ import pytest
 from hiform.batch import monte_carlo, simulate_batch
 from hiform.control.lqr_integral import LqrIntegral
 from hiform.errors import ConfigError
-from hiform.simulate import simulate
+from hiform.simulation import simulate
 
 
 @pytest.mark.parametrize("controller", ["lqr-i", "smc-pd"])

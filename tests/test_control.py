@@ -10,7 +10,7 @@ from hiform.dynamics import linearize
 from hiform.errors import ConfigError
 from hiform.formation import paper_formation
 from hiform.params import PAPER_PARAMS as P
-from hiform.simulate import closed_loop_problem
+from hiform.simulation import closed_loop_problem
 
 
 def test_lqr_closed_loop_poles_are_those_of_the_design():

@@ -28,7 +28,7 @@ from hiform.formation import (
     tree_formation,
 )
 from hiform.references import REFERENCES
-from hiform.simulate import get_controller
+from hiform.simulation import get_controller
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 EXAMPLE_FILES = sorted(EXAMPLES.glob("*.toml"))

@@ -8,7 +8,7 @@ import pytest
 from hiform.report import figures as F
 from hiform.report import tables as tb
 from hiform.report.markdown import md_table
-from hiform.simulate import simulate
+from hiform.simulation import simulate
 
 F.use_agg()
 

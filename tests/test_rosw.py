@@ -8,7 +8,7 @@ from hiform._laws import LAW_CODES
 from hiform.control.smc_pd import SmcPd, smc_pd_law, smc_pd_thrust_gradient
 from hiform.formation import paper_formation
 from hiform.params import PAPER_PARAMS
-from hiform.simulate import closed_loop_problem
+from hiform.simulation import closed_loop_problem
 
 RNG = np.random.default_rng(7)
 

@@ -8,7 +8,7 @@ import pytest
 
 from hiform.control.smc_pd import SMC_OPTIONS, SmcPd
 from hiform.paper import smc_study
-from hiform.simulate import simulate
+from hiform.simulation import simulate
 
 
 def test_readings_are_well_formed_and_unique():

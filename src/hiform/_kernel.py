@@ -1,6 +1,6 @@
 """The compiled time loop: the only place where the closed loop of all drones is integrated.
 
-Every array is plain (Numba does not compile dataclasses); :mod:`hiform.simulate` converts the
+Every array is plain (Numba does not compile dataclasses); :mod:`hiform.simulation` converts the
 public objects once, at its edge. The per-drone augmented state is ``z = [x (12), c (nc)]``:
 the plant state and the controller memory. The hot loops index arrays element by element and
 copy each drone's rows into small scratch buffers: a Numba array view costs a reference-count
@@ -767,7 +767,7 @@ def _rosw_gamma_comb(st, K1, K2, K3, i, r):
 
 # The loop's stage functions, frozen into run_kernel when it compiles. This module (cached on
 # disk) takes the serial ones: a cached function that calls Numba's parallel (prange) code was
-# seen to segfault when another process loaded it from the cache. hiform.simulate runs a copy
+# seen to segfault when another process loaded it from the cache. hiform.simulation runs a copy
 # of this module, compiled in the session and not cached, with the threaded ones when a single
 # formation is split over threads (threads > 1).
 _EVAL = _eval_serial

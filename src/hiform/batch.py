@@ -4,7 +4,7 @@ A batch of B samples of an N-drone formation is flown as one forest of B x N dro
 drones are rows ``b*N .. b*N + N - 1`` of the kernel's arrays, each sample with its own root,
 reference, plant (case, masses) and controller gains. Nothing couples the samples, so
 ``simulate_batch(...).result(b)`` equals ``simulate(...)`` of sample b to round-off, which the tests
-check. Large batches use Numba's threads (see :func:`hiform.simulate.simulate`).
+check. Large batches use Numba's threads (see :func:`hiform.simulation.simulate`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from hiform.cases import PlantArrays, get_case
 from hiform.errors import ConfigError
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.result import ExitStatus, SimResult
-from hiform.simulate import (ClosedLoopProblem, _divergence_message, _integrate, closed_loop_problem,
+from hiform.simulation import (ClosedLoopProblem, _divergence_message, _integrate, closed_loop_problem,
                              resolve_timing)
 
 __all__ = ["BatchResult", "simulate_batch", "monte_carlo"]

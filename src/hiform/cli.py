@@ -56,7 +56,7 @@ def _positive_int(text: str) -> int:
 def _build_parser() -> argparse.ArgumentParser:
     from hiform.cases import CASES
     from hiform.references import REFERENCES
-    from hiform.simulate import CONTROLLERS, METHODS
+    from hiform.simulation import CONTROLLERS, METHODS
 
     parser = _Parser(prog="hiform", description=__doc__.split("\n\n")[0])
     from hiform import __version__
@@ -152,7 +152,7 @@ def _cmd_run(args) -> int:
     from hiform.formation import load_formation, paper_formation
     from hiform.metrics import level_error_stats, to_json_metrics
     from hiform.references import get_reference
-    from hiform.simulate import get_controller, simulate
+    from hiform.simulation import get_controller, simulate
 
     formation = load_formation(args.formation) if args.formation else paper_formation()
     overridden = sum(1 for g in formation.gains if g)

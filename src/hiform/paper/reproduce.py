@@ -108,7 +108,7 @@ def resolve_only(only) -> tuple[list[str], bool]:
 
 # ============================================================================ jobs (workers)
 def _smc_substeps() -> int:
-    from hiform.simulate import DEFAULT_INTEGRATION
+    from hiform.simulation import DEFAULT_INTEGRATION
 
     return int(DEFAULT_INTEGRATION["smc-pd"][1])
 
@@ -140,14 +140,14 @@ def _do_job(job: tuple) -> tuple:
     kind, key = job[0], job[1]
     t0 = time.perf_counter()
     if kind == "run":
-        from hiform.simulate import simulate
+        from hiform.simulation import simulate
 
         spec = RUNS[key]
         res = simulate(controller=spec.controller, reference=spec.reference, case=spec.case)
         payload = (res, _run_metrics(res))
     elif kind == "convergence":
         from hiform import metrics
-        from hiform.simulate import simulate
+        from hiform.simulation import simulate
 
         spec = RUNS[key]
         sub = 2 * _smc_substeps()

@@ -129,7 +129,7 @@ def reading(label: str) -> dict:
 
 
 def _run(settings: dict, reference: str = "step", substeps: int | None = None):
-    from hiform.simulate import simulate
+    from hiform.simulation import simulate
     return simulate(controller=SmcPd(**settings), reference=reference, substeps=substeps)
 
 
@@ -186,7 +186,7 @@ def evaluate(settings: dict, reference: str = "step", *, check_convergence: bool
              substeps: int | None = None) -> dict:
     """KE_max, t_PE, d_min deviation vs the SMC column of Tables 5-7, and the step-halving check.
 
-    ``substeps``: integration steps per 0.01 s output step (default: :func:`hiform.simulate.simulate`'s);
+    ``substeps``: integration steps per 0.01 s output step (default: :func:`hiform.simulation.simulate`'s);
     the check repeats the run with twice as many.
     """
     r = _run(settings, reference, substeps)

@@ -17,7 +17,7 @@ from hiform.errors import ConfigError
 from hiform.formation import paper_formation
 from hiform.references import StepReference
 from hiform.result import ExitStatus, SimResult
-from hiform.simulate import closed_loop_problem, simulate
+from hiform.simulation import closed_loop_problem, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -200,7 +200,7 @@ def test_bad_arguments(kwargs, match):
 
 def test_compiled_code_equals_the_same_code_without_jit():
     # NUMBA_DISABLE_JIT=1 runs the very same functions as Python: results agree to round-off.
-    code = ("import json, numpy as np; from hiform.simulate import simulate;"
+    code = ("import json, numpy as np; from hiform.simulation import simulate;"
             "out = {}\n"
             "for c in ('lqr-i', 'smc-pd'):\n"
             "    r = simulate(None, c, 'spiral', 0.2)\n"
@@ -227,7 +227,7 @@ def test_one_pass_step_equals_the_staged_one(monkeypatch, controller, method):
     from hiform import _kernel
     from hiform.formation import tree_formation
 
-    sim = importlib.import_module("hiform.simulate")  # the module (hiform.simulate is the function)
+    import hiform.simulation as sim
     monkeypatch.setattr(sim, "_kernel_variant", lambda compiled: _kernel)
     for form in (paper_formation(), tree_formation(111, branching=10)):
         one = simulate(form, controller, "eight", 2.0, method=method, threads=1)
@@ -239,7 +239,7 @@ def test_one_pass_step_equals_the_staged_one(monkeypatch, controller, method):
 
 
 def test_row_classes_equal_numpy_unique():
-    from hiform.simulate import _row_classes
+    from hiform.simulation import _row_classes
 
     rows = np.random.default_rng(0).integers(0, 3, (200, 4)).astype(float)
     rows[50:120] = rows[50]  # a long run, as in a formation of identical drones
