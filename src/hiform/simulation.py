@@ -19,6 +19,7 @@ import hiform
 from hiform import _kernel
 from hiform._laws import law_argument
 from hiform.cases import Case, PlantArrays, get_case
+from hiform.control import CONTROLLERS
 from hiform.control.base import Controller
 from hiform.dynamics import STATE_NAMES
 from hiform.errors import ConfigError
@@ -28,20 +29,6 @@ from hiform.result import ExitStatus, SimResult
 
 __all__ = ["simulate", "CONTROLLERS", "get_controller", "METHODS", "DEFAULT_INTEGRATION",
            "closed_loop_problem", "ClosedLoopProblem", "resolve_timing"]
-
-
-def _lqr():
-    from hiform.control.lqr_integral import LqrIntegral
-    return LqrIntegral()
-
-
-def _smc():
-    from hiform.control.smc_pd import SmcPd
-    return SmcPd()
-
-
-CONTROLLERS = {"lqr-i": _lqr, "smc-pd": _smc}
-"""Controllers by the names users type."""
 
 METHODS = {"etd2": 0, "rk4": 1, "rosw": 2}
 """Fixed-step integrators of the compiled loop (see :mod:`hiform._kernel`)."""
