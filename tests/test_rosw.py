@@ -3,7 +3,8 @@ solve against a dense one, and the stiff rates against the closed loop's eigenva
 
 import numpy as np
 
-from hiform import _kernel
+from hiform.engine import rosw
+from hiform.engine.bundles import Tree
 from hiform._laws import LAW_CODES
 from hiform.control.smc_pd import SmcPd, smc_pd_law, smc_pd_thrust_gradient
 from hiform.formation import paper_formation
@@ -111,14 +112,17 @@ def test_rosw_solve_and_stage_rhs_match_dense_algebra():
     RG = RNG.normal(0, 30.0, (n, ns))
     RC = RNG.normal(0, 30.0, (n, ns))
     V = RNG.normal(0, 1.0, (n, ns))
-    h, gh = 0.01, 0.01 * _kernel.ROSW_GAMMA
+    h, gh = 0.01, 0.01 * rosw.ROSW_GAMMA
     K = np.zeros((n, ns))
-    _kernel._rosw_solve(order, leader, z, RA, RG, RC, gh, V, K)
+    rw = rosw.rosw_work(n, ns)
+    rw.RA[:], rw.RG[:], rw.RC[:] = RA, RG, RC
+    tree = Tree(order, leader, np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros((n, 3)))
+    rosw.rosw_solve(tree, rw, gh, V, K)
     J = _dense_stiff_jacobian(leader, z, RA, RG, RC)
     W = np.eye(n * ns) - gh * J
     np.testing.assert_allclose(W @ K.ravel(), V.ravel(), rtol=0, atol=1e-12)
     F, S, out = RNG.normal(0, 1, (n, ns)), RNG.normal(0, 1, (n, ns)), np.zeros((n, ns))
-    _kernel._rosw_stage_rhs(order, leader, z, RA, RG, RC, h, F, S, out)
+    rosw.rosw_stage_rhs(tree, rw, h, F, S, out)
     np.testing.assert_allclose(out.ravel(), h * F.ravel() + h * J @ S.ravel(), rtol=0, atol=1e-12)
 
 
@@ -127,7 +131,7 @@ def test_coupling_row_is_the_world_velocity_jacobian():
     z = RNG.normal(0, 0.4, (2, 14))
     RSP, RSPD = RNG.normal(0, 1, (2, 3)), RNG.normal(0, 1, (2, 3))
     RC = np.zeros((2, 14))
-    _kernel._coupling_row(z, 0, 1, RSP, RSPD, RC)
+    rosw.coupling_row(z, 0, 1, RSP, RSPD, RC)
     from hiform.dynamics import world_velocity
 
     eps = 1e-7
@@ -147,7 +151,7 @@ def test_stiff_rate_is_the_closed_loops_fastest_pole():
     # boundary layer) to 0.5 %: 774 vs 772 1/s on the leader, 2762 vs 2759 on levels 3-4.
     prob = closed_loop_problem(paper_formation(), "smc-pd", "step")
     p = prob.plant
-    rates = _kernel.stiff_rates(LAW_CODES[1], prob.cp, p.params, p.thrust_gain, 14, 5)
+    rates = rosw.stiff_rates(LAW_CODES[1], prob.cp, p.params, p.thrust_gain, 14, 5)
     for i in range(prob.cp.shape[0]):
         J = prob.own_jacobian(prob.cp[i], PAPER_PARAMS.as_array())
         fastest = np.abs(np.linalg.eigvals(J)).max()
@@ -155,4 +159,4 @@ def test_stiff_rate_is_the_closed_loops_fastest_pole():
     assert 2e3 < rates.max() < 4e3
     # LQR-I has no stiff thrust gradient.
     lqr = closed_loop_problem(paper_formation(), "lqr-i", "step")
-    assert not _kernel.stiff_rates(LAW_CODES[0], lqr.cp, p.params, p.thrust_gain, 16, 1).any()
+    assert not rosw.stiff_rates(LAW_CODES[0], lqr.cp, p.params, p.thrust_gain, 16, 1).any()

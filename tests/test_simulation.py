@@ -218,17 +218,15 @@ def test_compiled_code_equals_the_same_code_without_jit():
 @pytest.mark.parametrize("controller,method", [("lqr-i", "etd2"), ("smc-pd", "etd2"),
                                                ("smc-pd", "rosw"), ("lqr-i", "rosw")])
 def test_one_pass_step_equals_the_staged_one(monkeypatch, controller, method):
-    # On one thread ETD2 and ROS34PW2 run each drone's whole step in one pass (_etd2_fused,
-    # _rosw_fused); split over chunks they run stage by stage over all drones. Same arithmetic:
-    # equal bit for bit (SMC-PD's eight has mode changes, so RK4 redos, in both formations).
-    # The cached kernel given chunks runs the staged path serially (no session compile needed).
-    import importlib
-
-    from hiform import _kernel
+    # On one thread ETD2 and ROS34PW2 run each drone's whole step in one pass (etd2_step,
+    # rosw_step); split over chunks they run stage by stage over all drones (run_staged). Same
+    # arithmetic: equal bit for bit (SMC-PD's eight has mode changes, so RK4 redos, in both
+    # formations). The cached kernel given chunks runs the staged path serially (no session
+    # compile needed).
+    from hiform.engine import dispatch, threads
     from hiform.formation import tree_formation
 
-    import hiform.simulation as sim
-    monkeypatch.setattr(sim, "_kernel_variant", lambda compiled: _kernel)
+    monkeypatch.setattr(dispatch, "kernel_variant", lambda kind: threads.kernel_variant("cached"))
     for form in (paper_formation(), tree_formation(111, branching=10)):
         one = simulate(form, controller, "eight", 2.0, method=method, threads=1)
         staged = simulate(form, controller, "eight", 2.0, method=method, threads=2)
@@ -239,7 +237,7 @@ def test_one_pass_step_equals_the_staged_one(monkeypatch, controller, method):
 
 
 def test_row_classes_equal_numpy_unique():
-    from hiform.simulation import _row_classes
+    from hiform.engine.problem import row_classes as _row_classes
 
     rows = np.random.default_rng(0).integers(0, 3, (200, 4)).astype(float)
     rows[50:120] = rows[50]  # a long run, as in a formation of identical drones

@@ -16,13 +16,12 @@ from typing import Any, Sequence
 import numpy as np
 
 import hiform
-from hiform import _kernel
 from hiform.cases import PlantArrays, get_case
 from hiform.errors import ConfigError
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.result import ExitStatus, SimResult
-from hiform.simulation import (ClosedLoopProblem, _divergence_message, _integrate, closed_loop_problem,
-                             resolve_timing)
+from hiform.engine import STATUS_OK, ClosedLoopProblem, closed_loop_problem, integrate
+from hiform.simulation import _divergence_message, resolve_timing
 
 __all__ = ["BatchResult", "simulate_batch", "monte_carlo"]
 
@@ -167,20 +166,20 @@ def _integrate_samples(prob, n, b, n_out, h, substeps, method, record_every, mod
         if buffers is not None:
             buffers.update(key=key, arrays=full)
     if threads == 1:
-        return _integrate(prob, n_out, h, substeps, method, record_every, model, 1, outs=full)
+        return integrate(prob, n_out, h, substeps, method, record_every, model, 1, outs=full)
     cuts = np.linspace(0, b, threads + 1).round().astype(int) * n
     subs = [_subproblem(prob, lo, hi) for lo, hi in zip(cuts[:-1], cuts[1:])]
     views = [tuple(a[:, lo:hi] for a in full) for lo, hi in zip(cuts[:-1], cuts[1:])]
     with ThreadPoolExecutor(max_workers=threads) as pool:
-        parts = list(pool.map(lambda job: _integrate(job[0], n_out, h, substeps, method,
+        parts = list(pool.map(lambda job: integrate(job[0], n_out, h, substeps, method,
                                                      record_every, model, 1, outs=job[1]),
                               zip(subs, views)))
     rec = min(part[1] for part in parts)
     z = np.concatenate([part[5] for part in parts])
     outs = full
-    status, drone, step, comp = _kernel.STATUS_OK, -1, n_out, -1
+    status, drone, step, comp = STATUS_OK, -1, n_out, -1
     for (st, _, dr, sp_, cm, _, _), lo in zip(parts, cuts[:-1]):
-        if st != _kernel.STATUS_OK and (status == _kernel.STATUS_OK or sp_ < step):
+        if st != STATUS_OK and (status == STATUS_OK or sp_ < step):
             status, drone, step, comp = st, dr + lo, sp_, cm
     return status, rec, drone, step, comp, z, outs
 
@@ -257,7 +256,7 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     status, rec, drone, step, comp, z, outs = _integrate_samples(
         prob, n, b, n_out, h, substeps, method, int(record_every), model, threads, _buffers)
     out_z, out_u, out_sp, out_aux = outs
-    if status == _kernel.STATUS_OK:
+    if status == STATUS_OK:
         exit_status, message = ExitStatus.SUCCESS, f"reached t = {n_out * dt_s:g} s"
     else:
         exit_status = ExitStatus.DIVERGED
@@ -268,7 +267,7 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
         return np.moveaxis(a[:rec].reshape(rec, b, n, *a.shape[2:]), 1, 0)
 
     ctrl = prob.controller
-    settings = {"controller": getattr(ctrl, "name", "custom"),
+    settings = {"controller": ctrl.name,
                 "reference": [r.name for r in prob.references], "case": [c.name for c in cases],
                 "duration_s": duration_s, "dt_s": float(dt_s), "substeps": substeps,
                 "method": method, "record_every": int(record_every),

@@ -36,7 +36,11 @@ class Controller:
     name: str = "controller"
     n_ctrl_states: int = 0
     aux_names: tuple[str, ...] = ()
+    n_modes: int = 1
     law: Callable
+
+    def mode_parameters(self, cp_row: np.ndarray, mode: int) -> np.ndarray:
+        return cp_row
 
     def parameters(self, formation, model) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
@@ -76,3 +80,19 @@ class FunctionController(Controller):
         if row.size == 0:
             row = np.zeros(1)
         return np.tile(row, (formation.n_drones, 1))
+
+
+def aux_size(ctrl) -> int:
+    """Slots the law writes: its diagnostics, plus one for its mode when it has several."""
+    return len(ctrl.aux_names) + (1 if ctrl.n_modes > 1 else 0)
+
+
+def validate_controller(ctrl):
+    """``ctrl`` if it follows the protocol (temporary; see the formation branch)."""
+    from hiform.errors import ConfigError
+    for part in ("law", "parameters", "n_ctrl_states", "aux_names", "n_modes", "mode_parameters",
+                 "initial_state", "settings", "name"):
+        if not hasattr(ctrl, part):
+            raise ConfigError(f"controller {ctrl!r} does not follow hiform's controller protocol: "
+                              f"missing {part!r}")
+    return ctrl

@@ -1,0 +1,103 @@
+"""The dispatcher: from a :class:`~hiform.engine.problem.ClosedLoopProblem` to the compiled
+loop that its method and thread count need (:mod:`hiform.engine.loop`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hiform._laws import law_argument
+from hiform.control.base import aux_size
+from hiform.engine.bundles import Chunks, Grid, Linear, Modes, Record, Refs, Timing
+from hiform.engine.loop import METHOD_CODES, Redo
+from hiform.engine.problem import ClosedLoopProblem, linear_parts
+from hiform.engine.rosw import ROSW_C2, ROSW_C3
+from hiform.engine.threads import kernel_variant
+from hiform.params import QuadParams
+
+__all__ = ["integrate", "thread_chunks", "ROSW_RK4_STABILITY"]
+
+ROSW_RK4_STABILITY = 2.4
+"""h * rate kept by the RK4 substeps that redo a ROS34PW2 step at a mode change (RK4 is stable
+up to 2.78 on the real axis)."""
+
+
+def thread_chunks(n: int, threads: int | None) -> np.ndarray:
+    """Chunk bounds ``[0, ..., n]`` of the drones for ``threads`` threads (one chunk: serial).
+
+    One formation is split over threads only on request: its drones are coupled at every step,
+    so the threads meet at several barriers per step, which pays on an idle machine (1.6x on 2
+    cores at 1,000 drones) and costs up to 50x when another process holds a core. Batches of
+    independent samples are split by sample instead, without barriers (:mod:`hiform.batch`).
+    """
+    threads = 1 if threads is None else max(1, min(int(threads), n))
+    return np.linspace(0, n, threads + 1).round().astype(np.int64)
+
+
+def _rosw_redo(prob: ClosedLoopProblem, kernel, law, h: float) -> Redo:
+    """RK4 substeps per tree for ROS34PW2's redo: the smallest power of two that keeps RK4
+    stable on the tree's fastest thrust loop (16 for the paper's drones at h = 10 ms)."""
+    n, ns = prob.z0.shape
+    p = prob.plant
+    rates = kernel.rosw.stiff_rates(law, prob.cp, p.params, p.thrust_gain, ns,
+                                    aux_size(prob.controller))
+    tree = kernel.rosw.tree_ids(prob.order, prob.leader)
+    tree_rate = np.zeros(n)
+    np.maximum.at(tree_rate, tree, rates)
+    need = np.maximum(1.0, h * tree_rate / ROSW_RK4_STABILITY)
+    mtree = (2 ** np.ceil(np.log2(need) - 1e-12)).astype(np.int64)[tree]
+    return Redo(int(mtree.max()), mtree)
+
+
+def integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, method: str,
+              record_every: int, model: QuadParams, threads: int | None, outs=None):
+    """Run the compiled loop on ``prob``; returns ``(status, n_recorded, drone, step,
+    component)``, the final state and the :data:`~hiform.engine.bundles.Record` (``outs``,
+    when given, is written in place)."""
+    n, ns = prob.z0.shape
+    ctrl = prob.controller
+    na = len(ctrl.aux_names)
+    law = law_argument(ctrl.law)
+    n_steps = n_out * substeps
+    code = METHOD_CODES[method]
+    bounds = thread_chunks(n, threads)
+    kind = prob.kernel
+    if len(bounds) > 2 and kind == "cached":
+        kind = "threaded"  # threaded stages: compiled in the session
+    kernel = kernel_variant(kind)
+    if code == 2:
+        redo = _rosw_redo(prob, kernel, law, h)
+        # The two interior stage times of every step.
+        stage_t = (np.arange(n_steps)[:, None] + np.array([ROSW_C2, ROSW_C3])) * h
+        ref_sr, ref_srd, _ = prob.reference_rows(stage_t.reshape(-1))
+    else:
+        redo = Redo(1, np.ones(n, dtype=np.int64))
+        ref_sr = ref_srd = np.zeros((1, 1, 3))
+    mfb = redo.mfb
+    # i / (2 mfb) * h: the same times, bit for bit, whatever power of two mfb is (batch = single).
+    t_fine = np.arange(2 * mfb * n_steps + 2 * mfb + 1) / (2 * mfb) * h
+    ref_r, ref_rd, ref_id = prob.reference_rows(t_fine)
+    refs = Refs(Grid(ref_r, ref_rd, 2 * mfb), Grid(ref_sr, ref_srd, 2))
+    if code == 0:
+        cls, mats = linear_parts(prob, h, model)
+    else:
+        cls, mats = np.zeros(n, dtype=np.int64), (np.zeros((1, ns, ns)),) * 3
+    lin = Linear(cls, *mats)
+    modes = Modes(int(ctrl.n_modes), na)
+    if outs is None:
+        n_rec = n_out // record_every + 1
+        outs = (np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),
+                np.zeros((n_rec, n, na)))
+    out = Record(*outs)
+    z = prob.z0.copy()
+    drones = prob.drones(ref_id)
+    timing = Timing(float(h), int(substeps), int(n_out), int(record_every))
+    loop = kernel.loop
+    if len(bounds) <= 2 and code == 0:
+        result = loop.run_etd2(law, timing, z, drones, refs, lin, modes, out)
+    elif len(bounds) <= 2 and code == 2:
+        result = loop.run_rosw(law, timing, z, drones, refs, modes, redo,
+                               Chunks(bounds, np.zeros((0, 3))), out)
+    else:
+        result = loop.run_staged(law, code, timing, z, drones, refs, lin, modes, redo,
+                                 Chunks(bounds, np.zeros((n, 3))), out)
+    return (*result, z, out)

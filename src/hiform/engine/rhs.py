@@ -1,0 +1,205 @@
+"""The closed-loop right-hand side: one drone (:func:`drone_rhs`) and a whole formation.
+
+A follower's setpoint is its leader's current position plus its offset, its setpoint velocity
+the leader's world velocity (Eq. 5); every drone reads the states of the same instant. The
+functions index arrays element by element and copy each drone's rows into the small buffers
+of a :data:`~hiform.engine.bundles.Scratch`: a Numba array view costs a reference-count
+update, which in these loops cost more than the arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import prange
+
+from hiform._jit import njit
+from hiform._laws import call_law
+from hiform.dynamics import PHI, THETA, X, derivatives_into, world_velocity_into
+from hiform.engine.bundles import (Disturbance, Drones, Eval, Grid, Plant, Tree,
+                                    make_scratch)
+
+__all__ = ["drone_rhs", "eval_range", "eval_all", "eval_serial", "eval_threaded", "check",
+           "record", "record_drone", "EVAL", "STATUS_OK", "STATUS_NONFINITE", "STATUS_RANGE"]
+
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+STATUS_RANGE = 2
+
+
+@njit(inline="always")
+def drone_rhs(law, t, i, drones, s):
+    """Closed-loop derivative of drone ``i`` from the state in its scratch ``s``.
+
+    Reads ``s.x``, ``s.c``, ``s.sp``, ``s.spd``, ``s.x0``; writes the plant derivative ``s.fx``
+    (12,), the controller memory's ``s.fc`` (nc,), the commanded input ``s.u`` and the law's
+    ``s.aux``. The plant receives ``T K + S(t)`` (the robustness cases).
+    """
+    call_law(law, t, s.x, s.c, s.sp, s.spd, s.x0, drones.cp[i], s.u, s.fc, s.aux)
+    ubuf = s.ubuf
+    ubuf[0] = s.u[0] * drones.plant.gain[i]
+    if t >= drones.dist.onset[i] - 1e-9:
+        ubuf[0] += drones.dist.amp[i]
+    ubuf[1] = s.u[1]
+    ubuf[2] = s.u[2]
+    ubuf[3] = s.u[3]
+    derivatives_into(s.x, ubuf, drones.plant.params[i], s.fx)
+
+
+@njit
+def eval_range(law, t, gi, z, lo, hi, wv, use_wv, drones, grid, ev, s):
+    """Closed-loop derivative ``ev.F`` of drones ``order[lo:hi]`` at time ``t`` (grid index ``gi``).
+
+    A follower's setpoint velocity is its leader's world velocity: ``wv[leader]`` when
+    ``use_wv``, else the leader's position derivative ``F[leader, X:]`` (Eq. 5), already
+    computed because ``order`` visits leaders before followers.
+    """
+    n, ns = z.shape
+    nc = ns - 12
+    tree = drones.tree
+    order, leader, ref_id, offset, x0 = tree.order, tree.leader, tree.ref_id, tree.offset, tree.x0
+    ref_r, ref_rd = grid.r, grid.rd
+    F, U, AUX, sp = ev.F, ev.U, ev.AUX, ev.sp
+    na = AUX.shape[1]
+    xb, cb, fx, fc, spb, spdb, x0b, ub, ab = s.x, s.c, s.fx, s.fc, s.sp, s.spd, s.x0, s.u, s.aux
+    for j in range(lo, hi):
+        i = order[j]
+        ld = leader[i]
+        if ld < 0:
+            r = ref_id[i]
+            for k in range(3):
+                spb[k] = ref_r[r, gi, k]
+                spdb[k] = ref_rd[r, gi, k]
+        else:
+            for k in range(3):
+                spb[k] = z[ld, X + k] + offset[i, k]
+                spdb[k] = wv[ld, k] if use_wv else F[ld, X + k]
+        for k in range(3):
+            sp[i, k] = spb[k]
+            x0b[k] = x0[i, k]
+        for k in range(12):
+            xb[k] = z[i, k]
+        for k in range(nc):
+            cb[k] = z[i, 12 + k]
+        drone_rhs(law, t, i, drones, s)
+        for k in range(12):
+            F[i, k] = fx[k]
+        for k in range(nc):
+            F[i, 12 + k] = fc[k]
+        for k in range(4):
+            U[i, k] = ub[k]
+        for k in range(na):
+            AUX[i, k] = ab[k]
+
+
+@njit
+def eval_all(law, t, gi, z, drones, grid, ev, s):
+    """Closed-loop derivative ``ev.F`` (N, ns) of all drones at time ``t``, on one thread."""
+    eval_range(law, t, gi, z, 0, z.shape[0], ev.F, False, drones, grid, ev, s)
+
+
+@njit
+def _world_velocity_range(z, lo, hi, wv):
+    """World velocity (Eq. 5) of drones ``lo:hi``."""
+    for i in range(lo, hi):
+        world_velocity_into(z[i], wv[i])
+
+
+@njit(parallel=True)
+def _eval_chunks(law, t, gi, z, chunks, drones, grid, ev):
+    """:func:`eval_all` on ``len(bounds) - 1`` threads, each taking a contiguous chunk of drones.
+
+    The bundles are taken apart before the parallel loops and put together inside them: Numba's
+    parallel loops take arrays and scalars, not tuples of arrays."""
+    bounds, wv = chunks.bounds, chunks.wv
+    nch = bounds.shape[0] - 1
+    order, leader, ref_id, offset, x0 = drones.tree
+    cp, (params, gain), (amp, onset) = drones.cp, drones.plant, drones.dist
+    r, rd, per_step = grid
+    F, U, AUX, sp = ev
+    for c in prange(nch):
+        _world_velocity_range(z, bounds[c], bounds[c + 1], wv)
+    for c in prange(nch):
+        s = make_scratch(z.shape[1], AUX.shape[1])
+        eval_range(law, t, gi, z, bounds[c], bounds[c + 1], wv, True,
+                   Drones(Tree(order, leader, ref_id, offset, x0), cp, Plant(params, gain),
+                          Disturbance(amp, onset)),
+                   Grid(r, rd, per_step), Eval(F, U, AUX, sp), s)
+
+
+@njit
+def eval_threaded(law, t, gi, z, chunks, drones, grid, ev, s):
+    """:func:`eval_all`, or on several threads when ``chunks`` has more than one chunk."""
+    if chunks.bounds.shape[0] <= 2:
+        eval_all(law, t, gi, z, drones, grid, ev, s)
+    else:
+        _eval_chunks(law, t, gi, z, chunks, drones, grid, ev)
+
+
+@njit
+def eval_serial(law, t, gi, z, chunks, drones, grid, ev, s):
+    """:func:`eval_all` with :func:`eval_threaded`'s signature (``chunks`` ignored)."""
+    eval_all(law, t, gi, z, drones, grid, ev, s)
+
+
+EVAL = eval_serial
+"""The evaluation of all drones that the staged steps call, frozen into them when they compile.
+This module (cached on disk) takes the serial one: a cached function that calls Numba's
+parallel (prange) code was seen to segfault when another process loaded it from the cache. The
+session-compiled kernel of :mod:`hiform.engine.threads` takes :func:`eval_threaded`."""
+
+
+@njit
+def check(z):
+    """``(status, drone, component)``: the first drone that is non-finite or out of range."""
+    n = z.shape[0]
+    for i in range(n):
+        for k in range(z.shape[1]):
+            if not math.isfinite(z[i, k]):
+                return STATUS_NONFINITE, i, k
+        if abs(z[i, THETA]) > 1.5:
+            return STATUS_RANGE, i, THETA
+        if abs(z[i, PHI]) > 1.5:
+            return STATUS_RANGE, i, PHI
+        for k in range(3):
+            if abs(z[i, k]) > 1e3:
+                return STATUS_RANGE, i, k
+            if abs(z[i, 3 + k]) > 1e4:
+                return STATUS_RANGE, i, 3 + k
+            if abs(z[i, X + k]) > 1e6:
+                return STATUS_RANGE, i, X + k
+    return STATUS_OK, -1, -1
+
+
+@njit
+def record(rec, z, ev, out):
+    """Sample ``rec`` of the :data:`~hiform.engine.bundles.Record` ``out``: the states ``z`` and
+    the inputs, setpoints and diagnostics of the evaluation ``ev`` at them."""
+    n, ns = z.shape
+    U, sp, AUX = ev.U, ev.sp, ev.AUX
+    out_z, out_u, out_sp, out_aux = out.z, out.u, out.sp, out.aux
+    for i in range(n):
+        for k in range(ns):
+            out_z[rec, i, k] = z[i, k]
+        for k in range(4):
+            out_u[rec, i, k] = U[i, k]
+        for k in range(3):
+            out_sp[rec, i, k] = sp[i, k]
+        for k in range(out_aux.shape[2]):
+            out_aux[rec, i, k] = AUX[i, k]
+
+
+@njit(inline="always")
+def record_drone(rec, i, v, s, out):
+    """Sample ``rec`` of drone ``i`` alone: its state ``v`` (ns,) and what its scratch ``s``
+    holds after :func:`drone_rhs` (input, setpoint, diagnostics)."""
+    out_z, out_u, out_sp, out_aux = out.z, out.u, out.sp, out.aux
+    for k in range(v.shape[0]):
+        out_z[rec, i, k] = v[k]
+    for k in range(4):
+        out_u[rec, i, k] = s.u[k]
+    for k in range(3):
+        out_sp[rec, i, k] = s.sp[k]
+    for k in range(out_aux.shape[2]):
+        out_aux[rec, i, k] = s.aux[k]
+
