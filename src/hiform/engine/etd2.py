@@ -126,7 +126,7 @@ def etd2_step(law, gs, h, rec, z, drones, grid, lin, modes, out, buf, s):
                 LS[i, 6 * stage + 3 + k] = fx[X + k]
             if stage == 0:
                 if rec >= 0:
-                    record_drone(rec, i, vz, s, out)
+                    record_drone(rec, i, vz, s.u, spb, ab, out)
                 for k in range(12):
                     vf[k] = fx[k]
                 for k in range(nc):

@@ -34,16 +34,28 @@ def drone_rhs(law, t, i, drones, s):
     Reads ``s.x``, ``s.c``, ``s.sp``, ``s.spd``, ``s.x0``; writes the plant derivative ``s.fx``
     (12,), the controller memory's ``s.fc`` (nc,), the commanded input ``s.u`` and the law's
     ``s.aux``. The plant receives ``T K + S(t)`` (the robustness cases).
+
+    The buffers are taken from the bundles here, once, and handed to :func:`_drone_rhs`: read
+    from the tuples where the law uses them, they made SMC-PD's step 1.6x slower (the compiler
+    kept reloading them).
     """
-    call_law(law, t, s.x, s.c, s.sp, s.spd, s.x0, drones.cp[i], s.u, s.fc, s.aux)
-    ubuf = s.ubuf
-    ubuf[0] = s.u[0] * drones.plant.gain[i]
-    if t >= drones.dist.onset[i] - 1e-9:
-        ubuf[0] += drones.dist.amp[i]
-    ubuf[1] = s.u[1]
-    ubuf[2] = s.u[2]
-    ubuf[3] = s.u[3]
-    derivatives_into(s.x, ubuf, drones.plant.params[i], s.fx)
+    _drone_rhs(law, t, s.x, s.c, s.sp, s.spd, s.x0, drones.cp[i], drones.plant.params[i],
+               drones.plant.gain[i], drones.dist.amp[i], drones.dist.onset[i], s.u, s.fx, s.fc,
+               s.aux, s.ubuf)
+
+
+@njit(inline="always")
+def _drone_rhs(law, t, x, c, sp, spdot, x0, cp, p, gain, dist_amp, dist_onset, u, fx, fc, aux,
+               ubuf):
+    """:func:`drone_rhs` on its arrays: law, applied input, plant (Eqs. 1-6)."""
+    call_law(law, t, x, c, sp, spdot, x0, cp, u, fc, aux)
+    ubuf[0] = u[0] * gain
+    if t >= dist_onset - 1e-9:
+        ubuf[0] += dist_amp
+    ubuf[1] = u[1]
+    ubuf[2] = u[2]
+    ubuf[3] = u[3]
+    derivatives_into(x, ubuf, p, fx)
 
 
 @njit
@@ -190,16 +202,15 @@ def record(rec, z, ev, out):
 
 
 @njit(inline="always")
-def record_drone(rec, i, v, s, out):
-    """Sample ``rec`` of drone ``i`` alone: its state ``v`` (ns,) and what its scratch ``s``
-    holds after :func:`drone_rhs` (input, setpoint, diagnostics)."""
+def record_drone(rec, i, v, u, sp, aux, out):
+    """Sample ``rec`` of drone ``i`` alone: its state ``v`` (ns,), commanded input ``u``,
+    setpoint ``sp`` and diagnostics ``aux``, as :func:`drone_rhs` left them."""
     out_z, out_u, out_sp, out_aux = out.z, out.u, out.sp, out.aux
     for k in range(v.shape[0]):
         out_z[rec, i, k] = v[k]
     for k in range(4):
-        out_u[rec, i, k] = s.u[k]
+        out_u[rec, i, k] = u[k]
     for k in range(3):
-        out_sp[rec, i, k] = s.sp[k]
+        out_sp[rec, i, k] = sp[k]
     for k in range(out_aux.shape[2]):
-        out_aux[rec, i, k] = s.aux[k]
-
+        out_aux[rec, i, k] = aux[k]

@@ -95,22 +95,30 @@ def coupling_row(z, ld, i, RSP, RSPD, RC):
 
 
 @njit(inline="always")
-def _store_gradient(law, t, i, ld, z, drones, rw, s):
+def _store_gradient(law, t, i, ld, z, drones, s, RA, RG, RSP, RSPD, RC):
     """Drone ``i``'s stiff thrust gradient from its scratch ``s`` (state, setpoint, aux of the
-    law's evaluation there) into ``rw``; ``RA[i] = 0`` when its law has none here."""
-    RA, RG, RSP, RSPD = rw.RA, rw.RG, rw.RSP, rw.RSPD
-    gx, gsp, gspd = s.gx, s.gsp, s.gspd
+    law's evaluation there) into its rows of :data:`RoswWork`'s arrays; ``RA[i] = 0`` when its
+    law has none here."""
     RA[i] = 0.0
-    if call_thrust_gradient(law, t, s.x, s.c, s.sp, s.spd, s.x0, drones.cp[i], s.aux, gx, gsp,
-                            gspd):
+    if _gradient(law, t, s.x, s.c, s.sp, s.spd, s.x0, drones.cp[i], s.aux, s.gx, s.gsp, s.gspd,
+                 i, RG, RSP, RSPD):
         RA[i] = -drones.plant.gain[i] / drones.plant.params[i, 0]
-        for k in range(gx.shape[0]):
-            RG[i, k] = gx[k]
-        for k in range(3):
-            RSP[i, k] = gsp[k]
-            RSPD[i, k] = gspd[k]
         if ld >= 0:
-            coupling_row(z, ld, i, RSP, RSPD, rw.RC)
+            coupling_row(z, ld, i, RSP, RSPD, RC)
+
+
+@njit(inline="always")
+def _gradient(law, t, x, c, sp, spd, x0, cp, aux, gx, gsp, gspd, i, RG, RSP, RSPD):
+    """The law's stiff thrust gradient on its arrays (see :func:`hiform.engine.rhs.drone_rhs`
+    for why the buffers are handed over explicitly), stored in row ``i``; False if none."""
+    if not call_thrust_gradient(law, t, x, c, sp, spd, x0, cp, aux, gx, gsp, gspd):
+        return False
+    for k in range(gx.shape[0]):
+        RG[i, k] = gx[k]
+    for k in range(3):
+        RSP[i, k] = gsp[k]
+        RSPD[i, k] = gspd[k]
+    return True
 
 
 @njit
@@ -135,16 +143,15 @@ def rosw_gradients(law, t, gi, z, drones, grid, ev, rw, s):
             s.c[k] = z[i, 12 + k]
         for k in range(na):
             s.aux[k] = AUX[i, k]
-        _store_gradient(law, t, i, ld, z, drones, rw, s)
+        _store_gradient(law, t, i, ld, z, drones, s, rw.RA, rw.RG, rw.RSP, rw.RSPD, rw.RC)
 
 
 @njit(inline="always")
-def _solve_row(i, ld, rw, gh, K):
+def _solve_row(i, ld, RA, RG, RC, gh, K):
     """Drone ``i``'s row of :func:`rosw_solve`, in place: ``K[i]`` holds its right-hand side on
     entry (``ld``: its leader, whose row is already solved)."""
     ns = K.shape[1]
-    a = rw.RA[i]
-    RG, RC = rw.RG, rw.RC
+    a = RA[i]
     if a != 0.0:
         if ld >= 0:
             acc = 0.0
@@ -158,11 +165,11 @@ def _solve_row(i, ld, rw, gh, K):
 
 
 @njit(inline="always")
-def _solve_drone(i, ld, rw, gh, v, K):
+def _solve_drone(i, ld, RA, RG, RC, gh, v, K):
     """:func:`_solve_row` from drone ``i``'s right-hand side ``v`` (ns,)."""
     for r in range(v.shape[0]):
         K[i, r] = v[r]
-    _solve_row(i, ld, rw, gh, K)
+    _solve_row(i, ld, RA, RG, RC, gh, K)
 
 
 @njit
@@ -170,11 +177,12 @@ def rosw_solve(tree, rw, gh, V, K):
     """``K = W^{-1} V`` for the rank-one-per-drone, lower-triangular ``W`` (module docstring)."""
     n, ns = V.shape
     order, leader = tree.order, tree.leader
+    RA, RG, RC = rw.RA, rw.RG, rw.RC
     for j in range(n):
         i = order[j]
         for r in range(ns):
             K[i, r] = V[i, r]
-        _solve_row(i, leader[i], rw, gh, K)
+        _solve_row(i, leader[i], RA, RG, RC, gh, K)
 
 
 @njit
@@ -267,6 +275,7 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
     F0, U, AUX, sp = ev.F, ev.U, ev.AUX, ev.sp
     K1, K2, K3, K4 = rw.K
     LSR, D, flag = rw.LSR, rw.D, rw.flag
+    RA, RG, RSP, RSPD, RC = rw.RA, rw.RG, rw.RSP, rw.RSPD, rw.RC
     check_modes = modes.n > 1
     mode_slot = modes.slot
     na = AUX.shape[1]
@@ -327,7 +336,7 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
                 for k in range(3):
                     sp[i, k] = spb[k]
                 if rec >= 0:
-                    record_drone(rec, i, va, s, out)
+                    record_drone(rec, i, va, ub, spb, ab, out)
                 # The stiff thrust gradient at the step's start (rosw_gradients). xb, cb hold
                 # the state still, but copying it again made the step 1.7x faster here (the
                 # compiler then keeps the law's inputs apart from what it wrote).
@@ -335,10 +344,10 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
                     xb[k] = va[k]
                 for k in range(nc):
                     cb[k] = va[12 + k]
-                _store_gradient(law, t, i, ld, z, drones, rw, s)
+                _store_gradient(law, t, i, ld, z, drones, s, RA, RG, RSP, RSPD, RC)
                 for r in range(ns):
                     vv[r] = h * F0[i, r]
-                _solve_drone(i, ld, rw, gh, vv, K1)
+                _solve_drone(i, ld, RA, RG, RC, gh, vv, K1)
                 continue
             if check_modes and AUX[i, mode_slot] != ab[mode_slot]:
                 flag[i] = True
@@ -349,22 +358,22 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
                 vv[k] = h * fx[k]
             for k in range(nc):
                 vv[12 + k] = h * fc[k]
-            a = rw.RA[i]
+            a = RA[i]
             if a != 0.0:
                 acc = 0.0
                 for r in range(ns):
-                    acc += rw.RG[i, r] * _gamma_comb(st, K1, K2, K3, i, r)
+                    acc += RG[i, r] * _gamma_comb(st, K1, K2, K3, i, r)
                 if ld >= 0:
                     for r in range(ns):
-                        acc += rw.RC[i, r] * _gamma_comb(st, K1, K2, K3, ld, r)
+                        acc += RC[i, r] * _gamma_comb(st, K1, K2, K3, ld, r)
                 vv[VZ] += h * a * acc
             # (Three call sites: choosing the array at run time made the step 1.5x slower.)
             if st == 1:
-                _solve_drone(i, ld, rw, gh, vv, K2)
+                _solve_drone(i, ld, RA, RG, RC, gh, vv, K2)
             elif st == 2:
-                _solve_drone(i, ld, rw, gh, vv, K3)
+                _solve_drone(i, ld, RA, RG, RC, gh, vv, K3)
             else:
-                _solve_drone(i, ld, rw, gh, vv, K4)
+                _solve_drone(i, ld, RA, RG, RC, gh, vv, K4)
         if ld >= 0 and flag[ld]:
             flag[i] = True
         any_flag = any_flag or flag[i]
