@@ -1,6 +1,53 @@
-"""Hierarchical leader-follower formations (moving to one module per concept)."""
+"""Hierarchical leader-follower formations: a validated tree of drones.
+
+A :class:`Formation` is a tree. Its single *root* follows the reference; every other drone has one
+*leader* and an *offset* from it, and its setpoint is its leader's position plus that offset. Levels are
+derived from the tree: the root is level 1, its followers level 2, and so on.
+
+Formations come from the paper (:func:`paper_formation`, Table 2 and NOTES.md), from TOML files
+(:func:`load_formation`, :func:`save_formation`) or from generators of common shapes
+(:func:`generate_formation` and :data:`FORMATION_SHAPES`).
+
+One module per concept:
+
+* :mod:`hiform.formation.tree` -- :class:`Formation` (validation, levels, order) and
+  :func:`neighbour_pairs`;
+* :mod:`hiform.formation.io` -- the TOML file format, :func:`load_formation`, :func:`save_formation`;
+* :mod:`hiform.formation.shapes` -- :func:`paper_formation` and the shape generators;
+* :mod:`hiform.formation.display` -- :func:`format_formation` (text) and :func:`plot_formation`
+  (Matplotlib, imported only when called).
+"""
 
 from __future__ import annotations
 
-from hiform.formation.tree import *  # noqa: F401,F403
-from hiform.formation.tree import __all__  # noqa: F401
+from hiform.formation.display import format_formation, plot_formation
+from hiform.formation.io import load_formation, save_formation
+from hiform.formation.shapes import (
+    FORMATION_SHAPES,
+    chain_formation,
+    generate_formation,
+    grid_formation,
+    line_formation,
+    paper_formation,
+    tree_formation,
+    vee_formation,
+)
+from hiform.formation.tree import GAIN_KEYS, Formation, neighbour_pairs
+
+__all__ = [
+    "Formation",
+    "GAIN_KEYS",
+    "FORMATION_SHAPES",
+    "paper_formation",
+    "load_formation",
+    "save_formation",
+    "neighbour_pairs",
+    "tree_formation",
+    "chain_formation",
+    "vee_formation",
+    "line_formation",
+    "grid_formation",
+    "generate_formation",
+    "format_formation",
+    "plot_formation",
+]
