@@ -90,6 +90,39 @@ def test_law_batch_equals_loop(law, ctrl):
         np.testing.assert_allclose(c1, c2, rtol=1e-12, atol=0)
 
 
+def test_smc_gain_schema_is_the_controllers_and_places_every_override():
+    from hiform import formation as fm
+    from hiform.control import smc_pd
+
+    assert fm.GAIN_KEYS is smc_pd.GAIN_KEYS
+    assert set(smc_pd.GAIN_SCHEMA) == set(smc_pd.TABLE9_GAINS[1]) | set(smc_pd.K_KEYS)
+    base = paper_formation()
+    ctrl = SmcPd()
+    default = ctrl.parameters(base)
+    assert default.shape == (10, smc_pd.N_PARAMS)
+    for key, spec in smc_pd.GAIN_SCHEMA.items():
+        value = (not default[1, spec.offset]) if spec.kind is bool else 0.5 + default[1, spec.offset] ** 2
+        gains = (None, {key: value}) + (None,) * 8
+        f = fm.Formation(names=base.names, leader=base.leader, offset_m=base.offset_m,
+                         initial_position_m=base.initial_position_m, gains=gains)
+        rows = ctrl.parameters(f)
+        assert rows[1, spec.offset] == float(value), key
+        changed = np.flatnonzero(rows != default)
+        assert changed.tolist() == [1 * smc_pd.N_PARAMS + spec.offset], key
+
+
+def test_smc_parameters_reject_a_bad_gain_table_of_a_duck_typed_formation():
+    from types import SimpleNamespace
+
+    f = SimpleNamespace(n_drones=2, level=np.array([1, 2]), names=("L", "a"),
+                        gains=(None, {"bogus": 1.0}))
+    with pytest.raises(ConfigError, match=r"^drone 'a': SMC-PD gains: unknown gain 'bogus' \(valid: x_P"):
+        SmcPd().parameters(f)
+    f.gains = (None, {"K_Mz": -1.0})
+    with pytest.raises(ConfigError, match=r"^drone 'a': SMC-PD gains: K_Mz: expected a number > 0"):
+        SmcPd().parameters(f)
+
+
 def test_filters_from_scipy():
     A, B, C, D = lead_compensator(0.01, 1.0)
     assert A == -1.0 and D == 1.0

@@ -34,18 +34,21 @@ What the paper leaves open (NOTES.md), and the choices this module exposes:
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from hiform._jit import njit
 from hiform.control.base import Controller
 from hiform.control.filters import lead_compensator
-from hiform.errors import ConfigError
+from hiform.errors import ConfigError, HiformError
 from hiform.params import QuadParams, PAPER_PARAMS
 
 __all__ = ["TABLE9_GAINS", "APPENDIX_A", "SmcPd", "smc_pd_law", "smc_pd_thrust_gradient",
-           "SMC_OPTIONS"]
+           "SMC_OPTIONS", "GainSpec", "GAIN_SCHEMA", "GAIN_KEYS", "K_KEYS", "validate_gains",
+           "N_PARAMS"]
 
 # Table 9, per level (1 = L, 2 = f1/f2, 3 = f3-f7, 4 = f8/f9). Deeper levels use level 4's row.
 TABLE9_GAINS = {
@@ -65,17 +68,123 @@ SMC_OPTIONS = {
     "sat_mode": ("clip", "linear"),
 }
 
-# Parameter row layout.
-_XP, _XD, _YP, _YD, _ZP, _ZD, _LX, _LY = range(8)
-_LA, _LB, _LC, _LD = 8, 9, 10, 11
-_C = 12
-_BETA = 16
-_K = 20
-_M, _G, _JX, _JY, _JZ = 24, 25, 26, 27, 28
-_TMODE, _LMODE, _UFORM, _DMODE, _SMODE = 29, 30, 31, 32, 33
-N_PARAMS = 34
-GAIN_KEYS = ("x_P", "x_D", "y_P", "y_D", "z_P", "z_D")
+# Parameter row layout: one row per drone, written by SmcPd.parameters and read by smc_pd_law,
+# smc_pd_thrust_gradient and SmcPd.mode_parameters. Blocks in row order, each starting where the
+# previous one ends; the row length follows from them.
+_PD = 0                 # x_P, x_D, y_P, y_D, z_P, z_D: outer-loop PD gains (Table 9)
+_LEAD_ON = _PD + 6      # x_lead, y_lead: lead compensator on (1.0) or off (0.0)
+_LEAD = _LEAD_ON + 2    # (A, B, C, D) of the lead compensator (s + lead_zero)/(s + lead_pole)
+_C = _LEAD + 4          # surface slopes c_T, c_Mx, c_My, c_Mz [1/s]
+_BETA = _C + 4          # boundary layers beta_T, beta_Mx, beta_My, beta_Mz
+_K = _BETA + 4          # switching gains k_T, k_Mx, k_My, k_Mz (multiples of Appendix A's bounds)
+_MODEL = _K + 4         # design model: m [kg], g [m/s^2], Jx, Jy, Jz [kg m^2]
+_OPTIONS = _MODEL + 5   # codes of the readings (SMC_OPTIONS), in the order of _OPTION_NAMES
+_OPTION_NAMES = ("thrust_mode", "lead_mode", "uhat_t_form", "d_mode", "sat_mode")
+N_PARAMS = _OPTIONS + len(_OPTION_NAMES)
+# Single entries of the blocks.
+_XP, _XD, _YP, _YD, _ZP, _ZD = range(_PD, _PD + 6)
+_LX, _LY = range(_LEAD_ON, _LEAD_ON + 2)
+_LA, _LB, _LC, _LD = range(_LEAD, _LEAD + 4)
+_M, _G, _JX, _JY, _JZ = range(_MODEL, _MODEL + 5)
+_TMODE, _LMODE, _UFORM, _DMODE, _SMODE = range(_OPTIONS, N_PARAMS)
+
+
+class GainSpec(NamedTuple):
+    """One key of an SMC-PD gains table: value type, domain and place in the parameter row.
+
+    Attributes
+    ----------
+    kind : type
+        ``float`` or ``bool`` (a bool is stored in the row as 0.0 or 1.0).
+    offset : int
+        Index of the value in the parameter row.
+    positive : bool
+        The value must be > 0.
+    meaning : str
+        What the value is, with its unit.
+    """
+
+    kind: type
+    offset: int
+    positive: bool
+    meaning: str
+
+
+#: The gains a formation may set per drone (``[drone.gains]``) or per level (``[levels.N]``):
+#: the one schema of SMC-PD's gains, read by :func:`validate_gains` and :meth:`SmcPd.parameters`.
+GAIN_SCHEMA: dict[str, GainSpec] = {
+    "x_P": GainSpec(float, _XP, False, "x PD, proportional gain [rad/m]"),
+    "x_D": GainSpec(float, _XD, False, "x PD, derivative gain [rad s/m]"),
+    "y_P": GainSpec(float, _YP, False, "y PD, proportional gain [rad/m]"),
+    "y_D": GainSpec(float, _YD, False, "y PD, derivative gain [rad s/m]"),
+    "z_P": GainSpec(float, _ZP, False, 'z PD, proportional gain [1/s] (thrust_mode "rate")'),
+    "z_D": GainSpec(float, _ZD, False, 'z PD, derivative gain [1] (thrust_mode "rate")'),
+    "x_lead": GainSpec(bool, _LX, False, "lead compensator on the x loop"),
+    "y_lead": GainSpec(bool, _LY, False, "lead compensator on the y loop"),
+    "K_T": GainSpec(float, _K, True, "thrust switching gain, multiple of Appendix A's bound [1]"),
+    "K_Mx": GainSpec(float, _K + 1, True, "roll switching gain, multiple of Appendix A's bound [1]"),
+    "K_My": GainSpec(float, _K + 2, True, "pitch switching gain, multiple of Appendix A's bound [1]"),
+    "K_Mz": GainSpec(float, _K + 3, True, "yaw switching gain, multiple of Appendix A's bound [1]"),
+}
+
+#: Value type of each key of :data:`GAIN_SCHEMA` (also :data:`hiform.formation.GAIN_KEYS`).
+GAIN_KEYS: dict[str, type] = {key: spec.kind for key, spec in GAIN_SCHEMA.items()}
+
+#: The switching-gain keys, in the order of :attr:`SmcPd.k_factors`.
 K_KEYS = ("K_T", "K_Mx", "K_My", "K_Mz")
+
+
+def validate_gains(gains: Any, where: str, *,
+                   error: type[HiformError] = ConfigError) -> dict[str, float | bool]:
+    """A validated copy of one SMC-PD gains table (keys and domains of :data:`GAIN_SCHEMA`).
+
+    Parameters
+    ----------
+    gains : mapping
+        Gain name -> value, e.g. ``{"x_P": -0.11, "x_lead": True}``.
+    where : str
+        Prefix of the error message, naming the file, drone or level and the table.
+    error : type, optional
+        Error class raised (:class:`~hiform.errors.FormationError` for formation files).
+
+    Returns
+    -------
+    dict
+        The same keys with ``float`` or ``bool`` values.
+
+    Raises
+    ------
+    ConfigError
+        (or ``error``) with a one-line message naming ``where``, the key and the value: the table is
+        not a mapping, a key is unknown, a switch is not true/false, a gain not a finite number, or
+        a switching gain not > 0.
+
+    Examples
+    --------
+    >>> validate_gains({"x_P": -1, "y_lead": False}, "drone 'a': gains")
+    {'x_P': -1.0, 'y_lead': False}
+    """
+    if not isinstance(gains, Mapping):
+        raise error(f"{where}: expected a table of gains, got {type(gains).__name__} {gains!r}")
+    checked: dict[str, float | bool] = {}
+    for key, value in gains.items():
+        spec = GAIN_SCHEMA.get(key)
+        if spec is None:
+            raise error(f"{where}: unknown gain {key!r} (valid: {', '.join(GAIN_SCHEMA)})")
+        if spec.kind is bool:
+            if not isinstance(value, (bool, np.bool_)):
+                raise error(f"{where}: {key}: expected true or false, got {value!r}")
+            checked[key] = bool(value)
+            continue
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+            raise error(f"{where}: {key}: expected a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise error(f"{where}: {key}: expected a finite number, got {value!r}")
+        if spec.positive and not float(value) > 0.0:
+            raise error(f"{where}: {key}: expected a number > 0 (a multiple of Appendix A's lower "
+                        f"bound), got {value!r}")
+        checked[key] = float(value)
+    return checked
 
 
 @njit(inline="always")
@@ -314,38 +423,30 @@ class SmcPd(Controller):
         return dict(self.level_gains[min(level, levels[-1]) if level >= levels[0] else levels[0]])
 
     def parameters(self, formation, model=None):
+        """The parameter row of every drone, ``(N, N_PARAMS)``, laid out as this module's blocks.
+
+        A drone's gains are its level's row (:meth:`gains_for_level`) and :attr:`k_factors`,
+        updated by the formation's ``gains`` table of that drone (validated by
+        :func:`validate_gains`). ``model`` is unused: the equivalent control uses :attr:`model`.
+        """
         n = formation.n_drones
         rows = np.zeros((n, N_PARAMS))
-        la, lb, lc, ld = self._lead  # type: ignore[attr-defined]
         overrides = getattr(formation, "gains", None) or (None,) * n
         for i in range(n):
-            gains = self.gains_for_level(int(formation.level[i]))
-            k = list(self.k_factors)
+            values = self.gains_for_level(int(formation.level[i]))
+            values.update(zip(K_KEYS, self.k_factors))
             if overrides[i]:
-                for key, value in overrides[i].items():
-                    if key in K_KEYS:
-                        k[K_KEYS.index(key)] = float(value)
-                    elif key in gains:
-                        gains[key] = value
-                    else:
-                        raise ConfigError(
-                            f"drone {formation.names[i]!r}: unknown SMC-PD gain {key!r}; valid: "
-                            f"{', '.join(GAIN_KEYS + ('x_lead', 'y_lead') + K_KEYS)}")
+                values.update(validate_gains(overrides[i], f"drone {formation.names[i]!r}: SMC-PD gains"))
             row = rows[i]
-            row[_XP:_ZD + 1] = [gains[key] for key in GAIN_KEYS]
-            row[_LX] = float(bool(gains["x_lead"]))
-            row[_LY] = float(bool(gains["y_lead"]))
-            row[_LA:_LD + 1] = (la, lb, lc, ld)
+            for key, spec in GAIN_SCHEMA.items():
+                row[spec.offset] = float(bool(values[key])) if spec.kind is bool else values[key]
+            row[_LEAD:_LEAD + 4] = self._lead  # type: ignore[attr-defined]
             row[_C:_C + 4] = self.c
             row[_BETA:_BETA + 4] = self.beta
-            row[_K:_K + 4] = k
         m = self.model
-        rows[:, _M:_JZ + 1] = (m.mass, m.g, m.Jx, m.Jy, m.Jz)
-        rows[:, _TMODE] = _option_code("thrust_mode", self.thrust_mode)
-        rows[:, _LMODE] = _option_code("lead_mode", self.lead_mode)
-        rows[:, _UFORM] = _option_code("uhat_t_form", self.uhat_t_form)
-        rows[:, _DMODE] = _option_code("d_mode", self.d_mode)
-        rows[:, _SMODE] = _option_code("sat_mode", self.sat_mode)
+        rows[:, _MODEL:_MODEL + 5] = (m.mass, m.g, m.Jx, m.Jy, m.Jz)
+        for k, option in enumerate(_OPTION_NAMES):
+            rows[:, _OPTIONS + k] = _option_code(option, getattr(self, option))
         return rows
 
     def settings(self):

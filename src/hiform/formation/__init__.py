@@ -6,7 +6,9 @@ derived from the tree: the root is level 1, its followers level 2, and so on.
 
 Formations come from the paper (:func:`paper_formation`, Table 2 and NOTES.md), from TOML files
 (:func:`load_formation`, :func:`save_formation`) or from generators of common shapes
-(:func:`generate_formation` and :data:`FORMATION_SHAPES`).
+(:func:`generate_formation` and :data:`FORMATION_SHAPES`). A drone may carry SMC-PD gain
+overrides; their keys and types are :data:`GAIN_KEYS`, the controller's schema
+(:data:`hiform.control.smc_pd.GAIN_SCHEMA`).
 
 One module per concept:
 
@@ -32,7 +34,7 @@ from hiform.formation.shapes import (
     tree_formation,
     vee_formation,
 )
-from hiform.formation.tree import GAIN_KEYS, Formation, neighbour_pairs
+from hiform.formation.tree import Formation, neighbour_pairs
 
 __all__ = [
     "Formation",
@@ -51,3 +53,13 @@ __all__ = [
     "format_formation",
     "plot_formation",
 ]
+
+
+def __getattr__(name: str):
+    # GAIN_KEYS is SMC-PD's (hiform.control.smc_pd owns the gain schema); looked up on first use,
+    # so that importing the formation package does not import the controller.
+    if name == "GAIN_KEYS":
+        from hiform.control.smc_pd import GAIN_KEYS
+
+        return GAIN_KEYS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

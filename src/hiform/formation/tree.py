@@ -6,13 +6,15 @@ derived from the tree: the root is level 1, its followers level 2, and so on; :a
 lists every leader before its followers. :func:`neighbour_pairs` gives the pairs of drones whose
 distance matters (leader-follower edges and siblings).
 
+A drone's ``gains`` table holds SMC-PD gain overrides; the controller owns their schema
+(:data:`hiform.control.smc_pd.GAIN_SCHEMA`) and the check (:func:`hiform.control.smc_pd.validate_gains`).
+
 Every invalid formation raises a :class:`~hiform.errors.FormationError` with a one-line message that
 names the drone, the field and the value at fault (a cycle of leaders is spelled out in full).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -21,22 +23,7 @@ import numpy as np
 
 from hiform.errors import FormationError
 
-__all__ = ["Formation", "GAIN_KEYS", "neighbour_pairs"]
-
-#: Keys allowed in a gains table (``[drone.gains]`` or ``[levels.N]``) and their value type, all for
-#: the SMC-PD controller: ``x_P ... z_D`` are the outer-loop PD gains of Table 9 (x, y: [rad/m],
-#: [rad s/m]; z: [1/s], [1] for the default "rate" thrust surface), ``x_lead``/``y_lead`` switch the
-#: lead compensator (s + 0.01)/(s + 1) on or off, and ``K_T, K_Mx, K_My, K_Mz`` are the sliding-mode
-#: switching gains as multiples (> 0, dimensionless) of Appendix A's lower bounds.
-GAIN_KEYS: dict[str, type] = {
-    **{f"{axis}_{kind}": float for axis in "xyz" for kind in "PD"},
-    "x_lead": bool,
-    "y_lead": bool,
-    **{key: float for key in ("K_T", "K_Mx", "K_My", "K_Mz")},
-}
-
-_K_KEYS = ("K_T", "K_Mx", "K_My", "K_Mz")
-
+__all__ = ["Formation", "neighbour_pairs"]
 
 def _readonly(array: np.ndarray) -> np.ndarray:
     array.flags.writeable = False
@@ -57,32 +44,14 @@ def _cycle_message(names: Sequence[str], leader: np.ndarray, start: int) -> str:
 
 
 def _check_gains(gains: Any, where: str) -> dict[str, float | bool]:
-    """Return a validated copy of one gains table; ``where`` prefixes error messages."""
-    if not isinstance(gains, Mapping):
-        raise FormationError(f"{where}: expected a table of gains, got {type(gains).__name__} {gains!r}")
-    checked: dict[str, float | bool] = {}
-    for key, value in gains.items():
-        kind = GAIN_KEYS.get(key)
-        if kind is None:
-            raise FormationError(
-                f"{where}: unknown gain {key!r} (valid: {', '.join(GAIN_KEYS)})"
-            )
-        if kind is bool:
-            if not isinstance(value, (bool, np.bool_)):
-                raise FormationError(f"{where}: {key}: expected true or false, got {value!r}")
-            checked[key] = bool(value)
-        else:
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-                raise FormationError(f"{where}: {key}: expected a number, got {value!r}")
-            if not math.isfinite(float(value)):
-                raise FormationError(f"{where}: {key}: expected a finite number, got {value!r}")
-            if key in _K_KEYS and not float(value) > 0.0:
-                raise FormationError(
-                    f"{where}: {key}: expected a number > 0 (a multiple of Appendix A's lower bound), "
-                    f"got {value!r}")
-            checked[key] = float(value)
-    return checked
+    """A validated copy of one gains table, by SMC-PD's schema; ``where`` prefixes error messages.
 
+    The schema and its checks are the controller's (:func:`hiform.control.smc_pd.validate_gains`),
+    imported on first use so that the formation package does not need the controller to import.
+    """
+    from hiform.control.smc_pd import validate_gains
+
+    return validate_gains(gains, where, error=FormationError)
 
 
 @dataclass(frozen=True, eq=False, slots=True)
@@ -103,7 +72,8 @@ class Formation:
     initial_position_m : ndarray of float, shape (N, 3)
         Initial world positions [m]; no two drones may start at the same place.
     gains : tuple of (dict or None), length N
-        Per-drone controller-gain overrides (keys in :data:`GAIN_KEYS`); None means the defaults.
+        Per-drone SMC-PD gain overrides (keys and domains of
+        :data:`hiform.control.smc_pd.GAIN_SCHEMA`); None means the controller's defaults.
     description : str
         Free text (the file's ``description``).
 
