@@ -47,6 +47,17 @@ N_PARAMS = 8
 
 
 @njit(inline="always")
+def world_velocity_from_trig(vx, vy, vz, ct, st, cph, sph, cs, ss):
+    """World-frame velocity ``(Xdot, Ydot, Zdot)`` of Eq. 5 from the body velocity ``vx, vy, vz``
+    [m/s] and the cosines and sines of theta (``ct, st``), phi (``cph, sph``) and psi (``cs, ss``),
+    for laws and kernels that have those already; the same operations in the same order as
+    :func:`world_velocity_into`, so the results are bit-identical."""
+    return (vx * cs * ct + vy * (-ss * cph + cs * st * sph) + vz * (ss * sph + cs * st * cph),
+            vx * ss * ct + vy * (cs * cph + ss * st * sph) + vz * (-cs * sph + ss * st * cph),
+            vx * st - vy * ct * sph - vz * ct * cph)
+
+
+@njit(inline="always")
 def world_velocity_into(x, out):
     """World-frame velocity [Xdot, Ydot, Zdot] of one drone (Eq. 5), written into ``out`` (3,)."""
     vx, vy, vz = x[0], x[1], x[2]

@@ -26,7 +26,7 @@ import numpy as np
 from hiform._jit import njit
 from hiform.control.base import Controller
 from hiform.control.filters import prefilter
-from hiform.dynamics import linearize, X, Z
+from hiform.dynamics import N_INPUTS, N_STATES, X, Y, Z, linearize
 from hiform.errors import ConfigError
 from hiform.params import QuadParams, PAPER_PARAMS
 
@@ -41,9 +41,14 @@ APPENDIX_B_Q_DIAG = np.array(
 APPENDIX_B_R_DIAG = np.ones(4)
 PREFILTER_TAU_S = 0.57  # G_zr = 1/(0.57 s + 1), Appendix B
 
-# Layout of the parameter row: Kp (4x12, row-major), Ki (4x3), prefilter on/off, its (A, B, C, D).
-_KP, _KI, _PF_ON, _PF = 0, 48, 60, 61
-N_PARAMS = 65
+# Layout of the parameter row: Kp (4x12, row-major), Ki (4x3, row-major), prefilter on/off, its
+# (A, B, C, D); each block starts where the previous one ends.
+_N_INT = 3  # integrated outputs: X, Y, Z
+_KP = 0
+_KI = _KP + N_INPUTS * N_STATES
+_PF_ON = _KI + N_INPUTS * _N_INT
+_PF = _PF_ON + 1
+N_PARAMS = _PF + 4
 
 
 @dataclass(frozen=True)
@@ -128,25 +133,25 @@ def lqr_integral_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
         cdot[3] = pfa * c[3] + pfb * sp[2]
     else:
         cdot[3] = 0.0
-    cdot[0] = sp[0] - x[9]
-    cdot[1] = sp[1] - x[10]
-    cdot[2] = rz - x[11]
+    cdot[0] = sp[0] - x[X]
+    cdot[1] = sp[1] - x[Y]
+    cdot[2] = rz - x[Z]
     aux[0] = rz
     # The four inputs accumulate side by side (independent chains; the same order of terms
     # within each input as a row-by-row loop).
     a0 = a1 = a2 = a3 = 0.0
-    for k in range(3):
+    for k in range(_N_INT):
         v = c[k]
         a0 += cp[_KI + k] * v
-        a1 += cp[_KI + 3 + k] * v
-        a2 += cp[_KI + 6 + k] * v
-        a3 += cp[_KI + 9 + k] * v
-    for k in range(12):
-        v = x[k] if k < 9 else x[k] - x0[k - 9]
+        a1 += cp[_KI + _N_INT + k] * v
+        a2 += cp[_KI + 2 * _N_INT + k] * v
+        a3 += cp[_KI + 3 * _N_INT + k] * v
+    for k in range(N_STATES):
+        v = x[k] if k < X else x[k] - x0[k - X]  # deviation from the initial position
         a0 -= cp[_KP + k] * v
-        a1 -= cp[_KP + 12 + k] * v
-        a2 -= cp[_KP + 24 + k] * v
-        a3 -= cp[_KP + 36 + k] * v
+        a1 -= cp[_KP + N_STATES + k] * v
+        a2 -= cp[_KP + 2 * N_STATES + k] * v
+        a3 -= cp[_KP + 3 * N_STATES + k] * v
     u[0] = a0
     u[1] = a1
     u[2] = a2
@@ -199,8 +204,8 @@ class LqrIntegral(Controller):
         object.__setattr__(self, "q_diag", q)
         object.__setattr__(self, "r_diag", r)
         A, B = linearize(self.model)
-        C = np.zeros((3, 12))
-        C[0, X], C[1, X + 1], C[2, Z] = 1.0, 1.0, 1.0
+        C = np.zeros((_N_INT, N_STATES))
+        C[0, X], C[1, Y], C[2, Z] = 1.0, 1.0, 1.0
         object.__setattr__(self, "_gains", _design_cached(A, B, C, np.diag(q), np.diag(r)))
         object.__setattr__(self, "_prefilter", None if self.prefilter_tau_s is None
                            else prefilter(self.prefilter_tau_s))
@@ -215,8 +220,8 @@ class LqrIntegral(Controller):
     def parameters(self, formation, model=None):
         g = self.gains
         row = np.zeros(N_PARAMS)
-        row[_KP:_KP + 48] = g.Kp.reshape(-1)
-        row[_KI:_KI + 12] = g.Ki.reshape(-1)
+        row[_KP:_KI] = g.Kp.reshape(-1)
+        row[_KI:_PF_ON] = g.Ki.reshape(-1)
         rows = np.tile(row, (formation.n_drones, 1))
         if self.prefilter_tau_s is not None:
             rows[formation.leader < 0, _PF_ON] = 1.0

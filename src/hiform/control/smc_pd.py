@@ -43,6 +43,8 @@ import numpy as np
 from hiform._jit import njit
 from hiform.control.base import Controller
 from hiform.control.filters import lead_compensator
+from hiform.dynamics import (PHI, PSI, THETA, VX, VY, VZ, WX, WY, WZ, X, Y, Z,
+                             world_velocity_from_trig)
 from hiform.errors import ConfigError, HiformError
 from hiform.params import QuadParams, PAPER_PARAMS
 
@@ -216,16 +218,14 @@ def smc_pd_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
 
     ``aux`` (5,) receives the sliding variables ``s_T, s_Mx, s_My, s_Mz`` and the saturation mode.
     """
-    vx, vy, vz = x[0], x[1], x[2]
-    wx, wy, wz = x[3], x[4], x[5]
-    th, ph, ps = x[6], x[7], x[8]
+    vx, vy, vz = x[VX], x[VY], x[VZ]
+    wx, wy, wz = x[WX], x[WY], x[WZ]
+    th, ph, ps = x[THETA], x[PHI], x[PSI]
     ct, st = math.cos(th), math.sin(th)
     cph, sph = math.cos(ph), math.sin(ph)
     cs, ss = math.cos(ps), math.sin(ps)
     # World velocity (Eq. 5).
-    xd = vx * cs * ct + vy * (-ss * cph + cs * st * sph) + vz * (ss * sph + cs * st * cph)
-    yd = vx * ss * ct + vy * (cs * cph + ss * st * sph) + vz * (-cs * sph + ss * st * cph)
-    zd = vx * st - vy * ct * sph - vz * ct * cph
+    xd, yd, zd = world_velocity_from_trig(vx, vy, vz, ct, st, cph, sph, cs, ss)
     dmode = int(cp[_DMODE] + 0.5)
     measurement_dx = dmode == 1
     measurement_dy = dmode >= 1
@@ -233,12 +233,12 @@ def smc_pd_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
     p_path = cp[_LMODE] > 0.5
     la, lb, lc, ld = cp[_LA], cp[_LB], cp[_LC], cp[_LD]
     # Outer loops (Eq. 18, Fig. 4): x -> pitch reference, y -> roll reference.
-    theta_ref, cdot[0] = _outer_loop(sp[0] - x[9], -xd if measurement_dx else spdot[0] - xd,
+    theta_ref, cdot[0] = _outer_loop(sp[0] - x[X], -xd if measurement_dx else spdot[0] - xd,
                                      cp[_XP], cp[_XD], cp[_LX] > 0.5, p_path, c[0], la, lb, lc, ld)
-    phi_ref, cdot[1] = _outer_loop(sp[1] - x[10], -yd if measurement_dy else spdot[1] - yd,
+    phi_ref, cdot[1] = _outer_loop(sp[1] - x[Y], -yd if measurement_dy else spdot[1] - yd,
                                    cp[_YP], cp[_YD], cp[_LY] > 0.5, p_path, c[1], la, lb, lc, ld)
     # Altitude PD.
-    ez = sp[2] - x[11]
+    ez = sp[2] - x[Z]
     pdz = cp[_ZP] * ez + cp[_ZD] * (spdot[2] - zd)
     m, g, jx, jy, jz = cp[_M], cp[_G], cp[_JX], cp[_JY], cp[_JZ]
     cc = ct * cph
@@ -251,7 +251,7 @@ def smc_pd_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
     if mode == 0:
         s_t = zd - pdz
     elif mode == 1:
-        s_t = c_t * (x[11] - sp[2]) + (zd - spdot[2])
+        s_t = c_t * (x[Z] - sp[2]) + (zd - spdot[2])
     else:
         s_t = -c_t * pdz + zd
     grav = -vy * wx + vx * wy + g * cc
@@ -307,8 +307,8 @@ def smc_pd_thrust_gradient(t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
     beta = cp[_BETA]
     if cp[_SMODE] < 0.5 and abs(aux[0]) > beta:
         return False
-    vx, vy, vz = x[0], x[1], x[2]
-    th, ph = x[6], x[7]
+    vx, vy, vz = x[VX], x[VY], x[VZ]
+    th, ph = x[THETA], x[PHI]
     ct, st = math.cos(th), math.sin(th)
     cph, sph = math.cos(ph), math.sin(ph)
     keff = cp[_K] * cp[_M] / (ct * cph * beta)
@@ -325,12 +325,12 @@ def smc_pd_thrust_gradient(t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
         gx[k] = 0.0
     # zdot = vx st - vy ct sph - vz ct cph (Eq. 5, third row).
     f = -keff * a_zd
-    gx[0] = f * st
-    gx[1] = -f * ct * sph
-    gx[2] = -f * ct * cph
-    gx[6] = f * (vx * ct + vy * st * sph + vz * st * cph)
-    gx[7] = f * (-vy * ct * cph + vz * ct * sph)
-    gx[11] = -keff * a_z
+    gx[VX] = f * st
+    gx[VY] = -f * ct * sph
+    gx[VZ] = -f * ct * cph
+    gx[THETA] = f * (vx * ct + vy * st * sph + vz * st * cph)
+    gx[PHI] = f * (-vy * ct * cph + vz * ct * sph)
+    gx[Z] = -keff * a_z
     for k in range(3):
         gsp[k] = 0.0
         gspd[k] = 0.0
