@@ -1,8 +1,11 @@
 """Controller design and laws: closed-loop poles, equilibrium, batch contract."""
 
+import re
+
 import numpy as np
 import pytest
 
+from hiform.control.base import ControllerProtocol, FunctionController, aux_size, validate_controller
 from hiform.control.filters import discretize, lead_compensator, prefilter
 from hiform.control.lqr_integral import APPENDIX_B_Q_DIAG, LqrIntegral, lqr_integral_law
 from hiform.control.smc_pd import SmcPd, smc_pd_law
@@ -121,6 +124,73 @@ def test_smc_parameters_reject_a_bad_gain_table_of_a_duck_typed_formation():
     f.gains = (None, {"K_Mz": -1.0})
     with pytest.raises(ConfigError, match=r"^drone 'a': SMC-PD gains: K_Mz: expected a number > 0"):
         SmcPd().parameters(f)
+
+
+@pytest.mark.parametrize("ctrl", [LqrIntegral(), SmcPd(), FunctionController(law=smc_pd_law)],
+                         ids=["lqr-i", "smc-pd", "function"])
+def test_controllers_follow_the_protocol(ctrl):
+    assert validate_controller(ctrl) is ctrl
+    assert isinstance(ctrl, ControllerProtocol)
+    row = ctrl.parameters(paper_formation(), P)[0]
+    for mode in range(ctrl.n_modes):
+        assert ctrl.mode_parameters(row, mode).shape == row.shape
+    assert aux_size(ctrl) == len(ctrl.aux_names) + (ctrl.n_modes > 1)
+
+
+def test_smc_writes_its_mode_in_the_slot_after_its_diagnostics():
+    from hiform.control import smc_pd
+
+    ctrl = SmcPd()
+    assert ctrl.n_modes == 16 and aux_size(ctrl) == len(ctrl.aux_names) + 1 == smc_pd._MODE_SLOT + 1
+    cp = ctrl.parameters(paper_formation())[0]
+    x = np.zeros(12)
+    x[11] = -5.0  # far below the setpoint: the thrust channel saturates (mode bit 0)
+    aux = np.zeros(aux_size(ctrl))
+    smc_pd_law(0.0, x, np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(3), cp, np.zeros(4),
+               np.zeros(2), aux)
+    assert aux[len(ctrl.aux_names)] == 1.0
+    assert ctrl.mode_parameters(cp, 1)[smc_pd._K] == 0.0 and LqrIntegral().mode_parameters(cp, 0) is cp
+
+
+def _duck_controller(**change):
+    """A controller that is no Controller subclass; ``None`` in ``change`` deletes that part."""
+    from types import SimpleNamespace
+
+    parts = dict(name="duck", n_ctrl_states=0, aux_names=(), n_modes=1,
+                 law=lambda t, x, c, sp, spdot, x0, cp, u, cdot, aux: None,
+                 parameters=lambda formation, model: np.zeros((formation.n_drones, 1)),
+                 initial_state=lambda formation, model: np.zeros((formation.n_drones, 0)),
+                 settings=lambda: {"name": "duck"}, mode_parameters=lambda row, mode: row)
+    parts.update(change)
+    return SimpleNamespace(**{k: v for k, v in parts.items() if v is not None})
+
+
+@pytest.mark.parametrize("change,message", [
+    ({"parameters": None}, "missing 'parameters'"),
+    ({"n_modes": None, "mode_parameters": None}, "missing 'n_modes'"),
+    ({"settings": 3}, "'settings' is not callable, got 3"),
+    ({"name": 7}, "'name' must be a str, got 7"),
+    ({"n_ctrl_states": -1}, "'n_ctrl_states' must be an integer >= 0, got -1"),
+    ({"n_ctrl_states": True}, "'n_ctrl_states' must be an integer >= 0, got True"),
+    ({"aux_names": ("a", 2)}, "'aux_names' must be a tuple of str"),
+    ({"n_modes": 0}, "'n_modes' must be an integer >= 1, got 0"),
+])
+def test_validate_controller_names_the_part_at_fault(change, message):
+    good = _duck_controller()
+    assert validate_controller(good) is good and isinstance(good, ControllerProtocol)
+    with pytest.raises(ConfigError, match=r"^controller .* does not follow hiform's controller "
+                                          r"protocol: " + re.escape(message)):
+        validate_controller(_duck_controller(**change))
+
+
+def test_validate_controller_on_non_controllers():
+    with pytest.raises(ConfigError, match="missing 'name'"):
+        validate_controller(object())
+    with pytest.raises(ConfigError, match="'law' is not callable, got None"):
+        validate_controller(FunctionController())
+    # a long repr is replaced by the type, so that the message stays one short line
+    with pytest.raises(ConfigError, match=r"^controller <hiform\.control\.smc_pd\.SmcPd object> "):
+        validate_controller(SmcPd(n_modes=0))
 
 
 def test_filters_from_scipy():

@@ -83,6 +83,8 @@ _MODEL = _K + 4         # design model: m [kg], g [m/s^2], Jx, Jy, Jz [kg m^2]
 _OPTIONS = _MODEL + 5   # codes of the readings (SMC_OPTIONS), in the order of _OPTION_NAMES
 _OPTION_NAMES = ("thrust_mode", "lead_mode", "uhat_t_form", "d_mode", "sat_mode")
 N_PARAMS = _OPTIONS + len(_OPTION_NAMES)
+# aux: s_T, s_Mx, s_My, s_Mz (SmcPd.aux_names), then the mode slot (hiform.control.base).
+_MODE_SLOT = 4
 # Single entries of the blocks.
 _XP, _XD, _YP, _YD, _ZP, _ZD = range(_PD, _PD + 6)
 _LX, _LY = range(_LEAD_ON, _LEAD_ON + 2)
@@ -216,7 +218,9 @@ def _outer_loop(e, edot, kp, kd, lead_on, p_path, q, la, lb, lc, ld):
 def smc_pd_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
     """SMC-PD law of one drone (module docstring); ``c = [q_lead_x, q_lead_y]``.
 
-    ``aux`` (5,) receives the sliding variables ``s_T, s_Mx, s_My, s_Mz`` and the saturation mode.
+    ``aux`` (5,) receives the sliding variables ``s_T, s_Mx, s_My, s_Mz`` and, in the mode slot
+    ``aux[4]`` (:mod:`hiform.control.base`), the saturation mode (bit k set when channel k is
+    saturated).
     """
     vx, vy, vz = x[VX], x[VY], x[VZ]
     wx, wy, wz = x[WX], x[WY], x[WZ]
@@ -289,7 +293,7 @@ def smc_pd_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
             mode += 4
         if abs(s_z) > cp[_BETA + 3]:
             mode += 8
-    aux[4] = mode
+    aux[_MODE_SLOT] = mode
 
 
 @njit(inline="always")
@@ -408,7 +412,8 @@ class SmcPd(Controller):
 
         Bit k of ``mode`` means channel k (T, Mx, My, Mz) is saturated: there the switching term
         :math:`-K \\mathrm{sgn}(s)` is locally constant, so its gain is zeroed. The law writes its
-        current mode after its diagnostics (``aux[4]``); the ETD2 integrator uses the linear part
+        current mode in the mode slot after its diagnostics (``aux[4]``,
+        :mod:`hiform.control.base`); the ETD2 integrator uses the linear part
         of that mode (see :mod:`hiform._kernel`).
         """
         row = np.array(cp_row, dtype=float)
