@@ -109,6 +109,24 @@ def test_neighbour_pairs_paper():
     assert raw == sorted(raw) and all(i < j for i, j in raw)
 
 
+@pytest.mark.parametrize("shape", sorted(FORMATION_SHAPES))
+def test_neighbour_pairs_of_a_formation_equal_those_of_its_leader_array(shape):
+    from hiform import metrics
+
+    assert metrics.neighbour_pairs is neighbour_pairs  # one implementation
+    f = generate_formation(shape, 40, branching=2)
+    pairs = neighbour_pairs(f)
+    assert pairs == neighbour_pairs(f.leader) == neighbour_pairs(f.leader.tolist())
+    # the same definition, written out: edges and pairs of followers of the same leader
+    expected = {tuple(sorted((i, int(f.leader[i])))) for i in range(f.n_drones) if f.leader[i] >= 0}
+    expected |= {(a, b) for i in range(f.n_drones) for a in f.children(i) for b in f.children(i) if a < b}
+    assert pairs == sorted(expected)
+    # a forest (several roots, as a batch) works from its leader array
+    n = f.n_drones
+    forest = np.r_[f.leader, np.where(f.leader >= 0, f.leader + n, -1)]
+    assert neighbour_pairs(forest) == pairs + [(i + n, j + n) for i, j in pairs]
+
+
 def test_example_paper_file_equals_paper_formation():
     assert_same_formation(load_formation(EXAMPLES / "paper_formation.toml"), paper_formation())
 

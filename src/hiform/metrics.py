@@ -526,28 +526,9 @@ def close_pairs(
     return sorted(out, key=lambda c: c.distance_m)
 
 
-def neighbour_pairs(leader: Sequence[int] | np.ndarray) -> list[tuple[int, int]]:
-    """Neighbouring pairs of the tree: leader-follower edges and siblings, as ``(i, j)`` with i < j.
-
-    Parameters
-    ----------
-    leader : array of int, shape (N,)
-        Leader index of each drone (-1 for the root).
-
-    Returns
-    -------
-    list of (int, int)
-        Sorted, without duplicates.
-    """
-    leader = np.asarray(leader, dtype=int)
-    out: set[tuple[int, int]] = set()
-    for i, li in enumerate(leader):
-        if li >= 0:
-            out.add((min(i, int(li)), max(i, int(li))))
-    for parent in np.unique(leader[leader >= 0]):
-        kids = np.flatnonzero(leader == parent)
-        out.update((int(a), int(b)) for ai, a in enumerate(kids) for b in kids[ai + 1:])
-    return sorted(out)
+# Neighbouring pairs of the tree (edges and siblings): one implementation, the formation's; it
+# takes a leader array such as SimResult.leader.
+from hiform.formation.tree import neighbour_pairs  # noqa: E402
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

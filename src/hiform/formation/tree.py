@@ -414,13 +414,15 @@ class Formation:
 
 
 
-def neighbour_pairs(formation: Formation) -> list[tuple[int, int]]:
+def neighbour_pairs(tree: Formation | Sequence[int] | np.ndarray) -> list[tuple[int, int]]:
     """Pairs of drones whose distance matters: leader-follower edges and siblings (same leader).
 
     Parameters
     ----------
-    formation : Formation
-        The formation.
+    tree : Formation or array_like of int, shape (N,)
+        A formation, or the leader index of each drone (-1 for a root), such as
+        :attr:`SimResult.leader <hiform.result.SimResult.leader>`; a forest of several roots is
+        fine.
 
     Returns
     -------
@@ -432,15 +434,16 @@ def neighbour_pairs(formation: Formation) -> list[tuple[int, int]]:
     >>> from hiform.formation import chain_formation
     >>> neighbour_pairs(chain_formation(3))
     [(0, 1), (1, 2)]
+    >>> neighbour_pairs([-1, 0, 0, 1, 1, 2])
+    [(0, 1), (0, 2), (1, 2), (1, 3), (1, 4), (2, 5), (3, 4)]
     """
+    leader = tree.leader if isinstance(tree, Formation) else np.asarray(tree, dtype=int)
     pairs: set[tuple[int, int]] = set()
-    for i in range(formation.n_drones):
-        j = int(formation.leader[i])
+    followers: dict[int, list[int]] = {}
+    for i, j in enumerate(leader.tolist()):
         if j >= 0:
             pairs.add((min(i, j), max(i, j)))
-        kids = formation.children(i)
-        for a in range(len(kids)):
-            for b in range(a + 1, len(kids)):
-                pairs.add((min(kids[a], kids[b]), max(kids[a], kids[b])))
+            followers.setdefault(j, []).append(i)
+    for kids in followers.values():  # each in increasing order
+        pairs.update((a, b) for k, a in enumerate(kids) for b in kids[k + 1:])
     return sorted(pairs)
-
