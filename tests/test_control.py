@@ -27,7 +27,7 @@ def test_lqr_closed_loop_poles_are_those_of_the_design():
     poles = np.sort_complex(np.linalg.eigvals(Acl))
     np.testing.assert_allclose(poles, np.sort_complex(g.poles), rtol=1e-6)
     assert np.all(poles.real < 0)
-    # The stiffness NOTES.md reports: fastest pole near -2.2e4 1/s.
+    # The stiffness docs/paper-notes.md reports: fastest pole near -2.2e4 1/s.
     assert -2.3e4 < poles.real.min() < -2.1e4
 
 

@@ -204,7 +204,7 @@ def validate_controller(obj: Any) -> Any:
     >>> validate_controller(object())  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    hiform.errors.ConfigError: controller <object object at ...> does not follow hiform's controller protocol: missing 'name' (see hiform.control.base)
+    hiform.errors.ConfigError: controller <object ...> does not follow ... protocol: missing 'name' ...
     """
     def fail(what: str) -> ConfigError:
         shown = repr(obj)

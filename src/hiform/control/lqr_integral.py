@@ -1,7 +1,7 @@
 r"""LQR with integral action, LQR-I (Eqs. 28-31, Appendix B of the paper).
 
-The law of one drone (Eq. 31), with the five interpretation choices of NOTES.md that reproduce
-the paper's Tables 4-7:
+The law of one drone (Eq. 31), with the five interpretation choices of docs/paper-notes.md
+(LQR-I) that reproduce the paper's Tables 4-7:
 
 .. math::
 
@@ -33,7 +33,8 @@ from hiform.params import QuadParams, PAPER_PARAMS
 __all__ = ["APPENDIX_B_Q_DIAG", "APPENDIX_B_R_DIAG", "PREFILTER_TAU_S", "LqrGains",
            "design_lqr_integral", "LqrIntegral", "lqr_integral_law"]
 
-# Appendix B, read as NOTES.md item 1: [x in Eq. 7 order (12), integrals of e_x, e_y, e_z (3)].
+# Appendix B, read as in docs/paper-notes.md (LQR-I, first choice): [x in Eq. 7 order (12),
+# integrals of e_x, e_y, e_z (3)].
 APPENDIX_B_Q_DIAG = np.array(
     [3.0, 4.5, 6000.0, 1080.0, 1080.0, 1080.0, 180.0, 180.0, 180.0, 0.5, 0.75, 1000.0,
      15.0, 22.5, 30000.0]
@@ -79,7 +80,7 @@ def design_lqr_integral(A: np.ndarray, B: np.ndarray, C_int: np.ndarray, Q: np.n
     :math:`u = -K x_a = -K_p x - K_z z`; with :math:`\xi = \int (r - C_{int} x)` this is
     :math:`u = K_i \xi - K_p x` with :math:`K_i = K_z` (Eq. 31). Eq. 28 weights the derivative
     of :math:`x_a`, which is not a standard LQR cost; the standard cost on :math:`x_a` is used
-    (NOTES.md).
+    (docs/paper-notes.md).
 
     Parameters
     ----------

@@ -9,7 +9,7 @@ levels 2-4); the yaw reference is 0. Inner loop (Eqs. 20-23, Fig. 5): for each c
 \dot e_\alpha` with the error measured minus reference, and the law
 :math:`u_\alpha = \hat u_\alpha - K_\alpha\,\mathrm{sat}(s_\alpha/\beta_\alpha)` (Eqs. 21-22).
 
-What the paper leaves open (NOTES.md), and the choices this module exposes:
+What the paper leaves open (docs/paper-notes.md, SMC-PD unknowns), and the choices this module exposes:
 
 * The switching gains :math:`K_\alpha`: only lower bounds are published (Appendix A:
   :math:`m/(\cos\theta\cos\phi),\ J_x,\ J_y/\cos\phi,\ J_z\cos\theta/\cos\phi`). Here

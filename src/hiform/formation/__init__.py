@@ -4,7 +4,7 @@ A :class:`Formation` is a tree. Its single *root* follows the reference; every o
 *leader* and an *offset* from it, and its setpoint is its leader's position plus that offset. Levels are
 derived from the tree: the root is level 1, its followers level 2, and so on.
 
-Formations come from the paper (:func:`paper_formation`, Table 2 and NOTES.md), from TOML files
+Formations come from the paper (:func:`paper_formation`, Table 2 and docs/paper-notes.md), from TOML files
 (:func:`load_formation`, :func:`save_formation`) or from generators of common shapes
 (:func:`generate_formation` and :data:`FORMATION_SHAPES`). A drone may carry SMC-PD gain
 overrides; their keys and types are :data:`GAIN_KEYS`, the controller's schema

@@ -70,9 +70,9 @@ def plot_formation(formation: Formation, ax: Any = None, *, nominal: bool = Fals
                    max_labels: int = 60) -> Any:
     """Top view (x, y) of the formation: drones coloured by level, leader -> follower links, names.
 
-    The paper's world frame (x, y, z up) is left-handed (NOTES.md), so seen from above y points
-    down the page when x points right: the y axis is drawn inverted, so that the picture is not
-    mirrored. Links are one line collection (10 000 drones draw in under 2 s); names are
+    The paper's world frame (x, y, z up) is left-handed (docs/paper-notes.md, axes and signs), so
+    seen from above y points down the page when x points right: the y axis is drawn inverted, so
+    that the picture is not mirrored. Links are one line collection (10 000 drones draw in under 2 s); names are
     written for formations of at most ``max_labels`` drones. Very elongated formations (an extent
     ratio above 10) are drawn with unequal axis scales, and the title says so.
 

@@ -1,6 +1,6 @@
 """Formations to start from: the paper's preset and generators of common shapes.
 
-:func:`paper_formation` is the ten-drone tree of the paper (Table 2, NOTES.md);
+:func:`paper_formation` is the ten-drone tree of the paper (Table 2; the tree is in docs/paper-notes.md);
 :func:`tree_formation`, :func:`chain_formation`, :func:`vee_formation`, :func:`line_formation` and
 :func:`grid_formation` generate a shape of any size, and :func:`generate_formation` picks one by
 the names users type (:data:`FORMATION_SHAPES`). Generated drones are named ``d0`` (the root),
@@ -31,7 +31,7 @@ __all__ = [
 
 
 def paper_formation() -> Formation:
-    """The formation of the paper: ten drones L, f1..f9 in four levels (Table 2, NOTES.md).
+    """The formation of the paper: ten drones L, f1..f9 in four levels (Table 2, docs/paper-notes.md).
 
     ::
 
