@@ -63,3 +63,7 @@ def __getattr__(name: str):
 
         return GAIN_KEYS
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | {"GAIN_KEYS"})
