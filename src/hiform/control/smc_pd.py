@@ -9,7 +9,8 @@ levels 2-4); the yaw reference is 0. Inner loop (Eqs. 20-23, Fig. 5): for each c
 \dot e_\alpha` with the error measured minus reference, and the law
 :math:`u_\alpha = \hat u_\alpha - K_\alpha\,\mathrm{sat}(s_\alpha/\beta_\alpha)` (Eqs. 21-22).
 
-What the paper leaves open (docs/paper-notes.md, SMC-PD unknowns), and the choices this module exposes:
+What the paper leaves open (docs/paper-notes.md, SMC-PD unknowns), and the choices this module
+exposes:
 
 * The switching gains :math:`K_\alpha`: only lower bounds are published (Appendix A:
   :math:`m/(\cos\theta\cos\phi),\ J_x,\ J_y/\cos\phi,\ J_z\cos\theta/\cos\phi`). Here
@@ -366,11 +367,18 @@ class SmcPd(Controller):
         (45.8, 3, 3, 3) is our calibration, :mod:`hiform.paper.smc_study`).
     level_gains : dict
         PD gains and lead switches per level (default Table 9); levels deeper than the deepest
-        listed use the deepest row. A formation's per-level/per-drone ``gains`` override them.
+        listed use the deepest row. A formation's per-level/per-drone ``gains`` override them
+        (keys of :data:`GAIN_SCHEMA`).
+    lead_zero, lead_pole : float
+        Zero and pole [1/s] of the lead compensator (s + lead_zero)/(s + lead_pole) (Table 9).
     thrust_mode, uhat_t_form, lead_mode, d_mode, sat_mode : str
         Readings of the paper's ambiguities, see the module docstring.
     model : QuadParams
         Model used in the equivalent control (the nominal drone).
+    n_modes : int
+        16 linearisation modes (each channel saturated or not), see :meth:`mode_parameters`;
+        ``name``, ``n_ctrl_states`` and ``aux_names`` are the protocol's
+        (:mod:`hiform.control.base`).
     """
 
     # Defaults: reading "rate-cT13.72-series" of hiform.paper.smc_study. c_T = 13.72 and the
@@ -441,7 +449,8 @@ class SmcPd(Controller):
             values = self.gains_for_level(int(formation.level[i]))
             values.update(zip(K_KEYS, self.k_factors))
             if overrides[i]:
-                values.update(validate_gains(overrides[i], f"drone {formation.names[i]!r}: SMC-PD gains"))
+                where = f"drone {formation.names[i]!r}: SMC-PD gains"
+                values.update(validate_gains(overrides[i], where))
             row = rows[i]
             for key, spec in GAIN_SCHEMA.items():
                 row[spec.offset] = float(bool(values[key])) if spec.kind is bool else values[key]

@@ -7,7 +7,8 @@ lists every leader before its followers. :func:`neighbour_pairs` gives the pairs
 distance matters (leader-follower edges and siblings).
 
 A drone's ``gains`` table holds SMC-PD gain overrides; the controller owns their schema
-(:data:`hiform.control.smc_pd.GAIN_SCHEMA`) and the check (:func:`hiform.control.smc_pd.validate_gains`).
+(:data:`hiform.control.smc_pd.GAIN_SCHEMA`) and the check
+(:func:`hiform.control.smc_pd.validate_gains`).
 
 Every invalid formation raises a :class:`~hiform.errors.FormationError` with a one-line message that
 names the drone, the field and the value at fault (a cycle of leaders is spelled out in full).
@@ -24,6 +25,7 @@ import numpy as np
 from hiform.errors import FormationError
 
 __all__ = ["Formation", "neighbour_pairs"]
+
 
 def _readonly(array: np.ndarray) -> np.ndarray:
     array.flags.writeable = False
