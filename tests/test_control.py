@@ -1,8 +1,11 @@
 """Controller design and laws: closed-loop poles, equilibrium, batch contract."""
 
+import re
+
 import numpy as np
 import pytest
 
+from hiform.control.base import ControllerProtocol, FunctionController, aux_size, validate_controller
 from hiform.control.filters import discretize, lead_compensator, prefilter
 from hiform.control.lqr_integral import APPENDIX_B_Q_DIAG, LqrIntegral, lqr_integral_law
 from hiform.control.smc_pd import SmcPd, smc_pd_law
@@ -24,7 +27,7 @@ def test_lqr_closed_loop_poles_are_those_of_the_design():
     poles = np.sort_complex(np.linalg.eigvals(Acl))
     np.testing.assert_allclose(poles, np.sort_complex(g.poles), rtol=1e-6)
     assert np.all(poles.real < 0)
-    # The stiffness NOTES.md reports: fastest pole near -2.2e4 1/s.
+    # The stiffness docs/paper-notes.md reports: fastest pole near -2.2e4 1/s.
     assert -2.3e4 < poles.real.min() < -2.1e4
 
 
@@ -88,6 +91,106 @@ def test_law_batch_equals_loop(law, ctrl):
     for (u1, c1), (u2, c2) in zip(outs, again):
         np.testing.assert_allclose(u1, u2, rtol=1e-12, atol=0)
         np.testing.assert_allclose(c1, c2, rtol=1e-12, atol=0)
+
+
+def test_smc_gain_schema_is_the_controllers_and_places_every_override():
+    from hiform import formation as fm
+    from hiform.control import smc_pd
+
+    assert fm.GAIN_KEYS is smc_pd.GAIN_KEYS
+    assert set(smc_pd.GAIN_SCHEMA) == set(smc_pd.TABLE9_GAINS[1]) | set(smc_pd.K_KEYS)
+    base = paper_formation()
+    ctrl = SmcPd()
+    default = ctrl.parameters(base)
+    assert default.shape == (10, smc_pd.N_PARAMS)
+    for key, spec in smc_pd.GAIN_SCHEMA.items():
+        value = (not default[1, spec.offset]) if spec.kind is bool else 0.5 + default[1, spec.offset] ** 2
+        gains = (None, {key: value}) + (None,) * 8
+        f = fm.Formation(names=base.names, leader=base.leader, offset_m=base.offset_m,
+                         initial_position_m=base.initial_position_m, gains=gains)
+        rows = ctrl.parameters(f)
+        assert rows[1, spec.offset] == float(value), key
+        changed = np.flatnonzero(rows != default)
+        assert changed.tolist() == [1 * smc_pd.N_PARAMS + spec.offset], key
+
+
+def test_smc_parameters_reject_a_bad_gain_table_of_a_duck_typed_formation():
+    from types import SimpleNamespace
+
+    f = SimpleNamespace(n_drones=2, level=np.array([1, 2]), names=("L", "a"),
+                        gains=(None, {"bogus": 1.0}))
+    with pytest.raises(ConfigError, match=r"^drone 'a': SMC-PD gains: unknown gain 'bogus' \(valid: x_P"):
+        SmcPd().parameters(f)
+    f.gains = (None, {"K_Mz": -1.0})
+    with pytest.raises(ConfigError, match=r"^drone 'a': SMC-PD gains: K_Mz: expected a number > 0"):
+        SmcPd().parameters(f)
+
+
+@pytest.mark.parametrize("ctrl", [LqrIntegral(), SmcPd(), FunctionController(law=smc_pd_law)],
+                         ids=["lqr-i", "smc-pd", "function"])
+def test_controllers_follow_the_protocol(ctrl):
+    assert validate_controller(ctrl) is ctrl
+    assert isinstance(ctrl, ControllerProtocol)
+    row = ctrl.parameters(paper_formation(), P)[0]
+    for mode in range(ctrl.n_modes):
+        assert ctrl.mode_parameters(row, mode).shape == row.shape
+    assert aux_size(ctrl) == len(ctrl.aux_names) + (ctrl.n_modes > 1)
+
+
+def test_smc_writes_its_mode_in_the_slot_after_its_diagnostics():
+    from hiform.control import smc_pd
+
+    ctrl = SmcPd()
+    assert ctrl.n_modes == 16 and aux_size(ctrl) == len(ctrl.aux_names) + 1 == smc_pd._MODE_SLOT + 1
+    cp = ctrl.parameters(paper_formation())[0]
+    x = np.zeros(12)
+    x[11] = -5.0  # far below the setpoint: the thrust channel saturates (mode bit 0)
+    aux = np.zeros(aux_size(ctrl))
+    smc_pd_law(0.0, x, np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(3), cp, np.zeros(4),
+               np.zeros(2), aux)
+    assert aux[len(ctrl.aux_names)] == 1.0
+    assert ctrl.mode_parameters(cp, 1)[smc_pd._K] == 0.0 and LqrIntegral().mode_parameters(cp, 0) is cp
+
+
+def _duck_controller(**change):
+    """A controller that is no Controller subclass; ``None`` in ``change`` deletes that part."""
+    from types import SimpleNamespace
+
+    parts = dict(name="duck", n_ctrl_states=0, aux_names=(), n_modes=1,
+                 law=lambda t, x, c, sp, spdot, x0, cp, u, cdot, aux: None,
+                 parameters=lambda formation, model: np.zeros((formation.n_drones, 1)),
+                 initial_state=lambda formation, model: np.zeros((formation.n_drones, 0)),
+                 settings=lambda: {"name": "duck"}, mode_parameters=lambda row, mode: row)
+    parts.update(change)
+    return SimpleNamespace(**{k: v for k, v in parts.items() if v is not None})
+
+
+@pytest.mark.parametrize("change,message", [
+    ({"parameters": None}, "missing 'parameters'"),
+    ({"n_modes": None, "mode_parameters": None}, "missing 'n_modes'"),
+    ({"settings": 3}, "'settings' is not callable, got 3"),
+    ({"name": 7}, "'name' must be a str, got 7"),
+    ({"n_ctrl_states": -1}, "'n_ctrl_states' must be an integer >= 0, got -1"),
+    ({"n_ctrl_states": True}, "'n_ctrl_states' must be an integer >= 0, got True"),
+    ({"aux_names": ("a", 2)}, "'aux_names' must be a tuple of str"),
+    ({"n_modes": 0}, "'n_modes' must be an integer >= 1, got 0"),
+])
+def test_validate_controller_names_the_part_at_fault(change, message):
+    good = _duck_controller()
+    assert validate_controller(good) is good and isinstance(good, ControllerProtocol)
+    with pytest.raises(ConfigError, match=r"^controller .* does not follow hiform's controller "
+                                          r"protocol: " + re.escape(message)):
+        validate_controller(_duck_controller(**change))
+
+
+def test_validate_controller_on_non_controllers():
+    with pytest.raises(ConfigError, match="missing 'name'"):
+        validate_controller(object())
+    with pytest.raises(ConfigError, match="'law' is not callable, got None"):
+        validate_controller(FunctionController())
+    # a long repr is replaced by the type, so that the message stays one short line
+    with pytest.raises(ConfigError, match=r"^controller <hiform\.control\.smc_pd\.SmcPd object> "):
+        validate_controller(SmcPd(n_modes=0))
 
 
 def test_filters_from_scipy():

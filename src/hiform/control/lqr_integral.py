@@ -1,7 +1,7 @@
 r"""LQR with integral action, LQR-I (Eqs. 28-31, Appendix B of the paper).
 
-The law of one drone (Eq. 31), with the five interpretation choices of NOTES.md that reproduce
-the paper's Tables 4-7:
+The law of one drone (Eq. 31), with the five interpretation choices of docs/paper-notes.md
+(LQR-I) that reproduce the paper's Tables 4-7:
 
 .. math::
 
@@ -26,14 +26,15 @@ import numpy as np
 from hiform._jit import njit
 from hiform.control.base import Controller
 from hiform.control.filters import prefilter
-from hiform.dynamics import linearize, X, Z
+from hiform.dynamics import N_INPUTS, N_STATES, X, Y, Z, linearize
 from hiform.errors import ConfigError
 from hiform.params import QuadParams, PAPER_PARAMS
 
 __all__ = ["APPENDIX_B_Q_DIAG", "APPENDIX_B_R_DIAG", "PREFILTER_TAU_S", "LqrGains",
            "design_lqr_integral", "LqrIntegral", "lqr_integral_law"]
 
-# Appendix B, read as NOTES.md item 1: [x in Eq. 7 order (12), integrals of e_x, e_y, e_z (3)].
+# Appendix B, read as in docs/paper-notes.md (LQR-I, first choice): [x in Eq. 7 order (12),
+# integrals of e_x, e_y, e_z (3)].
 APPENDIX_B_Q_DIAG = np.array(
     [3.0, 4.5, 6000.0, 1080.0, 1080.0, 1080.0, 180.0, 180.0, 180.0, 0.5, 0.75, 1000.0,
      15.0, 22.5, 30000.0]
@@ -41,9 +42,14 @@ APPENDIX_B_Q_DIAG = np.array(
 APPENDIX_B_R_DIAG = np.ones(4)
 PREFILTER_TAU_S = 0.57  # G_zr = 1/(0.57 s + 1), Appendix B
 
-# Layout of the parameter row: Kp (4x12, row-major), Ki (4x3), prefilter on/off, its (A, B, C, D).
-_KP, _KI, _PF_ON, _PF = 0, 48, 60, 61
-N_PARAMS = 65
+# Layout of the parameter row: Kp (4x12, row-major), Ki (4x3, row-major), prefilter on/off, its
+# (A, B, C, D); each block starts where the previous one ends.
+_N_INT = 3  # integrated outputs: X, Y, Z
+_KP = 0
+_KI = _KP + N_INPUTS * N_STATES
+_PF_ON = _KI + N_INPUTS * _N_INT
+_PF = _PF_ON + 1
+N_PARAMS = _PF + 4
 
 
 @dataclass(frozen=True)
@@ -74,7 +80,7 @@ def design_lqr_integral(A: np.ndarray, B: np.ndarray, C_int: np.ndarray, Q: np.n
     :math:`u = -K x_a = -K_p x - K_z z`; with :math:`\xi = \int (r - C_{int} x)` this is
     :math:`u = K_i \xi - K_p x` with :math:`K_i = K_z` (Eq. 31). Eq. 28 weights the derivative
     of :math:`x_a`, which is not a standard LQR cost; the standard cost on :math:`x_a` is used
-    (NOTES.md).
+    (docs/paper-notes.md).
 
     Parameters
     ----------
@@ -128,25 +134,25 @@ def lqr_integral_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
         cdot[3] = pfa * c[3] + pfb * sp[2]
     else:
         cdot[3] = 0.0
-    cdot[0] = sp[0] - x[9]
-    cdot[1] = sp[1] - x[10]
-    cdot[2] = rz - x[11]
+    cdot[0] = sp[0] - x[X]
+    cdot[1] = sp[1] - x[Y]
+    cdot[2] = rz - x[Z]
     aux[0] = rz
     # The four inputs accumulate side by side (independent chains; the same order of terms
     # within each input as a row-by-row loop).
     a0 = a1 = a2 = a3 = 0.0
-    for k in range(3):
+    for k in range(_N_INT):
         v = c[k]
         a0 += cp[_KI + k] * v
-        a1 += cp[_KI + 3 + k] * v
-        a2 += cp[_KI + 6 + k] * v
-        a3 += cp[_KI + 9 + k] * v
-    for k in range(12):
-        v = x[k] if k < 9 else x[k] - x0[k - 9]
+        a1 += cp[_KI + _N_INT + k] * v
+        a2 += cp[_KI + 2 * _N_INT + k] * v
+        a3 += cp[_KI + 3 * _N_INT + k] * v
+    for k in range(N_STATES):
+        v = x[k] if k < X else x[k] - x0[k - X]  # deviation from the initial position
         a0 -= cp[_KP + k] * v
-        a1 -= cp[_KP + 12 + k] * v
-        a2 -= cp[_KP + 24 + k] * v
-        a3 -= cp[_KP + 36 + k] * v
+        a1 -= cp[_KP + N_STATES + k] * v
+        a2 -= cp[_KP + 2 * N_STATES + k] * v
+        a3 -= cp[_KP + 3 * N_STATES + k] * v
     u[0] = a0
     u[1] = a1
     u[2] = a2
@@ -199,8 +205,8 @@ class LqrIntegral(Controller):
         object.__setattr__(self, "q_diag", q)
         object.__setattr__(self, "r_diag", r)
         A, B = linearize(self.model)
-        C = np.zeros((3, 12))
-        C[0, X], C[1, X + 1], C[2, Z] = 1.0, 1.0, 1.0
+        C = np.zeros((_N_INT, N_STATES))
+        C[0, X], C[1, Y], C[2, Z] = 1.0, 1.0, 1.0
         object.__setattr__(self, "_gains", _design_cached(A, B, C, np.diag(q), np.diag(r)))
         object.__setattr__(self, "_prefilter", None if self.prefilter_tau_s is None
                            else prefilter(self.prefilter_tau_s))
@@ -215,8 +221,8 @@ class LqrIntegral(Controller):
     def parameters(self, formation, model=None):
         g = self.gains
         row = np.zeros(N_PARAMS)
-        row[_KP:_KP + 48] = g.Kp.reshape(-1)
-        row[_KI:_KI + 12] = g.Ki.reshape(-1)
+        row[_KP:_KI] = g.Kp.reshape(-1)
+        row[_KI:_PF_ON] = g.Ki.reshape(-1)
         rows = np.tile(row, (formation.n_drones, 1))
         if self.prefilter_tau_s is not None:
             rows[formation.leader < 0, _PF_ON] = 1.0

@@ -1,0 +1,451 @@
+"""The formation tree: :class:`Formation`, its validation and the structure derived from it.
+
+A :class:`Formation` is a tree. Its single *root* follows the reference; every other drone has one
+*leader* and an *offset* from it, and its setpoint is its leader's position plus that offset. Levels are
+derived from the tree: the root is level 1, its followers level 2, and so on; :attr:`Formation.order`
+lists every leader before its followers. :func:`neighbour_pairs` gives the pairs of drones whose
+distance matters (leader-follower edges and siblings).
+
+A drone's ``gains`` table holds SMC-PD gain overrides; the controller owns their schema
+(:data:`hiform.control.smc_pd.GAIN_SCHEMA`) and the check
+(:func:`hiform.control.smc_pd.validate_gains`).
+
+Every invalid formation raises a :class:`~hiform.errors.FormationError` with a one-line message that
+names the drone, the field and the value at fault (a cycle of leaders is spelled out in full).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hiform.errors import FormationError
+
+__all__ = ["Formation", "neighbour_pairs"]
+
+
+def _readonly(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
+
+
+def _cycle_message(names: Sequence[str], leader: np.ndarray, start: int) -> str:
+    """Message naming the cycle of leaders reached from drone ``start`` (which must not reach a root)."""
+    path: list[int] = []
+    seen: set[int] = set()
+    while start not in seen:
+        path.append(start)
+        seen.add(start)
+        start = int(leader[start])
+    cycle = path[path.index(start):]
+    chain = " -> ".join(repr(names[i]) for i in [*cycle, cycle[0]])
+    return f"drone {names[cycle[0]]!r}: leader: cycle of leaders {chain} (every drone must lead back to the root)"
+
+
+def _check_gains(gains: Any, where: str) -> dict[str, float | bool]:
+    """A validated copy of one gains table, by SMC-PD's schema; ``where`` prefixes error messages.
+
+    The schema and its checks are the controller's (:func:`hiform.control.smc_pd.validate_gains`),
+    imported on first use so that the formation package does not need the controller to import.
+    """
+    from hiform.control.smc_pd import validate_gains
+
+    return validate_gains(gains, where, error=FormationError)
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Formation:
+    """A hierarchical leader-follower formation: a validated tree of drones.
+
+    Drone ``i`` follows drone ``leader[i]`` at ``offset_m[i]``: its setpoint is its leader's position
+    plus the offset. Arrays are converted on construction and made read-only.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Unique non-empty drone names, in formation order (the file order).
+    leader : ndarray of int64, shape (N,)
+        Index of each drone's leader; -1 for the single root.
+    offset_m : ndarray of float, shape (N, 3)
+        Offset from the leader in the world frame [m]; zeros for the root.
+    initial_position_m : ndarray of float, shape (N, 3)
+        Initial world positions [m]; no two drones may start at the same place.
+    gains : tuple of (dict or None), length N
+        Per-drone SMC-PD gain overrides (keys and domains of
+        :data:`hiform.control.smc_pd.GAIN_SCHEMA`); None means the controller's defaults.
+    description : str
+        Free text (the file's ``description``).
+
+    Raises
+    ------
+    FormationError
+        On wrong shapes, non-finite numbers, empty or duplicate names, not exactly one root, invalid
+        leader indices, a drone leading itself, cycles, a root with a non-zero offset, two drones with
+        the same initial position, or invalid gains.
+
+    Examples
+    --------
+    >>> f = Formation(names=("L", "a"), leader=[-1, 0], offset_m=[[0, 0, 0], [-1, 0, 0]],
+    ...               initial_position_m=[[0, 0, 0], [-1, 0, 0]])
+    >>> f.n_drones, f.root, f.level.tolist()
+    (2, 0, [1, 2])
+    """
+
+    names: tuple[str, ...]
+    leader: np.ndarray
+    offset_m: np.ndarray
+    initial_position_m: np.ndarray
+    gains: tuple[dict | None, ...] = ()
+    description: str = ""
+    _level: np.ndarray = field(init=False, repr=False)
+    _order: np.ndarray = field(init=False, repr=False)
+    _children: tuple[tuple[int, ...], ...] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        names = tuple(self.names)
+        n = len(names)
+        if n == 0:
+            raise FormationError("formation has no drones")
+        for i, name in enumerate(names):
+            if not isinstance(name, str) or not name.strip():
+                raise FormationError(f"drone #{i + 1}: name: expected a non-empty string, got {name!r}")
+        seen: dict[str, int] = {}
+        for i, name in enumerate(names):
+            if name in seen:
+                raise FormationError(
+                    f"drone {name!r}: name: duplicate (drones #{seen[name] + 1} and #{i + 1})"
+                )
+            seen[name] = i
+        object.__setattr__(self, "names", names)
+
+        leader_in = np.asarray(self.leader)
+        if leader_in.shape != (n,):
+            raise FormationError(f"leader: expected shape ({n},), got {leader_in.shape}")
+        if leader_in.dtype.kind not in "iu":
+            if leader_in.dtype.kind == "f" and np.all(np.isfinite(leader_in)) and np.all(
+                leader_in == np.round(leader_in)
+            ):
+                pass
+            else:
+                raise FormationError(f"leader: expected integer indices, got dtype {leader_in.dtype}")
+        leader = _readonly(np.array(leader_in, dtype=np.int64))
+        object.__setattr__(self, "leader", leader)
+
+        for attr in ("offset_m", "initial_position_m"):
+            try:
+                value = np.array(getattr(self, attr), dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise FormationError(f"{attr}: expected numbers, {exc}") from None
+            if value.shape != (n, 3):
+                raise FormationError(f"{attr}: expected shape ({n}, 3), got {value.shape}")
+            bad = np.flatnonzero(~np.all(np.isfinite(value), axis=1))
+            if bad.size:
+                i = int(bad[0])
+                raise FormationError(
+                    f"drone {names[i]!r}: {attr}: expected finite numbers, got {value[i].tolist()}"
+                )
+            object.__setattr__(self, attr, _readonly(value))
+
+        gains_in = self.gains
+        if gains_in is None or (isinstance(gains_in, Sequence) and len(gains_in) == 0):
+            gains_in = (None,) * n
+        gains_in = tuple(gains_in)
+        if len(gains_in) != n:
+            raise FormationError(f"gains: expected {n} entries (one per drone), got {len(gains_in)}")
+        gains = tuple(
+            None if g is None else _check_gains(g, f"drone {names[i]!r}: gains")
+            for i, g in enumerate(gains_in)
+        )
+        object.__setattr__(self, "gains", gains)
+        if not isinstance(self.description, str):
+            raise FormationError(f"description: expected a string, got {self.description!r}")
+
+        for i in range(n):
+            j = int(leader[i])
+            if j == i:
+                raise FormationError(f"drone {names[i]!r}: leader: a drone cannot lead itself")
+            if not -1 <= j < n:
+                raise FormationError(
+                    f"drone {names[i]!r}: leader: index {j} is not a drone (valid 0..{n - 1}, -1 for the root)"
+                )
+        roots = np.flatnonzero(leader == -1)
+        if roots.size == 0:
+            raise FormationError(
+                "expected exactly one root (a drone without a leader), got 0: " + _cycle_message(names, leader, 0)
+            )
+        if roots.size > 1:
+            listed = ", ".join(repr(names[i]) for i in roots)
+            raise FormationError(f"expected exactly one root (a drone without a leader), got {roots.size}: {listed}")
+        root = int(roots[0])
+        if np.any(self.offset_m[root] != 0.0):
+            raise FormationError(
+                f"drone {names[root]!r}: offset_m: the root has no leader, its offset must be zero, "
+                f"got {self.offset_m[root].tolist()}"
+            )
+
+        children: list[list[int]] = [[] for _ in range(n)]
+        for i in range(n):
+            if i != root:
+                children[int(leader[i])].append(i)
+        level = np.zeros(n, dtype=np.int64)
+        level[root] = 1
+        order = [root]
+        for i in order:  # breadth first; the list grows while iterating
+            for c in children[i]:
+                level[c] = level[i] + 1
+                order.append(c)
+        if len(order) != n:
+            start = next(i for i in range(n) if level[i] == 0)
+            raise FormationError(_cycle_message(names, leader, start))
+
+        first: dict[tuple[float, ...], int] = {}
+        for i, row in enumerate(self.initial_position_m):
+            key = tuple(float(v) + 0.0 for v in row)
+            if key in first:
+                raise FormationError(
+                    f"drone {names[i]!r}: initial_position_m: {list(key)} is the same as drone "
+                    f"{names[first[key]]!r}'s (two drones cannot start at the same place)"
+                )
+            first[key] = i
+
+        object.__setattr__(self, "_level", _readonly(level))
+        object.__setattr__(self, "_order", _readonly(np.array(order, dtype=np.int64)))
+        object.__setattr__(self, "_children", tuple(tuple(c) for c in children))
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Pickle through the constructor, so that an unpickled copy is validated and read-only too.
+        return (Formation, (self.names, self.leader, self.offset_m, self.initial_position_m, self.gains,
+                            self.description))
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def n_drones(self) -> int:
+        """Number of drones N."""
+        return len(self.names)
+
+    @property
+    def root(self) -> int:
+        """Index of the root (the drone without a leader)."""
+        return int(self._order[0])
+
+    @property
+    def level(self) -> np.ndarray:
+        """Level of each drone, int (N,): the root is 1, its followers 2, ... (read-only)."""
+        return self._level
+
+    @property
+    def depth(self) -> int:
+        """Number of levels (the largest level)."""
+        return int(self._level.max())
+
+    @property
+    def order(self) -> np.ndarray:
+        """Topological (breadth-first) order, int (N,): every leader comes before its followers."""
+        return self._order
+
+    def children(self, i: int) -> tuple[int, ...]:
+        """Indices of the drones led directly by drone ``i``, in formation order.
+
+        Parameters
+        ----------
+        i : int
+            Index of a drone.
+
+        Returns
+        -------
+        tuple of int
+            Its followers.
+
+        Examples
+        --------
+        >>> from hiform.formation import paper_formation
+        >>> paper_formation().children(0)
+        (1, 2)
+        """
+        return self._children[i]
+
+    def index(self, name: str) -> int:
+        """Index of the drone called ``name``.
+
+        Parameters
+        ----------
+        name : str
+            A drone name.
+
+        Returns
+        -------
+        int
+            Its index in formation order.
+
+        Raises
+        ------
+        KeyError
+            If no drone has that name.
+
+        Examples
+        --------
+        >>> from hiform.formation import paper_formation
+        >>> paper_formation().index("f3")
+        3
+        """
+        try:
+            return self.names.index(name)
+        except ValueError:
+            shown = ", ".join(self.names[:20]) + (", ..." if self.n_drones > 20 else "")
+            raise KeyError(f"no drone named {name!r} in this formation (drones: {shown})") from None
+
+    def nominal_position_m(self, root_position: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+        """Nominal (setpoint) positions: root at ``root_position``, every follower at leader + offset.
+
+        Parameters
+        ----------
+        root_position : sequence of 3 float, optional
+            Position of the root [m].
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+            Nominal positions [m].
+
+        Examples
+        --------
+        >>> from hiform.formation import paper_formation
+        >>> paper_formation().nominal_position_m()[8].tolist()   # f8 = f4 + 2 = f1 + 2 + 2
+        [5.0, 0.0, 0.0]
+        """
+        r = np.asarray(root_position, dtype=float)
+        if r.shape != (3,) or not np.all(np.isfinite(r)):
+            raise FormationError(f"root_position: expected 3 finite numbers, got {root_position!r}")
+        pos = np.empty((self.n_drones, 3))
+        pos[self.root] = r
+        for i in self._order[1:]:
+            pos[i] = pos[self.leader[i]] + self.offset_m[i]
+        return pos
+
+    def translated(self, shift_m: Sequence[float]) -> Formation:
+        """The same formation with all initial positions shifted by ``shift_m``.
+
+        Parameters
+        ----------
+        shift_m : sequence of 3 float
+            Shift [m].
+
+        Returns
+        -------
+        Formation
+            A new formation; names, tree, offsets and gains unchanged.
+
+        Examples
+        --------
+        >>> from hiform.formation import paper_formation
+        >>> paper_formation().translated([0, 0, 1]).initial_position_m[0].tolist()
+        [0.0, 0.0, 1.0]
+        """
+        s = np.asarray(shift_m, dtype=float)
+        if s.shape != (3,) or not np.all(np.isfinite(s)):
+            raise FormationError(f"shift_m: expected 3 finite numbers, got {shift_m!r}")
+        return Formation(
+            names=self.names,
+            leader=self.leader,
+            offset_m=self.offset_m,
+            initial_position_m=self.initial_position_m + s,
+            gains=self.gains,
+            description=self.description,
+        )
+
+    # ------------------------------------------------------------------ dict / TOML form
+    def to_dict(self) -> dict[str, Any]:
+        """The formation as a plain dict in the TOML file layout (``drone`` list, ``description``).
+
+        Level gains are written merged into each drone's ``gains`` table.
+
+        Returns
+        -------
+        dict
+            ``{"description": str (if any), "drone": [{"name", "initial_position_m", "leader",
+            "offset_m", "gains"}, ...]}`` with plain Python floats.
+
+        Examples
+        --------
+        >>> from hiform.formation import paper_formation
+        >>> paper_formation().to_dict()["drone"][1]["leader"]
+        'L'
+        """
+        from hiform.formation.io import _to_dict
+
+        return _to_dict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], *, source: str = "<dict>") -> Formation:
+        """Build a formation from the TOML file layout (:mod:`hiform.formation.io`).
+
+        Parameters
+        ----------
+        d : mapping
+            Parsed file: ``drone`` (list of tables), optional ``description`` and ``levels``.
+        source : str, optional
+            Name of the origin (a file path) that starts every error message.
+
+        Returns
+        -------
+        Formation
+            The validated formation.
+
+        Raises
+        ------
+        FormationError
+            With a one-line message naming ``source``, the drone and the field at fault.
+
+        Examples
+        --------
+        >>> f = Formation.from_dict({"drone": [
+        ...     {"name": "L", "initial_position_m": [0, 0, 0]},
+        ...     {"name": "a", "leader": "L", "offset_m": [-1, 0, 0], "initial_position_m": [-1, 0, 0]}]})
+        >>> f.names
+        ('L', 'a')
+        """
+        from hiform.formation.io import _from_dict
+
+        try:
+            return _from_dict(cls, d)
+        except FormationError as exc:
+            raise FormationError(f"{source}: {exc}") from None
+
+
+
+def neighbour_pairs(tree: Formation | Sequence[int] | np.ndarray) -> list[tuple[int, int]]:
+    """Pairs of drones whose distance matters: leader-follower edges and siblings (same leader).
+
+    Parameters
+    ----------
+    tree : Formation or array_like of int, shape (N,)
+        A formation, or the leader index of each drone (-1 for a root), such as
+        :attr:`SimResult.leader <hiform.result.SimResult.leader>`; a forest of several roots is
+        fine.
+
+    Returns
+    -------
+    list of (int, int)
+        Sorted, unique pairs ``(i, j)`` with ``i < j`` in formation order.
+
+    Examples
+    --------
+    >>> from hiform.formation import chain_formation
+    >>> neighbour_pairs(chain_formation(3))
+    [(0, 1), (1, 2)]
+    >>> neighbour_pairs([-1, 0, 0, 1, 1, 2])
+    [(0, 1), (0, 2), (1, 2), (1, 3), (1, 4), (2, 5), (3, 4)]
+    """
+    leader = tree.leader if isinstance(tree, Formation) else np.asarray(tree, dtype=int)
+    pairs: set[tuple[int, int]] = set()
+    followers: dict[int, list[int]] = {}
+    for i, j in enumerate(leader.tolist()):
+        if j >= 0:
+            pairs.add((min(i, j), max(i, j)))
+            followers.setdefault(j, []).append(i)
+    for kids in followers.values():  # each in increasing order
+        pairs.update((a, b) for k, a in enumerate(kids) for b in kids[k + 1:])
+    return sorted(pairs)
