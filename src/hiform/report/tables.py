@@ -15,32 +15,62 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from hiform.control import CONTROLLERS
 from hiform.metrics import energy_indices
 from hiform.paper import published
+from hiform.paper.published import PAPER_REFERENCES
 
-__all__ = ["compare", "PAPER_REFERENCES", "CONTROLLERS", "LEVEL_LABELS", "TABLE8_TERMS",
-           "TABLE8_UNRELIABLE", "table4_comparison", "distance_comparison", "distance_summary",
-           "cost_comparison", "cost_totals_comparison"]
-
-PAPER_REFERENCES = ("step", "eight", "spiral")
-"""References of Tables 4-8, as the paper flew them."""
-
-CONTROLLERS = ("lqr-i", "smc-pd")
+__all__ = ["compare", "PAPER_REFERENCES", "LEVEL_LABELS", "TABLE8_TERMS", "TABLE8_ROW_SUFFIX",
+           "TABLE8_UNRELIABLE", "TABLE8_TOTALS_UNRELIABLE", "TABLE4_INDEX_OF", "TABLE4_KEYS",
+           "DISTANCE_MATCH_TOL_M", "N_WITHIN_KEY", "table4_key", "table4_comparison",
+           "distance_comparison", "distance_summary", "cost_comparison", "cost_totals_comparison"]
 
 LEVEL_LABELS = {1: "L", 2: "f1,f2", 3: "f3-f7", 4: "f8,f9"}
 """Table 8's column groups by hierarchy level."""
 
-# Table 8 row names (published.tables()["table8_cost_per_level"]["rows"]) of each term of
-# metrics.CostBreakdown; the SMC-PD rows add " for SMC PD".
 TABLE8_TERMS = {"from_e": "from e", "from_x": "from \\dot{x}", "from_u": "from \\dot{u}",
                 "total": "Total"}
+"""Table 8 row name (``published.tables()["table8_cost_per_level"]["rows"]``) of each term of
+:class:`hiform.metrics.CostBreakdown`, for LQR-I; other controllers' rows add
+:data:`TABLE8_ROW_SUFFIX`."""
+
+TABLE8_ROW_SUFFIX = {"lqr-i": "", "smc-pd": " for SMC PD"}
+"""What the transcription appends to a Table 8 row name for each controller."""
 
 TABLE8_UNRELIABLE = {("smc-pd", "spiral", "L", "from_x"), ("smc-pd", "spiral", "L", "total")}
-"""Table 8 entries NOTES.md flags: the SMC spiral entries for L (1.42E+06, total 3.67E+06) break
-the pattern of every other column (the quoted SMC spiral swarm total uses them)."""
+"""Table 8 entries the paper gets wrong (docs/paper-notes.md, "Errata"): the SMC spiral entries
+for L (1.42E+06, total 3.67E+06) break the pattern of every other column."""
 
-_TABLE4_KEYS = {("lqr-i", "KE_max_J"): "KE_max_lqr_int_J", ("smc-pd", "KE_max_J"): "KE_max_smc_pd_J",
-                ("lqr-i", "t_PE_s"): "t_PE_lqr_int_s", ("smc-pd", "t_PE_s"): "t_PE_smc_pd_s"}
+TABLE8_TOTALS_UNRELIABLE = {(ctrl, ref) for ctrl, ref, _, term in TABLE8_UNRELIABLE
+                            if term == "total"}
+"""(controller, reference) of the swarm totals quoted in the text that sum an unreliable Table 8
+total (the quoted SMC spiral total uses L's broken entry)."""
+
+TABLE4_INDEX_OF = {"KE_max_J": "E_KE_pct", "t_PE_s": "E_PE_pct"}
+"""Table 4's metrics (our keys) and the index of Eqs. 32-33 the paper computes from each."""
+
+
+def table4_key(controller: str, metric: str) -> str:
+    """Table 4's key of one controller's metric, e.g. ``("lqr-i", "KE_max_J") -> "KE_max_lqr_int_J"``.
+
+    Examples
+    --------
+    >>> table4_key("smc-pd", "t_PE_s")
+    't_PE_smc_pd_s'
+    """
+    quantity, unit = metric.rsplit("_", 1)
+    return f"{quantity}_{published.TABLE_KEY_OF_CONTROLLER[controller]}_{unit}"
+
+
+TABLE4_KEYS = tuple(key for metric, index in TABLE4_INDEX_OF.items()
+                    for key in [table4_key(c, metric) for c in CONTROLLERS] + [index])
+"""Table 4's quantities in the paper's order: each metric per controller, then its index."""
+
+DISTANCE_MATCH_TOL_M = 0.0005
+"""A reproduced minimum distance matches the paper's 4-decimal entry within this [m]."""
+
+N_WITHIN_KEY = f"n_within_{DISTANCE_MATCH_TOL_M:g}_m"
+"""Key of :func:`distance_summary`'s count of pairs within :data:`DISTANCE_MATCH_TOL_M`."""
 
 
 def _finite(v) -> float | None:
@@ -78,19 +108,21 @@ def table4_comparison(ours: dict[str, dict[str, dict[str, float | None]]]) -> di
         pub = published.table4(ref)
         mine = ours.get(ref, {})
         row: dict[str, dict] = {}
-        for (ctrl, metric), key in _TABLE4_KEYS.items():
-            row[key] = compare(pub[key], (mine.get(ctrl) or {}).get(metric))
-        ke_l, ke_s = row["KE_max_lqr_int_J"]["ours"], row["KE_max_smc_pd_J"]["ours"]
-        tp_l, tp_s = row["t_PE_lqr_int_s"]["ours"], row["t_PE_smc_pd_s"]["ours"]
+        for metric in TABLE4_INDEX_OF:
+            for ctrl in CONTROLLERS:
+                key = table4_key(ctrl, metric)
+                row[key] = compare(pub[key], (mine.get(ctrl) or {}).get(metric))
+        ke_l, ke_s = (row[table4_key(c, "KE_max_J")]["ours"] for c in ("lqr-i", "smc-pd"))
+        tp_l, tp_s = (row[table4_key(c, "t_PE_s")]["ours"] for c in ("lqr-i", "smc-pd"))
         if None not in (ke_l, ke_s, tp_l, tp_s):
             idx = energy_indices(ke_l, ke_s, tp_l, tp_s)
             e_ke, e_pe = idx.e_ke_pct, idx.e_pe_pct
         else:
             e_ke = e_pe = None
-        row["E_KE_pct"] = compare(pub["E_KE_pct"], e_ke)
-        row["E_PE_pct"] = compare(pub["E_PE_pct"], e_pe)
-        out[ref] = {k: row[k] for k in ("KE_max_lqr_int_J", "KE_max_smc_pd_J", "E_KE_pct",
-                                        "t_PE_lqr_int_s", "t_PE_smc_pd_s", "E_PE_pct")}
+        ours_index = {"KE_max_J": e_ke, "t_PE_s": e_pe}
+        for metric, index in TABLE4_INDEX_OF.items():
+            row[index] = compare(pub[index], ours_index[metric])
+        out[ref] = {k: row[k] for k in TABLE4_KEYS}
     return out
 
 
@@ -131,7 +163,8 @@ def distance_summary(table: dict[str, dict], controller: str) -> dict[str, Any] 
     -------
     dict or None
         ``{"worst_abs_dev_m", "worst_pair", "mean_abs_dev_m", "n_pairs", "n_within_0.0005_m",
-        "n_unreliable"}``, or None if the controller was not run.
+        "n_unreliable"}`` (:data:`N_WITHIN_KEY`: pairs within :data:`DISTANCE_MATCH_TOL_M`), or
+        None if the controller was not run.
     """
     devs = {p: abs(r[controller]["dev"]) for p, r in table.items()
             if r[controller]["dev"] is not None and not r[controller]["unreliable"]}
@@ -140,7 +173,7 @@ def distance_summary(table: dict[str, dict], controller: str) -> dict[str, Any] 
     worst = max(devs, key=devs.get)
     return {"worst_abs_dev_m": devs[worst], "worst_pair": worst,
             "mean_abs_dev_m": sum(devs.values()) / len(devs), "n_pairs": len(devs),
-            "n_within_0.0005_m": sum(1 for v in devs.values() if v <= 0.0005),
+            N_WITHIN_KEY: sum(1 for v in devs.values() if v <= DISTANCE_MATCH_TOL_M),
             "n_unreliable": sum(1 for r in table.values() if r[controller]["unreliable"])}
 
 
@@ -165,7 +198,7 @@ def cost_comparison(per_level: dict[str, dict[str, dict[int, dict[str, float]] |
         out[ref] = {}
         for ctrl in CONTROLLERS:
             ours = (per_level.get(ref) or {}).get(ctrl) or {}
-            suffix = "" if ctrl == "lqr-i" else " for SMC PD"
+            suffix = TABLE8_ROW_SUFFIX[ctrl]
             out[ref][ctrl] = {}
             for level, label in LEVEL_LABELS.items():
                 mine = ours.get(level) or {}
@@ -187,12 +220,13 @@ def cost_totals_comparison(totals: dict[str, dict[str, float | None]]) -> dict[s
     Returns
     -------
     dict
-        ``reference -> controller -> record``; the SMC spiral total is marked unreliable (it
-        includes the broken L entry of Table 8).
+        ``reference -> controller -> record``; the totals of :data:`TABLE8_TOTALS_UNRELIABLE`
+        (the SMC spiral total, which includes the broken L entry of Table 8) are marked
+        unreliable.
     """
     text = published.tables()["table8_cost_totals_text"]
-    key = {"lqr-i": "lqr_int", "smc-pd": "smc_pd"}
+    key = published.TABLE_KEY_OF_CONTROLLER
     return {ref: {ctrl: compare(text[key[ctrl]][ref], (totals.get(ref) or {}).get(ctrl),
-                                unreliable=(ctrl == "smc-pd" and ref == "spiral"))
+                                unreliable=(ctrl, ref) in TABLE8_TOTALS_UNRELIABLE)
                   for ctrl in CONTROLLERS}
             for ref in PAPER_REFERENCES}
