@@ -1,8 +1,8 @@
 """SMC-PD reproduction study: the readings of Sec. IV-A / Appendix A tried against Table 4 and 5.
 
 The paper does not publish the switching gains :math:`K_\\alpha` (Appendix A gives only lower
-bounds) and leaves open how the z PD output enters the thrust law (see NOTES.md, "SMC-PD: not
-reproduced yet", and :mod:`hiform.control.smc_pd`). This module lists every reading tried
+bounds) and leaves open how the z PD output enters the thrust law (see docs/paper-notes.md,
+"SMC-PD unknowns and hiform's calibration", and :mod:`hiform.control.smc_pd`). This module lists every reading tried
 (:data:`READINGS`), the search used to calibrate the one free thrust gain of each
 (:func:`calibrate_k_t`, bisection of :math:`K_T` on the step run's :math:`KE_{max}`), and
 :func:`run_study`, which simulates each reading on the step reference and compares it with
@@ -21,7 +21,8 @@ in the paper the step's horizontal move adds nothing to KE_max (its step value i
 eight/spiral values), in ours it adds about 10 J at the climb's peak.
 
 Convergence: a figure counts only where halving the integration step (twice the default substeps
-per 0.01 s output step) moves :math:`t_{PE}` by less than 0.01 s (``converged``).
+per 0.01 s output step) moves :math:`t_{PE}` by less than
+:data:`~hiform.paper.convergence.CONVERGENCE_TOL_S` (``converged``, :mod:`hiform.paper.convergence`).
 """
 
 from __future__ import annotations
@@ -34,12 +35,10 @@ import numpy as np
 from hiform import metrics
 from hiform.control.smc_pd import SmcPd
 from hiform.paper import published
+from hiform.paper.convergence import CONVERGENCE_TOL_S, halved_step_substeps, t_pe_converged
 
 __all__ = ["READINGS", "DEFAULT_READING", "reading", "calibrate_k_t", "evaluate", "run_study",
            "CONVERGENCE_TOL_S"]
-
-CONVERGENCE_TOL_S = 0.01
-"""Largest change of t_PE under step halving for a figure to count [s]."""
 
 _APPENDIX_C = (0.25, 4.0, 8.0, 0.5)
 
@@ -90,7 +89,7 @@ READINGS: list[dict] = [
                       thrust_mode="rate", lead_mode="p-path", d_mode="error")},
     {"label": "rate-cT8-series",
      "description": "s_T = zdot - PD_z (PD_z as desired climb rate), c_T = 8 only in u_hat_T, "
-                    "lead in series with the PD, K_T calibrated (NOTES.md row 2)",
+                    "lead in series with the PD, K_T calibrated (docs/paper-notes.md, SMC-PD)",
      "settings": dict(c=(8.0, 4.0, 8.0, 0.5), k_factors=(26.56, 3.0, 3.0, 3.0),
                       thrust_mode="rate", lead_mode="series", d_mode="error")},
     {"label": "rate-cT13.72-series",
@@ -110,7 +109,7 @@ READINGS: list[dict] = [
                       thrust_mode="rate", lead_mode="series", d_mode="measurement")},
     {"label": "rate-cT8-ppath-mixed",
      "description": "rate, c_T = 8, lead on the P path, x D on the error, y D on the measurement "
-                    "(NOTES.md's best x/y reading), K_T calibrated",
+                    "(the best x/y reading of docs/paper-notes.md, SMC-PD), K_T calibrated",
      "settings": dict(c=(8.0, 4.0, 8.0, 0.5), k_factors=(29.08, 3.0, 3.0, 3.0),
                       thrust_mode="rate", lead_mode="p-path", d_mode="mixed")},
 ]
@@ -205,10 +204,10 @@ def evaluate(settings: dict, reference: str = "step", *, check_convergence: bool
     row["d_min_mean_dev_m"] = float(np.mean(list(a.values())))
     if check_convergence:
         sub = r.settings["substeps"]
-        r2 = _run(settings, reference, 2 * sub)
+        r2 = _run(settings, reference, halved_step_substeps(sub))
         if r2.status.value == "success":
             row["t_PE_halved_s"] = metrics.t_pe(r2)
-            row["converged"] = bool(abs(row["t_PE_halved_s"] - row["t_PE_s"]) < CONVERGENCE_TOL_S)
+            row["converged"] = t_pe_converged(row["t_PE_s"], row["t_PE_halved_s"])
     return row
 
 
