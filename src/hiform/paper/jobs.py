@@ -1,0 +1,143 @@
+"""Executing the reproduction's jobs (:class:`hiform.paper.plan.Job`), in this process or a pool.
+
+:func:`run_job` does one job and is what a worker process runs; :func:`run_jobs` runs a list of
+them, inline or on a pool of ``spawn``-ed worker processes, and yields each outcome as it is
+done. Payloads by kind:
+
+* :attr:`~hiform.paper.plan.JobKind.RUN`: ``(SimResult, metrics)``, the metrics of
+  :func:`run_metrics`;
+* :attr:`~hiform.paper.plan.JobKind.STEP_HALVING`: the rerun's ``substeps``, ``status``,
+  ``t_PE_s``, ``KE_max_J`` and ``d_min_m`` (None where the rerun failed);
+* :attr:`~hiform.paper.plan.JobKind.STUDY`: the rows of :func:`hiform.paper.smc_study.run_study`
+  for one reading.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+from hiform.paper.convergence import halved_step_substeps
+from hiform.paper.plan import RUNS, Job, JobKind, RunSpec
+
+__all__ = ["JobOutcome", "run_metrics", "run_job", "run_jobs", "worker_count"]
+
+_MAX_DEFAULT_WORKERS = 2
+
+
+@dataclass(frozen=True)
+class JobOutcome:
+    """What a job returns: the job, its payload (see the module docstring) and its wall time [s]."""
+
+    job: Job
+    payload: Any
+    wall_s: float
+
+
+def run_metrics(res) -> dict[str, Any]:
+    """Every metric of one run, JSON-ready.
+
+    :func:`hiform.metrics.to_json_metrics`, plus the full ``stepinfo`` of the potential energy
+    (``pe_stepinfo``), the nominal distances (``d_nom_m``), the error statistics per level
+    (``level_error_m``) and the Table 8 cost per drone, per level and for the swarm (``cost``).
+    """
+    from hiform import metrics
+
+    out = metrics.to_json_metrics(res)
+    if len(res.t) >= 2:
+        info = metrics.stepinfo(res.t, metrics.potential_energy(res))
+        out["pe_stepinfo"] = {k: (float(v) if np.isfinite(v) else None)
+                              for k, v in asdict(info).items()}
+    out["d_nom_m"] = metrics.nominal_distances(res)
+    out["level_error_m"] = {str(k): v for k, v in metrics.level_error_stats(res).items()}
+    cost = metrics.control_cost(res)
+    out["cost"] = {
+        "per_drone": {n: {"from_e": float(cost.from_e[i]), "from_x": float(cost.from_x[i]),
+                          "from_u": float(cost.from_u[i]), "total": float(cost.total[i])}
+                      for i, n in enumerate(res.names)},
+        "per_level": {str(k): v for k, v in cost.per_level().items()},
+        "swarm_total": cost.swarm_total(),
+    }
+    return out
+
+
+def _default_substeps(controller: str) -> int:
+    from hiform.simulation import DEFAULT_INTEGRATION
+
+    return int(DEFAULT_INTEGRATION[controller][1])
+
+
+def _fly_run(spec: RunSpec) -> tuple[Any, dict[str, Any]]:
+    from hiform.simulation import simulate
+
+    res = simulate(controller=spec.controller, reference=spec.reference, case=spec.case)
+    return res, run_metrics(res)
+
+
+def _fly_with_step_halved(spec: RunSpec) -> dict[str, Any]:
+    from hiform import metrics
+    from hiform.simulation import simulate
+
+    substeps = halved_step_substeps(_default_substeps(spec.controller))
+    res = simulate(controller=spec.controller, reference=spec.reference, case=spec.case,
+                   substeps=substeps)
+    ok = res.success and len(res.t) >= 2
+    return {"substeps": substeps, "status": res.status.value,
+            "t_PE_s": metrics.t_pe(res) if ok else None,
+            "KE_max_J": metrics.ke_max(res) if ok else None,
+            "d_min_m": metrics.min_distances(res) if ok else None}
+
+
+def _evaluate_study_reading(label: str) -> list[dict]:
+    from hiform.paper import smc_study
+
+    return smc_study.run_study([smc_study.reading(label)])
+
+
+def run_job(job: Job) -> JobOutcome:
+    """Do one job (in a worker process or inline) and time it."""
+    t0 = time.perf_counter()
+    if job.kind is JobKind.RUN:
+        payload = _fly_run(RUNS[job.key])
+    elif job.kind is JobKind.STEP_HALVING:
+        payload = _fly_with_step_halved(RUNS[job.key])
+    else:
+        payload = _evaluate_study_reading(job.key)
+    return JobOutcome(job, payload, time.perf_counter() - t0)
+
+
+def worker_count(n_jobs: int, requested: int | None = None) -> int:
+    """Worker processes for ``n_jobs`` jobs: ``requested`` (default: up to 2, at most the CPUs),
+    at least 1 and at most one per job."""
+    if requested is None:
+        requested = min(_MAX_DEFAULT_WORKERS, os.cpu_count() or 1)
+    return max(1, min(int(requested), n_jobs or 1))
+
+
+def run_jobs(jobs: Sequence[Job], workers: int) -> Iterator[JobOutcome]:
+    """Run ``jobs``, yielding each outcome as it is done.
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        Started in this order.
+    workers : int
+        1 runs every job in this process; more start that many ``spawn``-ed worker processes
+        (with ``OPENBLAS_NUM_THREADS=1`` unless set).
+    """
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    if workers == 1:
+        for job in jobs:
+            yield run_job(job)
+        return
+    import multiprocessing as mp
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+        futures = [ex.submit(run_job, job) for job in jobs]
+        for fut in as_completed(futures):
+            yield fut.result()

@@ -1,0 +1,200 @@
+"""The reproduction's run plan, as data: which simulations the paper needs and which jobs run them.
+
+A *run* is one ``simulate(controller=, reference=, case=)`` of the paper (:data:`RUNS`, named
+``controller/reference[/case]``, the names ``hiform reproduce --only`` takes): every controller
+of :data:`hiform.control.CONTROLLERS` on every reference of :data:`NOMINAL_REFERENCES` (the
+paper's step, 8 curve and spiral as flown, at 0.05 rad/s, and Table 3's printed 2*pi*0.05 rad/s
+reading of the last two), and on the step in every robustness case of Sec. VI
+(:data:`ROBUSTNESS_CASES`).
+
+A *job* (:class:`Job`) is one unit of work for a worker process: a run, the step-halving rerun
+of a run (:mod:`hiform.paper.convergence`, for the controllers of
+:data:`STEP_HALVING_CONTROLLERS`), or one reading of the SMC-PD calibration study
+(:mod:`hiform.paper.smc_study`). :func:`plan_jobs` lists them, longest first.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+from hiform.control import CONTROLLERS
+from hiform.errors import ConfigError
+
+__all__ = ["NOMINAL_CASE", "NOMINAL_REFERENCES", "ROBUSTNESS_REFERENCE", "ROBUSTNESS_CASES",
+           "STEP_HALVING_CONTROLLERS", "STUDY_NAME", "RunSpec", "run_name", "RUNS", "run_names",
+           "resolve_only", "JobKind", "Job", "plan_jobs", "estimated_wall_s"]
+
+NOMINAL_CASE = "nominal"
+"""The case of the plant without a robustness change (:data:`hiform.cases.CASES`)."""
+
+NOMINAL_REFERENCES = ("step", "eight", "spiral", "eight-printed", "spiral-printed")
+"""References flown in the nominal case (:data:`hiform.references.REFERENCES`)."""
+
+ROBUSTNESS_REFERENCE = "step"
+"""The reference of the robustness cases (Sec. VI-A/B)."""
+
+ROBUSTNESS_CASES = ("mass-mismatch", "thrust-gain", "disturbance")
+"""The robustness cases of Sec. VI (:data:`hiform.cases.CASES`), each flown on the step."""
+
+STEP_HALVING_CONTROLLERS = ("smc-pd",)
+"""Controllers whose nominal runs are repeated with the integration step halved (the fixed-step
+SMC-PD integration is checked; LQR-I's exponential integrator matches the paper to 4 decimals)."""
+
+STUDY_NAME = "smc-study"
+"""The ``--only`` name of the SMC-PD calibration study."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One simulation of the reproduction: ``simulate(controller=, reference=, case=)``.
+
+    Attributes
+    ----------
+    name : str
+        ``controller/reference[/case]`` (:func:`run_name`).
+    controller : str
+        A key of :data:`hiform.control.CONTROLLERS`.
+    reference : str
+        A key of :data:`hiform.references.REFERENCES`.
+    case : str
+        A key of :data:`hiform.cases.CASES`.
+    """
+
+    name: str
+    controller: str
+    reference: str
+    case: str = NOMINAL_CASE
+
+    @property
+    def checks_step_halving(self) -> bool:
+        """Whether the run is repeated with the step halved (nominal runs of
+        :data:`STEP_HALVING_CONTROLLERS`)."""
+        return self.controller in STEP_HALVING_CONTROLLERS and self.case == NOMINAL_CASE
+
+
+def run_name(controller: str, reference: str, case: str = NOMINAL_CASE) -> str:
+    """The name of a run: ``controller/reference``, with ``/case`` outside the nominal case.
+
+    Examples
+    --------
+    >>> run_name("lqr-i", "step"), run_name("smc-pd", "step", "disturbance")
+    ('lqr-i/step', 'smc-pd/step/disturbance')
+    """
+    return f"{controller}/{reference}" if case == NOMINAL_CASE else f"{controller}/{reference}/{case}"
+
+
+def _paper_runs() -> dict[str, RunSpec]:
+    specs = [RunSpec(run_name(c, ref), c, ref) for c in CONTROLLERS for ref in NOMINAL_REFERENCES]
+    specs += [RunSpec(run_name(c, ROBUSTNESS_REFERENCE, case), c, ROBUSTNESS_REFERENCE, case)
+              for c in CONTROLLERS for case in ROBUSTNESS_CASES]
+    return {spec.name: spec for spec in specs}
+
+
+RUNS: dict[str, RunSpec] = _paper_runs()
+"""Every run by its name ``controller/reference[/case]`` (the names ``--only`` takes)."""
+
+
+def run_names() -> list[str]:
+    """Every name ``--only`` accepts: the runs of :data:`RUNS` and :data:`STUDY_NAME`."""
+    return list(RUNS) + [STUDY_NAME]
+
+
+def resolve_only(only: Iterable[str] | str | None) -> tuple[list[str], bool]:
+    """The runs to do and whether to do the SMC study, from ``only`` (None: everything).
+
+    Parameters
+    ----------
+    only : iterable of str, str or None
+        Names of :func:`run_names`; a string is split at commas.
+
+    Returns
+    -------
+    names : list of str
+        The runs to do, in the order of :data:`RUNS`.
+    do_study : bool
+        Whether :data:`STUDY_NAME` is among them.
+
+    Raises
+    ------
+    ConfigError
+        For a name that is not in :func:`run_names`, listing the valid names.
+    """
+    if only is None:
+        return list(RUNS), True
+    if isinstance(only, str):
+        only = [s.strip() for s in only.split(",") if s.strip()]
+    only = list(only)
+    unknown = [n for n in only if n not in RUNS and n != STUDY_NAME]
+    if unknown:
+        raise ConfigError(f"unknown run name(s) {', '.join(map(repr, unknown))}; "
+                          f"valid: {', '.join(run_names())}")
+    if not only:
+        raise ConfigError(f"--only names no run; valid: {', '.join(run_names())}")
+    return [n for n in RUNS if n in only], STUDY_NAME in only
+
+
+class JobKind(enum.Enum):
+    """What a job does."""
+
+    RUN = "run"
+    """Fly a run of :data:`RUNS` and compute its metrics."""
+    STEP_HALVING = "convergence"
+    """Fly a run again with the integration step halved (:mod:`hiform.paper.convergence`)."""
+    STUDY = "study"
+    """Evaluate one reading of the SMC-PD calibration study (:mod:`hiform.paper.smc_study`)."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work for a worker: ``kind`` on ``key`` (a run name or a study reading label)."""
+
+    kind: JobKind
+    key: str
+
+    @property
+    def label(self) -> str:
+        """``kind:key``, the job's key in metrics.json's ``job_wall_time_s``."""
+        return f"{self.kind.value}:{self.key}"
+
+
+# Rough wall time per simulated second of one run [s], to start the longest jobs first.
+_WALL_S_PER_SIMULATED_S = {"lqr-i": 0.006, "smc-pd": 0.06}
+_STUDY_READING_WALL_S = 6.0
+
+
+def estimated_wall_s(job: Job) -> float:
+    """Rough wall time of a job [s] (only its rank matters: the longest start first)."""
+    if job.kind is JobKind.STUDY:
+        return _STUDY_READING_WALL_S
+    from hiform.cases import get_case
+    from hiform.references import get_reference
+
+    spec = RUNS[job.key]
+    duration = get_case(spec.case).default_duration_s or get_reference(spec.reference).default_duration_s
+    per_s = _WALL_S_PER_SIMULATED_S.get(spec.controller, _WALL_S_PER_SIMULATED_S["lqr-i"])
+    return duration * per_s * (2.0 if job.kind is JobKind.STEP_HALVING else 1.0)
+
+
+def plan_jobs(names: Sequence[str], study_labels: Sequence[str] = ()) -> list[Job]:
+    """Every job of a reproduction, the longest first.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Runs to do (names of :data:`RUNS`); each that :attr:`RunSpec.checks_step_halving` gets its
+        step-halving rerun too.
+    study_labels : sequence of str
+        Labels of the SMC-PD study readings to evaluate (none: no study).
+
+    Returns
+    -------
+    list of Job
+        Sorted by :func:`estimated_wall_s`, longest first (stable: ties keep the order runs,
+        reruns, readings).
+    """
+    jobs = [Job(JobKind.RUN, n) for n in names]
+    jobs += [Job(JobKind.STEP_HALVING, n) for n in names if RUNS[n].checks_step_halving]
+    jobs += [Job(JobKind.STUDY, label) for label in study_labels]
+    return sorted(jobs, key=estimated_wall_s, reverse=True)
