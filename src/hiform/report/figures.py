@@ -1,8 +1,8 @@
 """Matplotlib figures of simulation results (kept out of the compute modules).
 
-The paper's world frame is left-handed (x, y, z up; NOTES.md): a right-handed 3-D plot of
-(x, y, z) would mirror it. 3-D figures here plot (x, -y, z) and label the axis "-y" so that
-pictures are not silently mirrored.
+The paper's world frame is left-handed (x, y, z up; docs/paper-notes.md, "Axes and signs"):
+a right-handed 3-D plot of (x, y, z) would mirror it. 3-D figures here plot (x, -y, z) and
+label the axis "-y" so that pictures are not silently mirrored.
 
 Besides :func:`plot_trajectories_3d` (one run), the figure functions below draw our versions of
 the paper's Figs. 7-13 for ``hiform reproduce``; each returns a :class:`matplotlib.figure.Figure`
@@ -20,14 +20,18 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["use_agg", "plot_trajectories_3d", "save", "CONTROLLER_LABELS", "fig_tracking_3d",
+from hiform.control import CONTROLLER_LABELS, CONTROLLERS
+
+__all__ = ["use_agg", "plot_trajectories_3d", "save", "LEGEND_LABELS", "fig_tracking_3d",
            "fig_mean_error", "fig_step_controls", "fig_step_positions", "fig_sliding_surfaces",
            "fig_energies", "fig_robustness"]
 
-CONTROLLER_LABELS = {"lqr-i": "LQR-I (LQR with integral action)", "smc-pd": "SMC-PD"}
-"""Panel titles by controller name."""
+_SPELLED_OUT = {"lqr-i": "LQR with integral action"}
 
-_ORDER = ("lqr-i", "smc-pd")
+LEGEND_LABELS = {c: CONTROLLER_LABELS[c] + (f" ({_SPELLED_OUT[c]})" if c in _SPELLED_OUT else "")
+                 for c in CONTROLLERS}
+"""Panel titles and legend entries by controller name: the label of
+:data:`hiform.control.CONTROLLER_LABELS`, spelled out where the acronym needs it."""
 
 
 def use_agg() -> None:
@@ -103,13 +107,13 @@ def save(fig, path: str | Path, *, dpi: int = 120) -> Path:
 # ============================================================================ paper figures
 def _ordered(results: dict) -> list[tuple[str, object]]:
     """(controller, result) pairs, LQR-I first, skipping missing runs."""
-    keys = [k for k in _ORDER if results.get(k) is not None]
-    keys += [k for k in results if k not in _ORDER and results[k] is not None]
+    keys = [k for k in CONTROLLERS if results.get(k) is not None]
+    keys += [k for k in results if k not in CONTROLLERS and results[k] is not None]
     return [(k, results[k]) for k in keys]
 
 
 def _label(ctrl: str) -> str:
-    return CONTROLLER_LABELS.get(ctrl, ctrl)
+    return LEGEND_LABELS.get(ctrl, ctrl)
 
 
 def _colors(n: int):

@@ -10,15 +10,38 @@ from __future__ import annotations
 
 from typing import Any, Iterable, Sequence
 
-__all__ = ["render_report", "md_table", "fmt"]
+from hiform.control import CONTROLLER_LABELS, CONTROLLERS
+from hiform.paper.aggregate import ROBUSTNESS_TOL_PCT
+from hiform.paper.plan import ROBUSTNESS_CASES, ROBUSTNESS_REFERENCE, run_name
+from hiform.paper.published import DISTANCE_TABLE_NUMBER, PAPER_REFERENCES
+from hiform.report.tables import (DISTANCE_MATCH_TOL_M, LEVEL_LABELS, N_WITHIN_KEY,
+                                  TABLE4_INDEX_OF, TABLE8_TERMS, table4_key)
 
-_CTRL = {"lqr-i": "LQR-I", "smc-pd": "SMC-PD"}
+__all__ = ["render_report", "md_table", "fmt", "NOTES_DOC"]
+
+NOTES_DOC = "docs/paper-notes.md"
+"""hiform's page on the paper's ambiguities, its interpretation choices and the errata (in the
+repository), which the report refers to."""
+
 _REF_TITLE = {"step": "step change", "eight": "8 curve", "spiral": "arithmetic spiral"}
-_T4_LABELS = {"KE_max_lqr_int_J": "KE_max LQR-I [J]", "KE_max_smc_pd_J": "KE_max SMC-PD [J]",
-              "E_KE_pct": "E_KE [%]", "t_PE_lqr_int_s": "t_PE LQR-I [s]",
-              "t_PE_smc_pd_s": "t_PE SMC-PD [s]", "E_PE_pct": "E_PE [%]"}
-_TERMS = {"from_e": "from e", "from_x": "from x", "from_u": "from u", "total": "total"}
 _NOT_RUN = "—"
+_UNDERSHOOT_M = 0.01    # a robustness deficit below the nominal run counts as an undershoot above this
+_SMALL_ERROR_M = 0.01   # steady altitude errors below this are too small to compare with the figures
+
+
+def _table4_labels() -> dict[str, str]:
+    """Row label of each Table 4 quantity: ``KE_max LQR-I [J]``, ..., ``E_KE [%]``."""
+    labels = {}
+    for metric, index in TABLE4_INDEX_OF.items():
+        quantity, unit = metric.rsplit("_", 1)
+        for ctrl in CONTROLLERS:
+            labels[table4_key(ctrl, metric)] = f"{quantity} {CONTROLLER_LABELS[ctrl]} [{unit}]"
+        labels[index] = f"{index.rsplit('_', 1)[0]} [%]"
+    return labels
+
+
+_T4_LABELS = _table4_labels()
+_TERMS = {term: term.replace("_", " ") for term in TABLE8_TERMS}  # from_e -> "from e"
 
 
 def fmt(v, spec: str = ".4f", *, sign: bool = False) -> str:
@@ -67,7 +90,8 @@ def _header(data) -> str:
         "",
         "Paper values are compared with, never used: deviations are *ours - paper*, "
         "and *%* is relative to the paper's value. Entries the paper itself gets wrong "
-        "(NOTES.md errata) are marked *(unreliable)* and left out of the worst/mean deviations.",
+        f"(hiform's `{NOTES_DOC}`, section \"Errata\") are marked *(unreliable)* and left out "
+        "of the worst/mean deviations.",
     ])
 
 
@@ -81,29 +105,31 @@ def _summary(data) -> str:
         out.append("")
     summ = data["comparison"]["distance_summary"]
     rows = []
-    for ref, tab in (("step", "5"), ("eight", "6"), ("spiral", "7")):
-        for ctrl in ("lqr-i", "smc-pd"):
+    for ref, tab in DISTANCE_TABLE_NUMBER.items():
+        for ctrl in CONTROLLERS:
             s = summ[ref].get(ctrl)
             if s:
-                rows.append([f"Table {tab} ({_REF_TITLE[ref]})", _CTRL[ctrl],
+                rows.append([f"Table {tab} ({_REF_TITLE[ref]})", CONTROLLER_LABELS[ctrl],
                              f"{s['worst_abs_dev_m']:.4f} ({s['worst_pair']})",
                              f"{s['mean_abs_dev_m']:.4f}",
-                             f"{s['n_within_0.0005_m']}/{s['n_pairs']}", s["n_unreliable"]])
+                             f"{s[N_WITHIN_KEY]}/{s['n_pairs']}", s["n_unreliable"]])
     if rows:
         out.append("Minimum distances against Tables 5-7 (absolute deviation, m):")
         out.append("")
-        out.append(md_table(["table", "controller", "worst", "mean", "within 0.0005 m",
+        out.append(md_table(["table", "controller", "worst", "mean",
+                             f"within {DISTANCE_MATCH_TOL_M:g} m",
                              "unreliable (left out)"], rows))
     return "\n".join(out)
 
 
 def _choices(data) -> str:
-    smc = _run(data, "smc-pd/step") or next((r for r in data["runs"].values()
-                                             if r["controller"] == "smc-pd"), None)
-    lqr = _run(data, "lqr-i/step") or next((r for r in data["runs"].values()
-                                            if r["controller"] == "lqr-i"), None)
+    smc = _run(data, run_name("smc-pd", "step")) or next((r for r in data["runs"].values()
+                                                          if r["controller"] == "smc-pd"), None)
+    lqr = _run(data, run_name("lqr-i", "step")) or next((r for r in data["runs"].values()
+                                                         if r["controller"] == "lqr-i"), None)
     lines = ["## Interpretation choices", "",
-             "The paper leaves these open or prints them inconsistently; the reproduction uses:",
+             "The paper leaves these open or prints them inconsistently; the reproduction uses "
+             f"(the reasons and the evidence are in hiform's `{NOTES_DOC}`):",
              "",
              "* **Formation** (Fig. 2 is missing): L -> f1, f2; f1 -> f3, f4, f5; f2 -> f6, f7; "
              "f4 -> f8; f6 -> f9 (levels 1-4), offsets and initial positions of Table 2, every "
@@ -139,7 +165,8 @@ def _choices(data) -> str:
     for run in (lqr, smc):
         if run:
             s = run["settings"]
-            integ.append(f"{_CTRL.get(run['controller'], run['controller'])}: {s['method']} with "
+            integ.append(f"{CONTROLLER_LABELS.get(run['controller'], run['controller'])}: "
+                         f"{s['method']} with "
                          f"{s['substeps']} substeps per {s['dt_s']:g} s output step "
                          f"(h = {s['dt_s'] / s['substeps'] * 1e3:g} ms)")
     if integ:
@@ -148,13 +175,22 @@ def _choices(data) -> str:
                      "SMC-PD's thrust loop inside its boundary layer (about 2.7e3 1/s), hence "
                      "the Rosenbrock-W step (rosw) that is implicit on that loop alone "
                      "(hiform._kernel).")
+    t5, t6 = data["comparison"]["table5"], data["comparison"]["table6"]
+    t8_l = data["comparison"]["table8"]["spiral"]["smc-pd"]["L"]
+
+    def printed(table, pair, ctrl):
+        return f"{table[pair][ctrl]['paper']:.4f}"
+
     lines += ["", "### Errata and unreliable entries", "",
-              "* Table 5, row f4: the printed SMC entries f4-f8, f4-f9 (1.5527, 6.8231) are what "
-              "the LQR-I simulation gives, and the printed LQR entries (1.5061, 6.7514) fit "
+              "* Table 5, row f4: the printed SMC entries f4-f8, f4-f9 "
+              f"({printed(t5, 'f4-f8', 'smc-pd')}, {printed(t5, 'f4-f9', 'smc-pd')}) are what "
+              "the LQR-I simulation gives, and the printed LQR entries "
+              f"({printed(t5, 'f4-f8', 'lqr-i')}, {printed(t5, 'f4-f9', 'lqr-i')}) fit "
               "neither controller: both columns' f4-f8 and f4-f9 are marked unreliable.",
-              "* Table 6, SMC f4-f9 (6.8884) equals the LQR value while its SMC neighbours imply "
-              "about 6.99: unreliable.",
-              "* Table 8: the SMC spiral entries for L (1.42E+06, total 3.67E+06) break the "
+              f"* Table 6, SMC f4-f9 ({printed(t6, 'f4-f9', 'smc-pd')}) equals the LQR value "
+              "while its SMC neighbours imply about 6.99: unreliable.",
+              f"* Table 8: the SMC spiral entries for L ({t8_l['from_x']['paper']:.2E}, total "
+              f"{t8_l['total']['paper']:.2E}) break the "
               "pattern of every other column, and the quoted SMC spiral total uses them: "
               "unreliable. Its caption's derivatives are not what its values are (see above).",
               "* Eq. 19 writes the lead compensator (s - z_z)/(s - z_p), Table 9 (s + 0.01)/(s + 1): "
@@ -172,20 +208,20 @@ def _choices(data) -> str:
 def _table4(data) -> str:
     t4 = data["comparison"]["table4"]
     rows = []
-    for ref in ("step", "eight", "spiral"):
+    for ref in PAPER_REFERENCES:
         for key, label in _T4_LABELS.items():
             rec = t4[ref][key]
             rows.append([_REF_TITLE[ref], label] + _cells(rec, dev_spec=".5f"))
     out = ["## Table 4: performance indices (Eqs. 32-33)", "",
            md_table(["reference", "quantity", "paper", "ours", "deviation", "deviation %"], rows),
            ""]
-    smc = [(ref, t4[ref]) for ref in ("step", "eight", "spiral")
-           if t4[ref]["KE_max_smc_pd_J"]["ours"] is not None]
+    ke_smc, tp_smc = table4_key("smc-pd", "KE_max_J"), table4_key("smc-pd", "t_PE_s")
+    smc = [(ref, t4[ref]) for ref in PAPER_REFERENCES if t4[ref][ke_smc]["ours"] is not None]
     if smc:
-        parts = [f"{_REF_TITLE[ref]}: KE_max {r['KE_max_smc_pd_J']['ours']:.2f} J vs "
-                 f"{r['KE_max_smc_pd_J']['paper']:.2f} J ({r['KE_max_smc_pd_J']['dev_pct']:+.1f} %), "
-                 f"t_PE {r['t_PE_smc_pd_s']['ours']:.3f} s vs {r['t_PE_smc_pd_s']['paper']:.3f} s "
-                 f"({r['t_PE_smc_pd_s']['dev']:+.3f} s)" for ref, r in smc]
+        parts = [f"{_REF_TITLE[ref]}: KE_max {r[ke_smc]['ours']:.2f} J vs "
+                 f"{r[ke_smc]['paper']:.2f} J ({r[ke_smc]['dev_pct']:+.1f} %), "
+                 f"t_PE {r[tp_smc]['ours']:.3f} s vs {r[tp_smc]['paper']:.3f} s "
+                 f"({r[tp_smc]['dev']:+.3f} s)" for ref, r in smc]
         out.append(
             "**SMC-PD entries.** The paper does not publish SMC-PD's switching gains nor how the "
             "altitude PD enters the thrust sliding surface, so these entries come from our "
@@ -193,8 +229,8 @@ def _table4(data) -> str:
             + "; ".join(parts) + ". E_KE and E_PE are computed from our two controllers' numbers, "
             "so they inherit the SMC-PD deviations. The LQR-I entries use no free parameter.")
         if len(smc) == 3:
-            ke = {ref: r["KE_max_smc_pd_J"] for ref, r in smc}
-            kl = {ref: r["KE_max_lqr_int_J"] for ref, r in smc}
+            ke = {ref: r[ke_smc] for ref, r in smc}
+            kl = {ref: r[table4_key("lqr-i", "KE_max_J")] for ref, r in smc}
             out.append("")
             out.append(
                 f"In the paper, SMC-PD's KE_max rises from the step to the 8 curve and the spiral "
@@ -216,13 +252,13 @@ def _readings(data) -> str:
     for base in ("eight", "spiral"):
         for variant in (base, f"{base}-printed"):
             rec = rd[base].get(variant) or {}
-            for ctrl in ("lqr-i", "smc-pd"):
+            for ctrl in CONTROLLERS:
                 r = rec.get(ctrl)
                 if not r:
                     continue
                 d = r["d_min"]
                 rows.append([variant, "0.05 rad/s (flown)" if variant == base
-                             else "2*pi*0.05 rad/s (printed)", _CTRL[ctrl],
+                             else "2*pi*0.05 rad/s (printed)", CONTROLLER_LABELS[ctrl],
                              fmt(r["KE_max_J"]["ours"]), fmt(r["KE_max_J"]["paper"]),
                              fmt(r["t_PE_s"]["ours"]), fmt(r["t_PE_s"]["paper"]),
                              fmt(d["mean_abs_dev_m"]) if d else _NOT_RUN,
@@ -250,19 +286,20 @@ def _readings(data) -> str:
 def _distance_tables(data) -> str:
     out = ["## Tables 5-7: nominal and minimum distances (Eq. 34)", "",
            "Every pair, in metres. Deviations are ours - paper; % relative to the paper."]
-    for ref, key, num in (("step", "table5", 5), ("eight", "table6", 6), ("spiral", "table7", 7)):
-        table = data["comparison"][key]
+    for ref, num in DISTANCE_TABLE_NUMBER.items():
+        table = data["comparison"][f"table{num}"]
         if all(r["lqr-i"]["ours"] is None and r["smc-pd"]["ours"] is None for r in table.values()):
             out += ["", f"### Table {num} ({_REF_TITLE[ref]}): not run"]
             continue
         s = data["comparison"]["distance_summary"][ref]
         out += ["", f"### Table {num} ({_REF_TITLE[ref]})", ""]
-        for ctrl in ("lqr-i", "smc-pd"):
+        for ctrl in CONTROLLERS:
             if s.get(ctrl):
                 c = s[ctrl]
-                out.append(f"* {_CTRL[ctrl]}: worst deviation {c['worst_abs_dev_m']:.4f} m "
-                           f"({c['worst_pair']}), mean {c['mean_abs_dev_m']:.4f} m, "
-                           f"{c['n_within_0.0005_m']}/{c['n_pairs']} reliable pairs within 0.0005 m.")
+                out.append(f"* {CONTROLLER_LABELS[ctrl]}: worst deviation "
+                           f"{c['worst_abs_dev_m']:.4f} m ({c['worst_pair']}), mean "
+                           f"{c['mean_abs_dev_m']:.4f} m, {c[N_WITHIN_KEY]}/{c['n_pairs']} "
+                           f"reliable pairs within {DISTANCE_MATCH_TOL_M:g} m.")
         out.append("")
         rows = []
         for pair, r in table.items():
@@ -280,15 +317,15 @@ def _table8(data) -> str:
            "Per drone (the mean over the drones of the group), for each term "
            "(from e = int e'Q_e e dt, from x = int x'Q_x x dt, from u = int u'R u dt) and the "
            "total. Deviations in %."]
-    for ref in ("step", "eight", "spiral"):
-        if all(t8[ref][c]["L"]["total"]["ours"] is None for c in ("lqr-i", "smc-pd")):
+    for ref in PAPER_REFERENCES:
+        if all(t8[ref][c]["L"]["total"]["ours"] is None for c in CONTROLLERS):
             out += ["", f"### {_REF_TITLE[ref]}: not run"]
             continue
         rows = []
-        for level in ("L", "f1,f2", "f3-f7", "f8,f9"):
+        for level in LEVEL_LABELS.values():
             for term, label in _TERMS.items():
                 row = [level, label]
-                for ctrl in ("lqr-i", "smc-pd"):
+                for ctrl in CONTROLLERS:
                     c = _cells(t8[ref][ctrl][level][term], ".3E", ".1f")
                     row += [c[0], c[1], c[3]]
                 rows.append(row)
@@ -297,11 +334,11 @@ def _table8(data) -> str:
                           "SMC-PD paper", "SMC-PD ours", "SMC-PD dev %"], rows)]
     tot = data["comparison"]["table8_totals"]
     rows = []
-    for ref in ("step", "eight", "spiral"):
-        for ctrl in ("lqr-i", "smc-pd"):
+    for ref in PAPER_REFERENCES:
+        for ctrl in CONTROLLERS:
             rec = tot[ref][ctrl]
             if rec["ours"] is not None:
-                rows.append([_REF_TITLE[ref], _CTRL[ctrl]] + _cells(rec, ".3E", ".1f"))
+                rows.append([_REF_TITLE[ref], CONTROLLER_LABELS[ctrl]] + _cells(rec, ".3E", ".1f"))
     if rows:
         out += ["", "Swarm totals quoted in Sec. VI's text (sum over the ten drones):", "",
                 md_table(["reference", "controller", "paper", "ours", "deviation", "deviation %"],
@@ -343,8 +380,8 @@ def _robustness(data) -> str:
            "(undershoot w.r.t. the nominal case) and, for the disturbance, the largest fall "
            "below the setpoint after the thrust step."]
     any_case = False
-    for case in ("mass-mismatch", "thrust-gain", "disturbance"):
-        runs = {c: _run(data, f"{c}/step/{case}") for c in ("lqr-i", "smc-pd")}
+    for case in ROBUSTNESS_CASES:
+        runs = {c: _run(data, run_name(c, ROBUSTNESS_REFERENCE, case)) for c in CONTROLLERS}
         runs = {c: r for c, r in runs.items() if r and r.get("robustness")}
         if not runs:
             continue
@@ -353,7 +390,7 @@ def _robustness(data) -> str:
         for ctrl, r in runs.items():
             for lv, s in _level_summary(r["robustness"]).items():
                 mean = lambda v: sum(v) / len(v) if v else None  # noqa: E731
-                rows.append([_CTRL[ctrl], lv, s["n"], f"{s['worst_pct']:.4f}",
+                rows.append([CONTROLLER_LABELS[ctrl], lv, s["n"], f"{s['worst_pct']:.4f}",
                              fmt(mean(s["steady"]), "+.4f"), fmt(max(s["overshoot"]), ".4f"),
                              fmt(max(s["deficit"]) if s["deficit"] else None, ".4f"),
                              fmt(max(s["drop"]) if s["drop"] else None, ".4f")])
@@ -374,7 +411,8 @@ def _case_text(case: str, runs: dict) -> str:
         rob = lqr["robustness"]
         worst = max(abs(r["final_error_pct"]) for r in rob["per_drone"].values())
         parts.append(f"LQR-I: every drone ends within {worst:.4f} % of its altitude setpoint "
-                     f"({'meets' if rob['all_within_2pct'] else 'FAILS'} the 2 % criterion); its "
+                     f"({'meets' if rob['all_within_2pct'] else 'FAILS'} the "
+                     f"{ROBUSTNESS_TOL_PCT:g} % criterion); its "
                      "integral action removes the altitude error, as the paper says (\"very much "
                      "insensitive\").")
     if smc:
@@ -384,7 +422,7 @@ def _case_text(case: str, runs: dict) -> str:
         if case in ("mass-mismatch", "thrust-gain"):
             deficits = {k: max(v["deficit"]) for k, v in lv.items() if v["deficit"]}
             if deficits:
-                und = all(d > 0.01 for d in deficits.values())
+                und = all(d > _UNDERSHOOT_M for d in deficits.values())
                 dtxt = ", ".join(f"level {k}: {d:.3f} m" for k, d in deficits.items())
                 parts.append(f"SMC-PD: the paper (Sec. VI-A, Figs. 11(c)/12(c)) reports z undershoots "
                              f"on every level compared with the nominal case; ours stays below the "
@@ -392,7 +430,7 @@ def _case_text(case: str, runs: dict) -> str:
                              f"({'an undershoot on every level, as in the paper' if und else 'not an undershoot on every level (threshold 1 cm), unlike the paper'}).")
             mags = [abs(steady[k]) for k in sorted(steady)]
             grows = all(b >= a for a, b in zip(mags, mags[1:]))
-            small = max(mags) < 0.01
+            small = max(mags) < _SMALL_ERROR_M
             parts.append(f"The paper reports steady altitude errors that may grow with the mass; "
                          f"our steady errors are {st} ("
                          + ("growing with the level, i.e. with the mass or thrust loss"
@@ -419,9 +457,11 @@ def _case_text(case: str, runs: dict) -> str:
 def _smc_studies(data) -> str:
     out = ["## SMC-PD: step convergence and the calibration study", ""]
     rows = []
+    tolerance_s = None
     for name, run in data["runs"].items():
         c = run.get("convergence")
         if c:
+            tolerance_s = c["tolerance_s"]
             rows.append([name, f"{c['substeps']} -> {c['substeps_doubled']}", fmt(c["t_PE_s"]),
                          fmt(c["t_PE_doubled_s"]), fmt(c["delta_t_PE_s"], ".5f", sign=True),
                          fmt(c["delta_KE_max_J"], ".5f", sign=True),
@@ -429,7 +469,7 @@ def _smc_studies(data) -> str:
                          "yes" if c["converged"] else "**no**"])
     if rows:
         out += ["Every SMC-PD nominal run is repeated with the integration step halved (substeps doubled); "
-                "its figures count only if t_PE moves by less than 0.01 s:", "",
+                f"its figures count only if t_PE moves by less than {tolerance_s:g} s:", "",
                 md_table(["run", "substeps", "t_PE [s]", "t_PE halved step [s]", "change [s]",
                           "KE_max change [J]", "max d_min change [m]", "converged"], rows), ""]
     st = data["smc_study"]
@@ -438,9 +478,12 @@ def _smc_studies(data) -> str:
     elif not st["available"]:
         out.append(f"**{st.get('message', 'study not available')}.**")
     else:
+        t4 = data["comparison"]["table4"]["step"]
         out += ["The readings of Sec. IV-A / Appendix A tried (module `hiform.paper.smc_study`), "
-                "each on the step reference against Table 4's step row (KE_max 54.0619 J, t_PE "
-                "4.0202 s) and Table 5's SMC column (deviations without the unreliable pairs). "
+                "each on the step reference against Table 4's step row (KE_max "
+                f"{t4[table4_key('smc-pd', 'KE_max_J')]['paper']:.4f} J, t_PE "
+                f"{t4[table4_key('smc-pd', 't_PE_s')]['paper']:.4f} s) and Table 5's SMC column "
+                "(deviations without the unreliable pairs). "
                 f"The default SMC-PD is reading `{st.get('default_reading')}`.", ""]
         rows = []
         desc = {r["label"]: r.get("description", "") for r in st.get("readings", [])}
