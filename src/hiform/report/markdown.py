@@ -17,9 +17,9 @@ from hiform.paper.published import DISTANCE_TABLE_NUMBER, PAPER_REFERENCES
 from hiform.report.tables import (DISTANCE_MATCH_TOL_M, LEVEL_LABELS, N_WITHIN_KEY,
                                   TABLE4_INDEX_OF, TABLE8_TERMS, table4_key)
 
-__all__ = ["render_report", "md_table", "fmt", "NOTES_DOC"]
+__all__ = ["render_report", "md_table", "fmt", "PAPER_NOTES_DOC"]
 
-NOTES_DOC = "docs/paper-notes.md"
+PAPER_NOTES_DOC = "docs/paper-notes.md"
 """hiform's page on the paper's ambiguities, its interpretation choices and the errata (in the
 repository), which the report refers to."""
 
@@ -90,7 +90,7 @@ def _header(data) -> str:
         "",
         "Paper values are compared with, never used: deviations are *ours - paper*, "
         "and *%* is relative to the paper's value. Entries the paper itself gets wrong "
-        f"(hiform's `{NOTES_DOC}`, section \"Errata\") are marked *(unreliable)* and left out "
+        f"(hiform's `{PAPER_NOTES_DOC}`, section \"Errata\") are marked *(unreliable)* and left out "
         "of the worst/mean deviations.",
     ])
 
@@ -129,7 +129,7 @@ def _choices(data) -> str:
                                                          if r["controller"] == "lqr-i"), None)
     lines = ["## Interpretation choices", "",
              "The paper leaves these open or prints them inconsistently; the reproduction uses "
-             f"(the reasons and the evidence are in hiform's `{NOTES_DOC}`):",
+             f"(the reasons and the evidence are in hiform's `{PAPER_NOTES_DOC}`):",
              "",
              "* **Formation** (Fig. 2 is missing): L -> f1, f2; f1 -> f3, f4, f5; f2 -> f6, f7; "
              "f4 -> f8; f6 -> f9 (levels 1-4), offsets and initial positions of Table 2, every "
