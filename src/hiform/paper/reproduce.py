@@ -28,6 +28,7 @@ import json
 import platform
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -47,15 +48,15 @@ SCHEMA_VERSION = 1
 """Version of the metrics.json layout (README, "The paper reproduction")."""
 
 
+@dataclass
 class _Collected:
     """The job outcomes of one reproduction, sorted by kind as they arrive."""
 
-    def __init__(self) -> None:
-        self.results: dict[str, Any] = {}        # run name -> SimResult
-        self.runs: dict[str, dict] = {}          # run name -> record (aggregate.run_record)
-        self.reruns: dict[str, dict] = {}        # run name -> step-halving payload
-        self.study_rows: dict[str, list] = {}    # reading label -> rows
-        self.wall_s: dict[str, float] = {}       # job label -> wall time [s]
+    results: dict[str, Any] = field(default_factory=dict)      # run name -> SimResult
+    runs: dict[str, dict] = field(default_factory=dict)        # run name -> aggregate.run_record
+    reruns: dict[str, dict] = field(default_factory=dict)      # run name -> step-halving payload
+    study_rows: dict[str, list] = field(default_factory=dict)  # reading label -> rows
+    wall_s: dict[str, float] = field(default_factory=dict)     # job label -> wall time [s]
 
     def add(self, outcome: JobOutcome) -> None:
         job = outcome.job

@@ -112,10 +112,10 @@ def table4_comparison(ours: dict[str, dict[str, dict[str, float | None]]]) -> di
             for ctrl in CONTROLLERS:
                 key = table4_key(ctrl, metric)
                 row[key] = compare(pub[key], (mine.get(ctrl) or {}).get(metric))
-        ke_l, ke_s = (row[table4_key(c, "KE_max_J")]["ours"] for c in ("lqr-i", "smc-pd"))
-        tp_l, tp_s = (row[table4_key(c, "t_PE_s")]["ours"] for c in ("lqr-i", "smc-pd"))
-        if None not in (ke_l, ke_s, tp_l, tp_s):
-            idx = energy_indices(ke_l, ke_s, tp_l, tp_s)
+        ke = {c: row[table4_key(c, "KE_max_J")]["ours"] for c in CONTROLLERS}
+        tp = {c: row[table4_key(c, "t_PE_s")]["ours"] for c in CONTROLLERS}
+        if None not in (*ke.values(), *tp.values()):
+            idx = energy_indices(ke["lqr-i"], ke["smc-pd"], tp["lqr-i"], tp["smc-pd"])
             e_ke, e_pe = idx.e_ke_pct, idx.e_pe_pct
         else:
             e_ke = e_pe = None
