@@ -97,26 +97,22 @@ def _evaluation_ns(name, calls=20000):
     evaluation of all 10 drones of the paper case at its start, ``calls`` times in a compiled loop."""
     from numba import njit
 
-    from hiform import _kernel
     from hiform._laws import law_argument
-    from hiform.simulation import _aux_size
+    from hiform.control.base import aux_size
+    from hiform.engine.bundles import Grid, make_eval, make_scratch
+    from hiform.engine.rhs import eval_all
 
     @njit
-    def loop(calls, law, z, order, leader, rid, offset, x0, cp, params, gain, dist, onset, r, rd,
-             F, U, AUX, sp, scr):
+    def loop(calls, law, z, drones, grid, ev, s):
         for _ in range(calls):
-            _kernel._eval_all(law, 0.0, 0, z, order, leader, rid, offset, x0, cp, params, gain,
-                              dist, onset, r, rd, F, U, AUX, sp, scr)
+            eval_all(law, 0.0, 0, z, drones, grid, ev, s)
 
     prob = closed_loop_problem(None, new_controller(name), "step")
     n, ns = prob.z0.shape
-    na = _aux_size(prob.controller)
+    na = aux_size(prob.controller)
     r, rd, rid = prob.reference_rows(np.array([0.0]))
-    p = prob.plant
-    args = (law_argument(prob.controller.law), prob.z0.copy(), prob.order, prob.leader, rid,
-            prob.offset, prob.x0_pos, prob.cp, p.params, p.thrust_gain, p.disturbance_N,
-            p.disturbance_onset_s, r, rd, np.zeros((n, ns)), np.zeros((n, 4)), np.zeros((n, na)),
-            np.zeros((n, 3)), _kernel.make_scratch(ns, na))
+    args = (law_argument(prob.controller.law), prob.z0.copy(), prob.drones(rid), Grid(r, rd, 2),
+            make_eval(n, ns, na), make_scratch(ns, na))
     loop(10, *args)  # compile
     t0 = time.perf_counter()
     loop(calls, *args)

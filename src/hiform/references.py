@@ -5,7 +5,7 @@ A reference gives the root drone's world position setpoint ``r(t)`` and its time
 (x, y, z up; left-handed, see :mod:`hiform.dynamics`).
 
 Table 3 writes the trig argument as ``2*pi*0.05*T``; the paper's results come from an angular
-frequency of 0.05 rad/s (NOTES.md). ``"eight"`` and ``"spiral"`` are what the paper flew;
+frequency of 0.05 rad/s (docs/paper-notes.md). ``"eight"`` and ``"spiral"`` are what the paper flew;
 ``"eight-printed"`` and ``"spiral-printed"`` are Table 3 as printed (2*pi*0.05 rad/s).
 In all of them z steps from 0 to 10 m at t = 0.
 """

@@ -2,7 +2,7 @@
 
 :func:`simulate` converts the public objects (formation, controller, reference, case) into the
 engine's arrays once (:func:`hiform.engine.closed_loop_problem`), and runs the compiled loop
-that its method needs (:func:`hiform.engine.integrate`). The result is sampled on the output
+that its method needs (:func:`hiform.engine.dispatch.integrate`). The result is sampled on the output
 grid ``dt_s``.
 """
 

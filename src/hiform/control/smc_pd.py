@@ -307,7 +307,7 @@ def smc_pd_thrust_gradient(t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
     its setpoint ``gsp`` (3,) and setpoint velocity ``gspd`` (3,), and returns True; it returns
     False when the thrust channel is saturated (the term is then locally constant). ``aux`` is
     what :func:`smc_pd_law` wrote for the same arguments. The rest of the law's Jacobian is slow
-    (below about 40 1/s) and is left to the integrator's explicit part (:mod:`hiform._kernel`).
+    (below about 40 1/s) and is left to the integrator's explicit part (:mod:`hiform.engine.rosw`).
     """
     beta = cp[_BETA]
     if cp[_SMODE] < 0.5 and abs(aux[0]) > beta:
@@ -422,7 +422,7 @@ class SmcPd(Controller):
         :math:`-K \\mathrm{sgn}(s)` is locally constant, so its gain is zeroed. The law writes its
         current mode in the mode slot after its diagnostics (``aux[4]``,
         :mod:`hiform.control.base`); the ETD2 integrator uses the linear part
-        of that mode (see :mod:`hiform._kernel`).
+        of that mode (see :mod:`hiform.engine.etd2`).
         """
         row = np.array(cp_row, dtype=float)
         for k in range(4):

@@ -174,7 +174,7 @@ def _choices(data) -> str:
                      "(poles near -2.2e4 1/s), hence the exponential integrator (etd2); so is "
                      "SMC-PD's thrust loop inside its boundary layer (about 2.7e3 1/s), hence "
                      "the Rosenbrock-W step (rosw) that is implicit on that loop alone "
-                     "(hiform._kernel).")
+                     "(hiform.engine).")
     t5, t6 = data["comparison"]["table5"], data["comparison"]["table6"]
     t8_l = data["comparison"]["table8"]["spiral"]["smc-pd"]["L"]
 
