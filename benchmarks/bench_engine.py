@@ -267,7 +267,8 @@ def bench_accuracy(rows, step_results):
     k16, k32 = metrics.ke_max(res16), metrics.ke_max(res32)
     dpos = np.abs(res16.pos_w - res32.pos_w).max()
     print(f"SMC-PD  substeps {res16.settings['substeps']}: KE_max {k16:.4f} J, t_PE {t16:.5f} s; "
-          f"substeps {res32.settings['substeps']}: KE_max {k32:.4f} J, t_PE {t32:.5f} s; delta t_PE {t32 - t16:+.2e} s, "
+          f"substeps {res32.settings['substeps']}: KE_max {k32:.4f} J, t_PE {t32:.5f} s; "
+          f"delta t_PE {t32 - t16:+.2e} s, "
           f"delta KE_max {k32 - k16:+.2e} J, max position delta {dpos:.2e} m "
           f"(paper {paper['KE_max_smc_pd_J']:.4f} J / {paper['t_PE_smc_pd_s']:.4f} s)")
     rows.append(Row(f"SMC-PD t_PE change, substeps {res16.settings['substeps']} -> "

@@ -15,6 +15,7 @@ import numpy as np
 import hiform
 from hiform.cases import Case, get_case
 from hiform.control import CONTROLLERS
+from hiform.control.base import Controller
 from hiform.dynamics import STATE_NAMES
 from hiform.engine import (STATUS_NONFINITE, STATUS_OK, ClosedLoopProblem, closed_loop_problem,
                            get_controller, integrate)

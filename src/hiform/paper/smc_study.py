@@ -13,8 +13,9 @@ calibration (target: Table 4's step :math:`KE_{max}` = 54.0619 J), not the paper
 values are only compared with; :func:`calibrate_k_t` takes its target as an argument, and no
 simulation reads a published number.
 
-Findings (RK4, 16 substeps at the time of the study, converged): with K_T and c_T calibrated, the "rate" reading with the
-lead in series (the default) meets Table 4's step row (54.05 J, 4.020 s) and Table 7's SMC column
+Findings (RK4, 16 substeps at the time of the study, converged): with K_T and c_T calibrated,
+the "rate" reading with the lead in series (the default) meets Table 4's step row (54.05 J, 4.020 s)
+and Table 7's SMC column
 (spiral, worst 0.001 m), Table 6 to 0.12 m worst / 0.018 m mean, Table 5 to 0.40 / 0.098 m. No
 reading brings Table 5 or the eight/spiral KE_max (ours 45.6 / 44.5 J, paper 55.4 / 55.5 J) close:
 in the paper the step's horizontal move adds nothing to KE_max (its step value is below its

@@ -423,11 +423,13 @@ def _case_text(case: str, runs: dict) -> str:
             deficits = {k: max(v["deficit"]) for k, v in lv.items() if v["deficit"]}
             if deficits:
                 und = all(d > _UNDERSHOOT_M for d in deficits.values())
+                undershoot_text = ('an undershoot on every level, as in the paper' if und else
+                                   'not an undershoot on every level (threshold 1 cm), unlike the paper')
                 dtxt = ", ".join(f"level {k}: {d:.3f} m" for k, d in deficits.items())
                 parts.append(f"SMC-PD: the paper (Sec. VI-A, Figs. 11(c)/12(c)) reports z undershoots "
                              f"on every level compared with the nominal case; ours stays below the "
                              f"nominal trajectory by at most {dtxt} "
-                             f"({'an undershoot on every level, as in the paper' if und else 'not an undershoot on every level (threshold 1 cm), unlike the paper'}).")
+                             f"({undershoot_text}).")
             mags = [abs(steady[k]) for k in sorted(steady)]
             grows = all(b >= a for a, b in zip(mags, mags[1:]))
             small = max(mags) < _SMALL_ERROR_M
