@@ -95,6 +95,9 @@ def etd2_step(law, gs, h, rec, z, drones, grid, lin, modes, out, buf, s):
     n_modes, mode_slot = modes.n, modes.slot
     xb, cb, fx, fc, spb, spdb, x0b, ab, acc = s.x, s.c, s.fx, s.fc, s.sp, s.spd, s.x0, s.aux, s.acc
     vz, va, vf = VS[0], VS[1], VS[2]
+    ub, ubuf = s.u, s.ubuf
+    cp, params, gain = drones.cp, drones.plant.params, drones.plant.gain
+    amp, onset = drones.dist.amp, drones.dist.onset
     for j in range(n):
         i = order[j]
         ld = leader[i]
@@ -120,13 +123,14 @@ def etd2_step(law, gs, h, rec, z, drones, grid, lin, modes, out, buf, s):
                 xb[k] = v[k]
             for k in range(nc):
                 cb[k] = v[12 + k]
-            drone_rhs(law, t + stage * h, i, drones, s)
+            drone_rhs(law, t + stage * h, xb, cb, spb, spdb, x0b, cp[i], params[i], gain[i],
+                      amp[i], onset[i], ub, fx, fc, ab, ubuf)
             for k in range(3):
                 LS[i, 6 * stage + k] = v[X + k]
                 LS[i, 6 * stage + 3 + k] = fx[X + k]
             if stage == 0:
                 if rec >= 0:
-                    record_drone(rec, i, vz, s.u, spb, ab, out)
+                    record_drone(rec, i, vz, ub, spb, ab, out)
                 for k in range(12):
                     vf[k] = fx[k]
                 for k in range(nc):

@@ -178,24 +178,19 @@ class ClosedLoopProblem:
         z = np.zeros(ns)
         fp, fm = np.zeros(ns), np.zeros(ns)
         law = law_argument(self.controller.law)
-        one = Drones(Tree(np.zeros(1, np.int64), np.full(1, -1, np.int64), np.zeros(1, np.int64),
-                          np.zeros((1, 3)), np.zeros((1, 3))),
-                     np.ascontiguousarray(np.asarray(cp_row, dtype=float)[None]),
-                     Plant(np.ascontiguousarray(np.asarray(plant_row, dtype=float)[None]),
-                           np.full(1, float(gain))),
-                     Disturbance(np.zeros(1), np.full(1, np.inf)))
-        s = make_scratch(ns, aux_size(self.controller))
+        zero3 = np.zeros(3)
+        u, aux, ubuf = np.zeros(4), np.zeros(max(aux_size(self.controller), 1)), np.zeros(4)
+        cp_row = np.ascontiguousarray(cp_row, dtype=float)
+        plant_row = np.ascontiguousarray(plant_row, dtype=float)
         drone_rhs = kernel_variant(self.kernel).rhs.drone_rhs
         eps = 1e-6
         for k in range(ns):
             for sign, f in ((1.0, fp), (-1.0, fm)):
                 z[k] = sign * eps
-                s.x[:] = z[:12]
-                s.c[:] = z[12:]
-                s.fx[:] = 0.0
-                s.fc[:] = 0.0
-                drone_rhs(law, 0.0, 0, one, s)
-                f[:12], f[12:] = s.fx, s.fc[:nc]
+                fx, fc = np.zeros(12), np.zeros(nc)
+                drone_rhs(law, 0.0, z[:12].copy(), z[12:].copy(), zero3, zero3, zero3, cp_row,
+                          plant_row, float(gain), 0.0, np.inf, u, fx, fc, aux, ubuf)
+                f[:12], f[12:] = fx, fc
             z[k] = 0.0
             J[:, k] = (fp - fm) / (2 * eps)
         return J

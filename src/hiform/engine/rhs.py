@@ -28,27 +28,20 @@ STATUS_RANGE = 2
 
 
 @njit(inline="always")
-def drone_rhs(law, t, i, drones, s):
-    """Closed-loop derivative of drone ``i`` from the state in its scratch ``s``.
+def drone_rhs(law, t, x, c, sp, spd, x0, cp, p, gain, dist_amp, dist_onset, u, fx, fc, aux, ubuf):
+    """Closed-loop derivative of one drone: ``fx`` (12,) plant, ``fc`` (nc,) controller memory.
 
-    Reads ``s.x``, ``s.c``, ``s.sp``, ``s.spd``, ``s.x0``; writes the plant derivative ``s.fx``
-    (12,), the controller memory's ``s.fc`` (nc,), the commanded input ``s.u`` and the law's
-    ``s.aux``. The plant receives ``T K + S(t)`` (the robustness cases).
+    The law (:class:`hiform.control.base.ControllerProtocol`) reads the state ``x``, ``c``, the
+    setpoint ``sp``, ``spd`` and the initial position ``x0`` with its parameter row ``cp``, and
+    writes the commanded input ``u`` (4,) and its diagnostics ``aux``; the plant (Eqs. 1-6,
+    parameter row ``p``) receives ``T gain + S(t)`` (the robustness cases) through ``ubuf``.
 
-    The buffers are taken from the bundles here, once, and handed to :func:`_drone_rhs`: read
-    from the tuples where the law uses them, they made SMC-PD's step 1.6x slower (the compiler
-    kept reloading them).
+    The one function of the engine with more than a dozen parameters, on purpose: the callers
+    take the buffers out of the bundles once and hand them over. Read from the bundles inside
+    the inlined law, they made SMC-PD's step 1.6x slower (83 against 43 ms on the paper step:
+    the compiler kept reloading them).
     """
-    _drone_rhs(law, t, s.x, s.c, s.sp, s.spd, s.x0, drones.cp[i], drones.plant.params[i],
-               drones.plant.gain[i], drones.dist.amp[i], drones.dist.onset[i], s.u, s.fx, s.fc,
-               s.aux, s.ubuf)
-
-
-@njit(inline="always")
-def _drone_rhs(law, t, x, c, sp, spdot, x0, cp, p, gain, dist_amp, dist_onset, u, fx, fc, aux,
-               ubuf):
-    """:func:`drone_rhs` on its arrays: law, applied input, plant (Eqs. 1-6)."""
-    call_law(law, t, x, c, sp, spdot, x0, cp, u, fc, aux)
+    call_law(law, t, x, c, sp, spd, x0, cp, u, fc, aux)
     ubuf[0] = u[0] * gain
     if t >= dist_onset - 1e-9:
         ubuf[0] += dist_amp
@@ -74,6 +67,8 @@ def eval_range(law, t, gi, z, lo, hi, wv, use_wv, drones, grid, ev, s):
     F, U, AUX, sp = ev.F, ev.U, ev.AUX, ev.sp
     na = AUX.shape[1]
     xb, cb, fx, fc, spb, spdb, x0b, ub, ab = s.x, s.c, s.fx, s.fc, s.sp, s.spd, s.x0, s.u, s.aux
+    cp, params, gain, ubuf = drones.cp, drones.plant.params, drones.plant.gain, s.ubuf
+    amp, onset = drones.dist.amp, drones.dist.onset
     for j in range(lo, hi):
         i = order[j]
         ld = leader[i]
@@ -93,7 +88,8 @@ def eval_range(law, t, gi, z, lo, hi, wv, use_wv, drones, grid, ev, s):
             xb[k] = z[i, k]
         for k in range(nc):
             cb[k] = z[i, 12 + k]
-        drone_rhs(law, t, i, drones, s)
+        drone_rhs(law, t, xb, cb, spb, spdb, x0b, cp[i], params[i], gain[i], amp[i], onset[i], ub,
+                  fx, fc, ab, ubuf)
         for k in range(12):
             F[i, k] = fx[k]
         for k in range(nc):

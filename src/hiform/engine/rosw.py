@@ -95,22 +95,10 @@ def coupling_row(z, ld, i, RSP, RSPD, RC):
 
 
 @njit(inline="always")
-def _store_gradient(law, t, i, ld, z, drones, s, RA, RG, RSP, RSPD, RC):
-    """Drone ``i``'s stiff thrust gradient from its scratch ``s`` (state, setpoint, aux of the
-    law's evaluation there) into its rows of :data:`RoswWork`'s arrays; ``RA[i] = 0`` when its
-    law has none here."""
-    RA[i] = 0.0
-    if _gradient(law, t, s.x, s.c, s.sp, s.spd, s.x0, drones.cp[i], s.aux, s.gx, s.gsp, s.gspd,
-                 i, RG, RSP, RSPD):
-        RA[i] = -drones.plant.gain[i] / drones.plant.params[i, 0]
-        if ld >= 0:
-            coupling_row(z, ld, i, RSP, RSPD, RC)
-
-
-@njit(inline="always")
 def _gradient(law, t, x, c, sp, spd, x0, cp, aux, gx, gsp, gspd, i, RG, RSP, RSPD):
-    """The law's stiff thrust gradient on its arrays (see :func:`hiform.engine.rhs.drone_rhs`
-    for why the buffers are handed over explicitly), stored in row ``i``; False if none."""
+    """The law's stiff thrust gradient, stored in row ``i`` of ``RG``, ``RSP``, ``RSPD``; False
+    (nothing written) where the law has none. The buffers are handed over explicitly, as to
+    :func:`hiform.engine.rhs.drone_rhs` (and for the same measured reason)."""
     if not call_thrust_gradient(law, t, x, c, sp, spd, x0, cp, aux, gx, gsp, gspd):
         return False
     for k in range(gx.shape[0]):
@@ -129,6 +117,7 @@ def rosw_gradients(law, t, gi, z, drones, grid, ev, rw, s):
     tree = drones.tree
     order, leader, ref_id, x0 = tree.order, tree.leader, tree.ref_id, tree.x0
     F0, AUX, sp = ev.F, ev.AUX, ev.sp
+    RA, RG, RSP, RSPD, RC = rw.RA, rw.RG, rw.RSP, rw.RSPD, rw.RC
     na = AUX.shape[1]
     for j in range(n):
         i = order[j]
@@ -143,7 +132,12 @@ def rosw_gradients(law, t, gi, z, drones, grid, ev, rw, s):
             s.c[k] = z[i, 12 + k]
         for k in range(na):
             s.aux[k] = AUX[i, k]
-        _store_gradient(law, t, i, ld, z, drones, s, rw.RA, rw.RG, rw.RSP, rw.RSPD, rw.RC)
+        RA[i] = 0.0
+        if _gradient(law, t, s.x, s.c, s.sp, s.spd, s.x0, drones.cp[i], s.aux, s.gx, s.gsp, s.gspd,
+                     i, RG, RSP, RSPD):
+            RA[i] = -drones.plant.gain[i] / drones.plant.params[i, 0]
+            if ld >= 0:
+                coupling_row(z, ld, i, RSP, RSPD, RC)
 
 
 @njit(inline="always")
@@ -268,8 +262,9 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
     n, ns = z.shape
     nc = ns - 12
     t = gs * h
-    steps, stages = refs.steps, refs.stages
-    gi = gs * steps.per_step
+    step_r, step_rd, per_step = refs.steps
+    stage_r, stage_rd = refs.stages.r, refs.stages.rd
+    gi = gs * per_step
     tree = drones.tree
     order, leader, ref_id, offset, x0 = tree.order, tree.leader, tree.ref_id, tree.offset, tree.x0
     F0, U, AUX, sp = ev.F, ev.U, ev.AUX, ev.sp
@@ -280,6 +275,9 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
     mode_slot = modes.slot
     na = AUX.shape[1]
     xb, cb, fx, fc, spb, spdb, x0b, ub, ab = s.x, s.c, s.fx, s.fc, s.sp, s.spd, s.x0, s.u, s.aux
+    gx, gsp, gspd = s.gx, s.gsp, s.gspd
+    cp, gain, params = drones.cp, drones.plant.gain, drones.plant.params
+    amp, onset, ubuf = drones.dist.amp, drones.dist.onset, s.ubuf
     va, vv = rw.VS[0], rw.VS[1]
     gh = ROSW_GAMMA * h
     any_flag = False
@@ -294,19 +292,19 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
             if st == 0:
                 for r in range(ns):
                     va[r] = z[i, r]
-                ts, g, rr, rrd = t, gi, steps.r, steps.rd
+                ts, g, rr, rrd = t, gi, step_r, step_rd
             elif st == 1:
                 for r in range(ns):
                     va[r] = z[i, r] + ROSW_A21 * K1[i, r]
-                ts, g, rr, rrd = t + ROSW_C2 * h, 2 * gs, stages.r, stages.rd
+                ts, g, rr, rrd = t + ROSW_C2 * h, 2 * gs, stage_r, stage_rd
             elif st == 2:
                 for r in range(ns):
                     va[r] = z[i, r] + ROSW_A31 * K1[i, r] + ROSW_A32 * K2[i, r]
-                ts, g, rr, rrd = t + ROSW_C3 * h, 2 * gs + 1, stages.r, stages.rd
+                ts, g, rr, rrd = t + ROSW_C3 * h, 2 * gs + 1, stage_r, stage_rd
             else:
                 for r in range(ns):
                     va[r] = z[i, r] + K3[i, r]
-                ts, g, rr, rrd = t + h, gi + steps.per_step, steps.r, steps.rd
+                ts, g, rr, rrd = t + h, gi + per_step, step_r, step_rd
             if ld < 0:
                 rid = ref_id[i]
                 for k in range(3):
@@ -320,7 +318,8 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
                 xb[k] = va[k]
             for k in range(nc):
                 cb[k] = va[12 + k]
-            drone_rhs(law, ts, i, drones, s)
+            drone_rhs(law, ts, xb, cb, spb, spdb, x0b, cp[i], params[i], gain[i], amp[i], onset[i],
+                      ub, fx, fc, ab, ubuf)
             for k in range(3):
                 LSR[i, 6 * st + k] = va[X + k]
                 LSR[i, 6 * st + 3 + k] = fx[X + k]
@@ -344,7 +343,12 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
                     xb[k] = va[k]
                 for k in range(nc):
                     cb[k] = va[12 + k]
-                _store_gradient(law, t, i, ld, z, drones, s, RA, RG, RSP, RSPD, RC)
+                RA[i] = 0.0
+                if _gradient(law, t, xb, cb, spb, spdb, x0b, cp[i], ab, gx, gsp, gspd, i, RG, RSP,
+                             RSPD):
+                    RA[i] = -gain[i] / params[i, 0]
+                    if ld >= 0:
+                        coupling_row(z, ld, i, RSP, RSPD, RC)
                 for r in range(ns):
                     vv[r] = h * F0[i, r]
                 _solve_drone(i, ld, RA, RG, RC, gh, vv, K1)
