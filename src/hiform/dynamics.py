@@ -60,14 +60,10 @@ def world_velocity_from_trig(vx, vy, vz, ct, st, cph, sph, cs, ss):
 @njit(inline="always")
 def world_velocity_into(x, out):
     """World-frame velocity [Xdot, Ydot, Zdot] of one drone (Eq. 5), written into ``out`` (3,)."""
-    vx, vy, vz = x[0], x[1], x[2]
-    th, ph, ps = x[6], x[7], x[8]
-    ct, st = math.cos(th), math.sin(th)
-    cp, sp = math.cos(ph), math.sin(ph)
-    cs, ss = math.cos(ps), math.sin(ps)
-    out[0] = vx * cs * ct + vy * (-ss * cp + cs * st * sp) + vz * (ss * sp + cs * st * cp)
-    out[1] = vx * ss * ct + vy * (cs * cp + ss * st * sp) + vz * (-cs * sp + ss * st * cp)
-    out[2] = vx * st - vy * ct * sp - vz * ct * cp
+    th, ph, ps = x[THETA], x[PHI], x[PSI]
+    out[0], out[1], out[2] = world_velocity_from_trig(x[VX], x[VY], x[VZ], math.cos(th), math.sin(th),
+                                                      math.cos(ph), math.sin(ph), math.cos(ps),
+                                                      math.sin(ps))
 
 
 @njit(inline="always")
@@ -78,31 +74,29 @@ def derivatives_into(x, u, p, out):
     parameter vector of :meth:`QuadParams.as_array`.
     """
     m, g, jx, jy, jz, jmp, kwt, kmt = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]
-    vx, vy, vz = x[0], x[1], x[2]
-    wx, wy, wz = x[3], x[4], x[5]
-    th, ph = x[6], x[7]
+    vx, vy, vz = x[VX], x[VY], x[VZ]
+    wx, wy, wz = x[WX], x[WY], x[WZ]
+    th, ph = x[THETA], x[PHI]
     thrust, mx, my, mz = u[0], u[1], u[2], u[3]
     ct, st = math.cos(th), math.sin(th)
     cp, sp = math.cos(ph), math.sin(ph)
     # Eq. 1: translational accelerations in the body frame (z down).
-    out[0] = -vz * wy + vy * wz - g * st
-    out[1] = -vx * wz + vz * wx + g * ct * sp
-    out[2] = -vy * wx + vx * wy + g * ct * cp - thrust / m
+    out[VX] = -vz * wy + vy * wz - g * st
+    out[VY] = -vx * wz + vz * wx + g * ct * sp
+    out[VZ] = -vy * wx + vx * wy + g * ct * cp - thrust / m
     # Eq. 2 (general Jx != Jy form of the last line; the gyroscopic term as printed).
     gyro = kwt / kmt * jmp * mz
-    out[3] = (-wy * wz * (jz - jy) + mx - gyro * wy) / jx
-    out[4] = (-wx * wz * (jx - jz) + my - gyro * wx) / jy
-    out[5] = (-wx * wy * (jy - jx) + mz) / jz
+    out[WX] = (-wy * wz * (jz - jy) + mx - gyro * wy) / jx
+    out[WY] = (-wx * wz * (jx - jz) + my - gyro * wx) / jy
+    out[WZ] = (-wx * wy * (jy - jx) + mz) / jz
     # Eq. 6: Euler angle rates.
     tt = st / ct
-    out[6] = wy * cp - wz * sp
-    out[7] = wx + wy * sp * tt + wz * cp * tt
-    out[8] = (wy * sp + wz * cp) / ct
-    # Eq. 5: world position rates (as world_velocity_into, reusing the angles' sines and cosines).
-    cs, ss = math.cos(x[8]), math.sin(x[8])
-    out[9] = vx * cs * ct + vy * (-ss * cp + cs * st * sp) + vz * (ss * sp + cs * st * cp)
-    out[10] = vx * ss * ct + vy * (cs * cp + ss * st * sp) + vz * (-cs * sp + ss * st * cp)
-    out[11] = vx * st - vy * ct * sp - vz * ct * cp
+    out[THETA] = wy * cp - wz * sp
+    out[PHI] = wx + wy * sp * tt + wz * cp * tt
+    out[PSI] = (wy * sp + wz * cp) / ct
+    # Eq. 5: world position rates, reusing the angles' sines and cosines.
+    out[X], out[Y], out[Z] = world_velocity_from_trig(vx, vy, vz, ct, st, cp, sp, math.cos(x[PSI]),
+                                                      math.sin(x[PSI]))
 
 
 @njit

@@ -103,8 +103,8 @@ def _redo_flagged(law, t, gi, h, z, drones, grid, rw, redo, chunks, rk, s):
                 sel[nsel] = i
                 nsel += 1
         if nsel > 0:
-            rk4_steps(law, t, gi, m, redo.mfb // m, h / m, z, sel[:nsel], chunks, drones, grid,
-                      rk, s)
+            rk4_steps(law, t, gi, m, redo.mfb // m, h / m, z, sel[:nsel].copy(), chunks, drones,
+                      grid, rk, s)
         m //= 2
     for i in range(n):
         if not need[i] or not flag[i]:

@@ -108,7 +108,10 @@ class ClosedLoopProblem:
     def drones(self, ref_id: np.ndarray) -> Drones:
         """The kernel's per-drone bundle, with ``ref_id`` from :meth:`reference_rows`."""
         p = self.plant
-        return Drones(Tree(self.order, self.leader, ref_id, self.offset, self.x0_pos), self.cp,
+        # order as a writable array: the RK4 redo passes its own (writable) selections of drones
+        # in its place, and one array type compiles the evaluation once.
+        order = np.array(self.order, dtype=np.int64)
+        return Drones(Tree(order, self.leader, ref_id, self.offset, self.x0_pos), self.cp,
                       Plant(p.params, p.thrust_gain),
                       Disturbance(p.disturbance_N, p.disturbance_onset_s))
 

@@ -15,7 +15,7 @@ from numba import prange
 
 from hiform._jit import njit
 from hiform._laws import call_law
-from hiform.dynamics import PHI, THETA, X, derivatives_into, world_velocity_into
+from hiform.dynamics import PHI, THETA, VX, WX, X, derivatives_into, world_velocity_into
 from hiform.engine.bundles import (Disturbance, Drones, Eval, Grid, Plant, Tree,
                                     make_scratch)
 
@@ -170,10 +170,10 @@ def check(z):
         if abs(z[i, PHI]) > 1.5:
             return STATUS_RANGE, i, PHI
         for k in range(3):
-            if abs(z[i, k]) > 1e3:
-                return STATUS_RANGE, i, k
-            if abs(z[i, 3 + k]) > 1e4:
-                return STATUS_RANGE, i, 3 + k
+            if abs(z[i, VX + k]) > 1e3:
+                return STATUS_RANGE, i, VX + k
+            if abs(z[i, WX + k]) > 1e4:
+                return STATUS_RANGE, i, WX + k
             if abs(z[i, X + k]) > 1e6:
                 return STATUS_RANGE, i, X + k
     return STATUS_OK, -1, -1
