@@ -241,11 +241,13 @@ def test_lqr_warns_once_that_gain_tables_are_smc_only(controller, capsys):
     err: list[str] = []
     _run_json(capsys, "--formation", str(EXAMPLES / "per_level_gains.toml"), "--controller",
               controller, "--duration", "1", stderr=err)
+    # (A 1 s flight also ends unsettled, which is warned about on a line of its own.)
+    gains = [line for line in err if "smc-pd only" in line]
     if controller == "lqr-i":
-        assert len(err) == 1 and "warning" in err[0] and "smc-pd only" in err[0]
-        assert "per_level_gains.toml" in err[0] and "10 drones" in err[0]
+        assert len(gains) == 1 and gains[0].startswith("hiform: warning: ")
+        assert "per_level_gains.toml" in gains[0] and "10 drones" in gains[0]
     else:
-        assert err == []
+        assert gains == []
 
 
 def test_record_budget_decimates_and_says_so(monkeypatch, capsys):

@@ -21,7 +21,7 @@ from hiform.errors import ConfigError
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.result import ExitStatus, SimResult
 from hiform.engine import STATUS_OK, ClosedLoopProblem, closed_loop_problem, integrate
-from hiform.simulation import _divergence_message, resolve_timing
+from hiform.simulation import _divergence_message, default_duration_s, resolve_timing
 
 __all__ = ["BatchResult", "simulate_batch", "monte_carlo"]
 
@@ -250,7 +250,7 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     prob = _stack(probs)
     n = probs[0].z0.shape[0]
     if duration_s is None:
-        duration_s = cases[0].default_duration_s or probs[0].reference.default_duration_s
+        duration_s = default_duration_s(probs[0].reference, cases[0], int(np.max(probs[0].level)))
     duration_s, n_out, method, substeps, h = resolve_timing(
         prob.controller, duration_s, dt_s, method, substeps, record_every)
     status, rec, drone, step, comp, z, outs = _integrate_samples(

@@ -152,7 +152,7 @@ def _cmd_run(args) -> int:
     from hiform.formation import load_formation, paper_formation
     from hiform.metrics import level_error_stats, to_json_metrics
     from hiform.references import get_reference
-    from hiform.simulation import get_controller, simulate
+    from hiform.simulation import default_duration_s, get_controller, simulate
 
     formation = load_formation(args.formation) if args.formation else paper_formation()
     overridden = sum(1 for g in formation.gains if g)
@@ -162,8 +162,8 @@ def _cmd_run(args) -> int:
               f"with its gains shared by all drones", file=sys.stderr)
     duration_s = args.duration
     if duration_s is None:
-        duration_s = (get_case(args.case).default_duration_s
-                      or get_reference(args.reference).default_duration_s)
+        duration_s = default_duration_s(get_reference(args.reference), get_case(args.case),
+                                        formation.depth)
     n_out = int(round(duration_s / args.dt))
     doubles = record_doubles(get_controller(args.controller))
     record_every = args.record_every
@@ -200,6 +200,9 @@ def _cmd_run(args) -> int:
     if not result.success:
         print(f"hiform: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED
+    if out.get("settled") is False:
+        print(f"hiform: warning: the run ended unsettled: {out['unsettled_reason']}",
+              file=sys.stderr)
     return EXIT_OK
 
 
@@ -226,8 +229,12 @@ def _summary(out: dict, n: int, *, automatic: bool = True) -> str:
         f"hiform {out['hiform_version']}: {out['controller']} on {out['reference']} "
         f"({out['case']}), {n} drones, {out['duration_s']:g} s: {out['status']}",
         f"  peak kinetic energy KE_max = {_fmt(out.get('KE_max_J'))} J",
-        f"  potential-energy settling time t_PE = {_fmt(out.get('t_PE_s'))} s",
+        f"  potential-energy settling time t_PE = {_fmt(out.get('t_PE_s'))} s"
+        + ("" if out.get("t_PE_s") is not None or out.get("settled") else " (not settled)"),
     ]
+    if out.get("settled") is False:
+        lines.append(f"  ENDED UNSETTLED: {out['unsettled_reason']}; "
+                     f"fly longer (--duration) before reading its figures")
     ms = out.get("min_separation_m") or {}
     if ms:
         lines.append(f"  minimum separation {_fmt(ms.get('distance_m'))} m "
@@ -289,6 +296,12 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = _build_parser()
     args = parser.parse_args(argv)
+    import warnings
+
+    def one_line(message, category, filename, lineno, file=None, line=None):
+        print(f"hiform: warning: {message}", file=sys.stderr)
+
+    previous, warnings.showwarning = warnings.showwarning, one_line
     try:
         if args.command == "run":
             return _cmd_run(args)
@@ -301,6 +314,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    finally:
+        warnings.showwarning = previous
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,7 +8,7 @@ A diverging simulation is *not* bad input: it is reported through
 
 from __future__ import annotations
 
-__all__ = ["HiformError", "FormationError", "ConfigError"]
+__all__ = ["HiformError", "FormationError", "ConfigError", "HiformWarning"]
 
 
 class HiformError(ValueError):
@@ -21,3 +21,8 @@ class FormationError(HiformError):
 
 class ConfigError(HiformError):
     """An invalid setting: unknown controller or reference, non-positive step, bad case, ..."""
+
+
+class HiformWarning(UserWarning):
+    """A setting that runs but is probably not what was meant (e.g. an output step so coarse
+    that the metrics come from a handful of samples); the command line prints it as one line."""

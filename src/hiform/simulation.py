@@ -9,6 +9,7 @@ grid ``dt_s``.
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
@@ -20,13 +21,14 @@ from hiform.dynamics import STATE_NAMES
 from hiform.engine import (STATUS_NONFINITE, STATUS_OK, ClosedLoopProblem, closed_loop_problem,
                            get_controller, integrate)
 from hiform.engine.loop import METHOD_CODES
-from hiform.errors import ConfigError
+from hiform.errors import ConfigError, HiformWarning
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.references import Reference
 from hiform.result import ExitStatus, SimResult
 
 __all__ = ["simulate", "CONTROLLERS", "get_controller", "METHODS", "DEFAULT_INTEGRATION",
-           "closed_loop_problem", "ClosedLoopProblem", "resolve_timing"]
+           "closed_loop_problem", "ClosedLoopProblem", "resolve_timing", "default_duration_s",
+           "SECONDS_PER_EXTRA_LEVEL", "COARSE_DT_S"]
 
 METHODS = METHOD_CODES
 """Fixed-step integrators of the compiled loop (see :mod:`hiform.engine`)."""
@@ -43,6 +45,27 @@ on that one loop, takes one step per sample and redoes the few steps where a mod
 RK4 substeps: 5.1e-5 m from RK4 at 48 substeps on the paper's step (2 steps: 5.9e-6 m)."""
 
 
+PAPER_DEPTH = 4
+"""Levels of the paper's formation, for which the references' run lengths were chosen."""
+
+SECONDS_PER_EXTRA_LEVEL = 5.0
+"""Seconds a default run grows by for every level beyond :data:`PAPER_DEPTH`: each level
+follows its leader with a lag (a 30-drone vee of 16 levels with LQR-I settles by about 85 s;
+:func:`hiform.metrics.settling`)."""
+
+COARSE_DT_S = 0.05
+"""Output steps above this (5x the paper's 0.01 s) draw a :class:`~hiform.errors.HiformWarning`:
+the closed loops' time constants are 0.1-2 s, and the integration step is ``dt_s / substeps``."""
+
+
+def default_duration_s(reference, case, depth: int) -> float:
+    """Length of a run when none is given [s]: the case's (disturbance: 40 s) or the
+    reference's (step 25 s, 8 curve 150 s, spiral 250 s, the paper's), plus
+    :data:`SECONDS_PER_EXTRA_LEVEL` for every level beyond the paper's four."""
+    base = case.default_duration_s or reference.default_duration_s
+    return float(base) + SECONDS_PER_EXTRA_LEVEL * max(0, int(depth) - PAPER_DEPTH)
+
+
 def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
     """Validate the timing arguments of :func:`simulate`; returns
     ``(duration_s, n_out, method, substeps, h)`` with the controller's integration defaults."""
@@ -56,6 +79,11 @@ def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
     n_out = int(round(duration_s / dt_s))
     if n_out < 1:
         raise ConfigError(f"duration_s ({duration_s}) is shorter than one output step ({dt_s})")
+    if dt_s > COARSE_DT_S:
+        warnings.warn(f"dt_s = {dt_s:g} s is coarse for the closed loop (time constants of "
+                      f"0.1-2 s): {n_out} output steps over {duration_s:g} s, integrated in steps "
+                      f"of dt_s / substeps; dt_s is in seconds, the paper's is 0.01",
+                      HiformWarning, stacklevel=3)
     default_method, default_substeps = DEFAULT_INTEGRATION.get(ctrl.name, ("rk4", 4))
     method = default_method if method is None else method
     substeps = default_substeps if substeps is None else substeps
@@ -94,7 +122,8 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
     reference : {"step", "eight", "spiral", "eight-printed", "spiral-printed"}, Reference or callable
         The root's setpoint.
     duration_s : float, optional
-        Run length [s]; default: the case's (disturbance: 40 s) or the reference's (25, 150, 250 s).
+        Run length [s]; default :func:`default_duration_s`: the case's (disturbance: 40 s) or the
+        reference's (25, 150, 250 s), plus 5 s for every level beyond the paper's four.
     dt_s : float
         Output step [s] (the paper's 0.01 s).
     case : {"nominal", "mass-mismatch", "thrust-gain", "disturbance"} or Case
@@ -136,7 +165,7 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
     ctrl = prob.controller
     duration_s, n_out, method, substeps, h = resolve_timing(
         ctrl, duration_s if duration_s is not None
-        else (case_obj.default_duration_s or prob.reference.default_duration_s),
+        else default_duration_s(prob.reference, case_obj, int(np.max(prob.level))),
         dt_s, method, substeps, record_every)
     status, rec, drone, step, comp, z, outs = integrate(prob, n_out, h, substeps, method,
                                                          int(record_every), model, threads)

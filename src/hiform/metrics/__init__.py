@@ -14,6 +14,7 @@ brackets; every name below is importable from ``hiform.metrics`` itself):
 * mean tracking error (Fig. 8): :func:`mean_tracking_error`, :func:`level_error_stats`
   [``tracking``];
 * the quadratic cost of Table 8: :func:`control_cost` [``cost``];
+* whether a run ended settled, and why not (:func:`settling`) [``settling``];
 * the headline metrics of a run as JSON-ready types: :func:`to_json_metrics` [``summary``].
 
 Axis order follows :mod:`hiform.result`: ``(time, drone, component)``. Nothing here prints or
@@ -40,6 +41,7 @@ from hiform.metrics.energy import (
     potential_energy,
     t_pe,
 )
+from hiform.metrics.settling import SETTLED_TOL_M, Settling, settling
 from hiform.metrics.stepinfo import SETTLING_BANDS, StepInfo, stepinfo
 from hiform.metrics.summary import to_json_metrics
 from hiform.metrics.tracking import level_error_stats, mean_tracking_error, tracking_error
@@ -54,5 +56,5 @@ __all__ = [
     "pair_keys", "nominal_positions", "nominal_distances", "min_distances", "ClosePair",
     "close_pairs", "neighbour_pairs", "MinSeparation", "min_separation",
     "tracking_error", "mean_tracking_error", "level_error_stats",
-    "CostBreakdown", "control_cost", "to_json_metrics",
+    "CostBreakdown", "control_cost", "Settling", "settling", "SETTLED_TOL_M", "to_json_metrics",
 ]

@@ -9,7 +9,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from hiform.dynamics import VX, VZ
-from hiform.metrics.stepinfo import stepinfo
+from hiform.metrics.stepinfo import final_window_s, stepinfo
 from hiform.result import SimResult
 
 __all__ = [
@@ -62,18 +62,27 @@ def ke_max(result: SimResult) -> float:
     return float(np.max(kinetic_energy(result)))
 
 
-def t_pe(result: SimResult, **stepinfo_kwargs: Any) -> float:
+def t_pe(result: SimResult, *, require_settled: bool = True, **stepinfo_kwargs: Any) -> float:
     """Settling time of the total potential energy, :math:`t_{PE}` of Eq. 33 and Table 4 [s].
 
     Parameters
     ----------
     result : SimResult
         Simulated flight.
+    require_settled : bool, optional
+        NaN unless the potential energy stayed in its band for the run's final window
+        (:func:`hiform.metrics.stepinfo.final_window_s`: ``max(1 s, 0.2 T)``): a run cut off
+        mid-climb has no settling time, although ``stepinfo`` on data, which takes the last
+        sample as the final value, would give one. False: ``stepinfo``'s value as it is.
     **stepinfo_kwargs
         Passed to :func:`stepinfo` (``settling_threshold``, ``band``, ...); the defaults
         reproduce the paper's MATLAB ``stepinfo`` call.
     """
-    return stepinfo(result.t, potential_energy(result), **stepinfo_kwargs).settling_time
+    t = np.asarray(result.t)
+    t_s = stepinfo(t, potential_energy(result), **stepinfo_kwargs).settling_time
+    if require_settled and np.isfinite(t_s) and t[-1] - t_s < final_window_s(t[-1] - t[0]) - 1e-9:
+        return float("nan")
+    return t_s
 
 
 class EnergyIndices(NamedTuple):

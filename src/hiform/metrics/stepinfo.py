@@ -11,11 +11,17 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["StepInfo", "stepinfo", "SETTLING_BANDS", "SettlingBand"]
+__all__ = ["StepInfo", "stepinfo", "SETTLING_BANDS", "SettlingBand", "final_window_s"]
 
 SettlingBand = Literal["step", "final", "peak-error"]
 SETTLING_BANDS: tuple[str, ...] = ("step", "final", "peak-error")
 """Valid values of ``stepinfo(..., band=...)``."""
+
+
+def final_window_s(duration_s: float) -> float:
+    """The final window in which a settled run's signals stay in their band:
+    ``max(1 s, 0.2 duration_s)`` (see :mod:`hiform.metrics.settling`)."""
+    return max(1.0, 0.2 * float(duration_s))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -8,6 +8,7 @@ import numpy as np
 
 from hiform.metrics.distances import min_distances, min_separation, neighbour_pairs
 from hiform.metrics.energy import ke_max, t_pe
+from hiform.metrics.settling import settling
 from hiform.metrics.tracking import mean_tracking_error
 from hiform.result import SimResult
 
@@ -33,7 +34,9 @@ def to_json_metrics(result: SimResult, *, max_all_pairs: int = 50) -> dict[str, 
     Returns
     -------
     dict
-        ``KE_max_J``, ``t_PE_s`` (paper's :func:`stepinfo` defaults), ``d_min_m`` (``"A-B"`` ->
+        ``KE_max_J``, ``t_PE_s`` (paper's :func:`stepinfo` defaults; None unless the potential
+        energy stayed settled over the final window), ``settled`` and ``unsettled_reason``
+        (:func:`hiform.metrics.settling`), ``d_min_m`` (``"A-B"`` ->
         m), ``min_separation_m`` (``{"distance_m", "pair", "time_s"}``, absent with one drone),
         ``final_position_m`` (name -> ``[x, y, z]`` at the last sample) and ``mean_error_m``
         (name -> m). Non-finite values (a PE that never settles) become ``None``.
@@ -46,6 +49,9 @@ def to_json_metrics(result: SimResult, *, max_all_pairs: int = 50) -> dict[str, 
         "t_PE_s": _json_float(t_pe(result)) if len(result.t) >= 2 else None,
         "d_min_m": {k: _json_float(v) for k, v in min_distances(result, pairs).items()},
     }
+    verdict = settling(result)
+    out["settled"] = verdict.settled
+    out["unsettled_reason"] = verdict.reason
     if result.n_drones >= 2:
         sep = min_separation(result)
         out["min_separation_m"] = {"distance_m": _json_float(sep.distance_m), "pair": sep.pair,

@@ -1,0 +1,114 @@
+r"""Whether a run has settled by its end, by a stated criterion (and why not).
+
+A settling time read from the last sample (MATLAB's ``stepinfo`` on data takes the last sample
+as the final value) exists for any run, even one cut off mid-climb: a 0.5 s flight "settles" at
+0.498 s. hiform therefore reports a settling time only when the run ends settled:
+
+1. **The potential energy** has been inside its 2 % band (:func:`hiform.metrics.stepinfo`) for
+   the whole *final window*, the last :math:`w = \max(1\,\mathrm{s},\ 0.2\,T)` of a run of
+   length :math:`T` (5 s of the paper's 25 s step; its :math:`t_{PE}` = 7.6 s leaves 17 s).
+2. **Every drone's tracking error** (its distance from its setpoint) changes by less than
+   ``tol_m`` = 5 cm (a tenth of the paper's 0.5 m safety distance) over the final window --
+   checked when the roots' setpoints are at rest in that window (the step); on a moving
+   reference (the 8 curve, the spiral) followers lag by an amount that changes with the curve,
+   and only the first criterion applies.
+
+On the paper's 16 runs (both controllers, three references, three robustness cases) the
+largest change over the final window is 0.028 m (LQR-I, f8, step); a 30-drone vee (16 levels)
+with LQR-I changes by 1.8 m over the last 5 s of 25 s, by 0.35 m at 60 s and by 0.008 m at
+85 s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hiform.metrics.energy import potential_energy
+from hiform.metrics.stepinfo import final_window_s, stepinfo
+from hiform.metrics.tracking import tracking_error
+from hiform.result import SimResult
+
+__all__ = ["Settling", "settling", "SETTLED_TOL_M"]
+
+SETTLED_TOL_M = 0.05
+"""Largest change of a drone's tracking error over the final window of a settled run [m]."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Settling:
+    """The verdict of :func:`settling`.
+
+    Attributes
+    ----------
+    settled : bool
+        Both criteria hold.
+    reason : str or None
+        Why not, in one sentence (None when settled).
+    pe_settled : bool
+        The potential energy stayed in its band over the final window.
+    t_pe_s : float
+        The potential energy's stepinfo settling time [s] (NaN if it never entered its band).
+    window_s : float
+        The final window [s].
+    tracking_checked : bool
+        Whether the roots' setpoints were at rest over the window (criterion 2 applied).
+    max_error_change_m : float
+        Largest change of a drone's tracking error over the window [m] (NaN if not checked).
+    worst_drone : str or None
+        The drone with that change.
+    """
+
+    settled: bool
+    reason: str | None
+    pe_settled: bool
+    t_pe_s: float
+    window_s: float
+    tracking_checked: bool
+    max_error_change_m: float
+    worst_drone: str | None
+
+
+def settling(result: SimResult, *, tol_m: float = SETTLED_TOL_M) -> Settling:
+    """Whether ``result`` ended settled (module docstring), and if not, why.
+
+    Examples
+    --------
+    >>> from hiform import simulate, metrics
+    >>> metrics.settling(simulate(duration_s=0.5)).reason
+    'the potential energy left its 2 % band 0.00174 s before the end (needs 1.00 s inside)'
+    """
+    t = np.asarray(result.t)
+    if t.size < 2:
+        return Settling(settled=False, reason="fewer than two samples were recorded",
+                        pe_settled=False, t_pe_s=float("nan"), window_s=0.0,
+                        tracking_checked=False, max_error_change_m=float("nan"), worst_drone=None)
+    duration = float(t[-1] - t[0])
+    window = final_window_s(duration)
+    t_s = stepinfo(t, potential_energy(result)).settling_time
+    inside_s = float(t[-1] - t_s) if np.isfinite(t_s) else 0.0
+    pe_ok = bool(np.isfinite(t_s) and inside_s >= window - 1e-9)
+    final = t >= t[-1] - window - 1e-9
+    roots = np.flatnonzero(np.asarray(result.leader) < 0)
+    sp = np.asarray(result.setpoint)[final][:, roots]
+    at_rest = bool(np.ptp(sp, axis=0).max() < 1e-3) if sp.size else False
+    change, worst = float("nan"), None
+    if at_rest:
+        err = tracking_error(result)[final]
+        span = err.max(axis=0) - err.min(axis=0)
+        k = int(np.argmax(span))
+        change, worst = float(span[k]), str(result.names[k])
+    reason = None
+    if not pe_ok:
+        reason = (f"the potential energy left its 2 % band {inside_s:.3g} s before the end "
+                  f"(needs {window:.2f} s inside)" if np.isfinite(t_s)
+                  else "the potential energy never entered its 2 % band")
+    elif at_rest and not change < tol_m:
+        level = int(np.asarray(result.level)[list(result.names).index(worst)])
+        reason = (f"drone {worst!r} (level {level}) is still moving: its distance from its "
+                  f"setpoint changed by {change:.3f} m over the last {window:.2f} s "
+                  f"(settled: < {tol_m:g} m)")
+    return Settling(settled=reason is None, reason=reason, pe_settled=pe_ok, t_pe_s=float(t_s),
+                    window_s=window, tracking_checked=at_rest, max_error_change_m=change,
+                    worst_drone=worst)
