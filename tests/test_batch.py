@@ -55,3 +55,32 @@ def test_batch_needs_a_sample_count():
         simulate_batch(None, "lqr-i", "step", 1.0)
     with pytest.raises(ConfigError, match="disagree"):
         simulate_batch(None, ["lqr-i"] * 2, ["step"] * 3, 1.0)
+
+
+def test_plant_masses_of_the_wrong_shape_are_a_one_line_error():
+    with pytest.raises(ConfigError, match=r"plant_mass_kg must be one mass per drone, shape \(10,\), "
+                                          r"or a scalar; got shape \(9,\)"):
+        simulate(None, "lqr-i", "step", 0.1, plant_mass_kg=[0.8] * 9)
+    with pytest.raises(ConfigError, match=r"shape \(10,\)"):
+        simulate_batch(None, "lqr-i", "step", 0.1, plant_mass_kg=np.full((3, 9), 0.8))
+    with pytest.raises(ConfigError, match="finite and positive"):
+        simulate(None, "lqr-i", "step", 0.1, plant_mass_kg=-1.0)
+
+
+def test_masses_in_grams_are_warned_about_not_refused():
+    from hiform.errors import HiformWarning
+
+    with pytest.warns(HiformWarning, match="kilograms"):
+        res = simulate(None, "lqr-i", "step", 0.1, plant_mass_kg=800.0)
+    assert res.mass_kg[0] == 800.0
+
+
+def test_mass_rel_draws_around_the_nominal_mass():
+    df = monte_carlo(n_samples=30, seed=3, mass_rel=0.2, duration_s=0.2)
+    m = df[[c for c in df.columns if c.startswith("mass_")]].to_numpy()
+    assert m.shape == (30, 10) and 0.64 <= m.min() and m.max() <= 0.96  # U(0.8, 1.2) x 0.8 kg
+    assert m.max() - m.min() > 0.25
+    with pytest.raises(ConfigError, match="not both"):
+        monte_carlo(n_samples=2, seed=3, mass_rel=0.2, mass_range_kg=(0.7, 0.9))
+    with pytest.raises(ConfigError, match=r"mass_rel must be a number in \[0, 1\)"):
+        monte_carlo(n_samples=2, seed=3, mass_rel=1.5)

@@ -72,3 +72,28 @@ def test_formation_new_and_show(tmp_path, capsys):
     assert main(["formation", "new", "--shape", "tree", "--drones", "13", "-o", str(path)]) == 0
     assert main(["formation", "show", str(path)]) == 0
     assert "d0" in capsys.readouterr().out
+
+
+def test_examples_are_shipped_and_copied(tmp_path, capsys):
+    assert main(["examples"]) == 0
+    listed = capsys.readouterr().out.split()
+    names = {p.rsplit("/", 1)[-1] for p in listed}
+    assert {"custom_pd.py", "paper_formation.toml", "vee_7.toml"} <= names
+    assert main(["examples", "--copy", str(tmp_path)]) == 0
+    assert f"copied {len(names)} example files" in capsys.readouterr().out
+    assert {p.name for p in tmp_path.iterdir()} == names
+    (tmp_path / "vee_7.toml").write_text("# mine\n")
+    assert main(["examples", "--copy", str(tmp_path)]) == 0
+    assert "0 example files" in capsys.readouterr().out
+    assert (tmp_path / "vee_7.toml").read_text() == "# mine\n"
+
+
+def test_formation_files_write_vectors_inline_and_show_keeps_columns(tmp_path, capsys):
+    from hiform.formation import chain_formation, format_formation, load_formation, save_formation
+
+    f = chain_formation(12)
+    text = save_formation(f, tmp_path / "c.toml").read_text()
+    assert "offset_m = [-1.0, 0.0, 0.0]" in text and "[\n" not in text
+    assert load_formation(tmp_path / "c.toml").to_dict() == f.to_dict()
+    lines = format_formation(f).splitlines()[1:]
+    assert len({line.index("initial") for line in lines}) == 1  # levels 1-12 in one column

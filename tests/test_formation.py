@@ -31,7 +31,11 @@ from hiform.formation import (
     vee_formation,
 )
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+# Generated and random formations reach offsets of hundreds of metres, which hiform warns about
+# (HiformWarning); the warning itself is tested with pytest.warns, which sees it all the same.
+pytestmark = pytest.mark.filterwarnings("ignore::hiform.errors.HiformWarning")
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "src" / "hiform" / "examples"
 PAPER_NAMES = ("L", "f1", "f2", "f3", "f4", "f5", "f6", "f7", "f8", "f9")
 
 
@@ -508,3 +512,12 @@ def test_pickle_keeps_formation_validated_and_read_only():
     assert_same_formation(g, f)
     assert g.description == f.description
     assert not g.offset_m.flags.writeable
+
+
+def test_offsets_of_a_kilometre_are_warned_about_not_refused():
+    from hiform.errors import HiformWarning
+
+    with pytest.warns(HiformWarning, match=r"drone 'a': offset_m \[-1000.0, 0.0, 0.0\] is more than 100 m"):
+        f = Formation(names=("L", "a"), leader=[-1, 0], offset_m=[[0, 0, 0], [-1000, 0, 0]],
+                      initial_position_m=[[0, 0, 0], [-1000, 0, 0]])
+    assert f.n_drones == 2

@@ -30,7 +30,7 @@ from hiform.formation import (
 from hiform.references import REFERENCES
 from hiform.simulation import get_controller
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[1] / "src" / "hiform" / "examples"
 EXAMPLE_FILES = sorted(EXAMPLES.glob("*.toml"))
 CONTROLLERS = ("lqr-i", "smc-pd")
 

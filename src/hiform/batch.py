@@ -232,6 +232,9 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     lists = [len(v) for v in (controller, reference, case) if isinstance(v, (list, tuple))]
     if plant_mass_kg is not None:
         plant_mass_kg = np.atleast_2d(np.asarray(plant_mass_kg, dtype=float))
+        if plant_mass_kg.ndim != 2:
+            raise ConfigError(f"plant_mass_kg must be (samples, drones), got shape "
+                              f"{plant_mass_kg.shape}")
         lists.append(plant_mass_kg.shape[0])
     if n_samples is not None:
         lists.append(int(n_samples))
@@ -283,17 +286,25 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
 
 
 def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples: int = 1000, *,
-                seed: int, mass_range_kg: tuple[float, float] = (0.8, 1.2),
-                duration_s: float | None = None, chunk: int = 100, progress: bool = False,
-                **kwargs):
-    """Monte Carlo over per-drone plant masses drawn uniformly in ``mass_range_kg``.
+                seed: int, mass_range_kg: tuple[float, float] | None = None,
+                mass_rel: float | None = None, duration_s: float | None = None, chunk: int = 100,
+                progress: bool = False, **kwargs):
+    """Monte Carlo over per-drone plant masses, drawn uniformly.
 
+    The controllers keep the nominal model (Table 1: m = 0.8 kg, or ``model.mass`` when a
+    ``model`` is passed); the plant masses are drawn independently for every drone and sample.
     Samples are flown in batches of ``chunk`` (bounded memory) and reduced to metrics at once.
 
     Parameters
     ----------
     seed : int
         Seed of the :class:`numpy.random.Generator` (mandatory: results are reproducible).
+    mass_rel : float, optional
+        Relative spread: masses ``U(1 - mass_rel, 1 + mass_rel)`` times the nominal mass
+        (``mass_rel=0.2``: +-20 %, 0.64-0.96 kg for the paper's drone). In [0, 1).
+    mass_range_kg : (float, float), optional
+        Absolute range [kg] instead (default, when neither is given: (0.8, 1.2) kg, that is
+        1.0-1.5 times the nominal 0.8 kg; the fast-engine benchmark's reading).
 
     Returns
     -------
@@ -309,6 +320,15 @@ def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples:
 
     if formation is None:
         formation = paper_formation()
+    if mass_rel is not None and mass_range_kg is not None:
+        raise ConfigError("monte_carlo takes mass_rel or mass_range_kg, not both")
+    if mass_rel is not None:
+        if not (isinstance(mass_rel, (int, float, np.floating)) and 0.0 <= mass_rel < 1.0):
+            raise ConfigError(f"mass_rel must be a number in [0, 1), got {mass_rel!r}")
+        nominal = float(kwargs.get("model", PAPER_PARAMS).mass)
+        mass_range_kg = (nominal * (1.0 - mass_rel), nominal * (1.0 + mass_rel))
+    elif mass_range_kg is None:
+        mass_range_kg = (0.8, 1.2)
     lo, hi = mass_range_kg
     if not (0 < lo <= hi) or n_samples < 1 or chunk < 1:
         raise ConfigError(f"monte_carlo needs 0 < low <= high masses and positive counts, got "

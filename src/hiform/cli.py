@@ -4,7 +4,8 @@ Subcommands each call one library function:
 
 * ``hiform run``: fly one formation with one controller and reference (:func:`hiform.simulate`);
 * ``hiform reproduce``: the paper's whole study and its report (:func:`hiform.paper.reproduce`);
-* ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`).
+* ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
+* ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`).
 
 Bad input prints one line ``hiform: error: ...`` on stderr and exits with status 2; a run that
 diverges prints its message on stderr and exits with status 1.
@@ -107,6 +108,9 @@ def _build_parser() -> argparse.ArgumentParser:
     show = fsub.add_parser("show", help="print a formation's tree (and draw its top view)")
     show.add_argument("file", type=Path)
     show.add_argument("--plot", type=Path, default=None, help="write the top view to this PNG")
+    ex = sub.add_parser("examples", help="list the example files shipped with hiform, or copy them")
+    ex.add_argument("--copy", type=Path, metavar="DIR", default=None,
+                    help="copy every example into DIR (files already there are kept)")
     return parser
 
 
@@ -271,9 +275,7 @@ def _cmd_formation(args) -> int:
         f = fm.generate_formation(args.shape, args.drones, branching=args.branching,
                                   spacing_m=args.spacing)
         if args.output is None:
-            import tomli_w
-
-            sys.stdout.write(tomli_w.dumps(f.to_dict()))
+            sys.stdout.write(fm.formation_toml(f))
         else:
             fm.save_formation(f, args.output)
             print(f"wrote {args.output} ({f.n_drones} drones, {f.depth} levels)")
@@ -287,6 +289,20 @@ def _cmd_formation(args) -> int:
         ax = fm.plot_formation(f)
         save(ax.figure, args.plot)
         print(f"top view written to {args.plot}")
+    return EXIT_OK
+
+
+def _cmd_examples(args) -> int:
+    from hiform.examples import copy_examples, example_files
+
+    if args.copy is None:
+        for p in example_files():
+            print(p)
+        return EXIT_OK
+    written = copy_examples(args.copy)
+    kept = len(example_files()) - len(written)
+    print(f"copied {len(written)} example file{'s' if len(written) != 1 else ''} to {args.copy}"
+          + (f" ({kept} already there, kept)" if kept else ""))
     return EXIT_OK
 
 
@@ -307,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_run(args)
         if args.command == "reproduce":
             return _cmd_reproduce(args)
+        if args.command == "examples":
+            return _cmd_examples(args)
         return _cmd_formation(args)
     except HiformError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)

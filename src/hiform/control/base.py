@@ -49,7 +49,8 @@ The mode slot: when ``n_modes > 1`` the law writes its current mode, as a float,
 mode slot in results.
 
 The memory is explicit, so the very same law runs in :func:`hiform.simulate`, in a batch, and
-inside one drone's process. ``examples/custom_pd.py`` shows a user-defined controller.
+inside one drone's process. ``hiform/examples/custom_pd.py`` (``hiform examples --copy DIR``) shows a user-defined
+controller.
 """
 
 from __future__ import annotations

@@ -11,7 +11,8 @@ needs (Numba compiles a function on its first call, with what it calls):
   form), and ETD2 or ROS34PW2 split over threads (the session-compiled kernel of
   :mod:`hiform.engine.threads`). The same arithmetic as the one-pass steps, bit for bit.
 
-Each returns ``(status, n_recorded, drone, step, component)`` (status codes of
+They release the GIL (``nogil``): :mod:`hiform.batch` runs blocks of samples on threads
+of its own. Each returns ``(status, n_recorded, drone, step, component)`` (status codes of
 :mod:`hiform.engine.rhs`) and advances ``z`` (N, ns) in place. Sample j of the record holds
 output step ``j * record_every``.
 """
@@ -49,7 +50,7 @@ def _sample(k, s, timing, rec):
     return rec if s == 0 and k % timing.record_every == 0 else -1
 
 
-@njit
+@njit(nogil=True)
 def run_etd2(law, timing, z, drones, refs, lin, modes, out):
     """ETD2 on one thread (see the module docstring). The last sample is recorded by the first
     stage of one step more, whose result is dropped: the same arithmetic as an evaluation of
@@ -129,7 +130,7 @@ def _rk4_work(ev, n, ns, na):
             Eval(np.zeros((n, ns)), e1.U, e1.AUX, e1.sp), np.zeros((n, ns)))
 
 
-@njit
+@njit(nogil=True)
 def run_rosw(law, timing, z, drones, refs, modes, redo, chunks, out):
     """ROS34PW2 on one thread, with the RK4 redo at mode changes (see the module docstring)."""
     n, ns = z.shape
@@ -214,7 +215,7 @@ def _rosw_staged_step(law, gs, h, z, drones, refs, modes, chunks, ev, rk, rw, s)
     return any_flag
 
 
-@njit
+@njit(nogil=True)
 def run_staged(law, method, timing, z, drones, refs, lin, modes, redo, chunks, out):
     """Any method (:data:`METHOD_CODES`) stage by stage over all drones: each step evaluates
     every drone at its start (``EVAL``: on the threads of ``chunks`` in the session-compiled

@@ -214,9 +214,7 @@ def closed_loop_problem(formation=None, controller="lqr-i", reference: str | Ref
     ref = get_reference(reference)
     plant = get_case(case).plant(formation, model)
     if plant_mass_kg is not None:
-        masses = np.broadcast_to(np.asarray(plant_mass_kg, dtype=float), (formation.n_drones,))
-        if not np.all(np.isfinite(masses)) or np.any(masses <= 0):
-            raise ConfigError(f"plant_mass_kg must be finite and positive, got {plant_mass_kg!r}")
+        masses = plant_masses(plant_mass_kg, formation.n_drones)
         params = plant.params.copy()
         params[:, 0] = masses
         plant = PlantArrays(params=params, thrust_gain=plant.thrust_gain,
@@ -245,6 +243,41 @@ def closed_loop_problem(formation=None, controller="lqr-i", reference: str | Ref
         offset=np.ascontiguousarray(np.asarray(formation.offset_m, dtype=float)), x0_pos=x0_pos,
         z0=z0, cp=cp, plant=plant, root_id=root_id, roots=roots, controller=ctrl,
         references=(ref,) * len(roots), kernel=kernel_kind(ctrl.law))
+
+
+PLAUSIBLE_MASS_KG = (0.02, 50.0)
+"""Plant masses outside this range draw a :class:`~hiform.errors.HiformWarning` (grams given
+for kilograms?); the paper's drone weighs 0.8 kg (Table 1)."""
+
+
+def plant_masses(plant_mass_kg, n: int) -> np.ndarray:
+    """``plant_mass_kg`` as ``n`` per-drone masses [kg]: a scalar, or one mass per drone.
+
+    Raises :class:`~hiform.errors.ConfigError` (one line: the parameter, the shape expected and
+    the one given) for a wrong shape or a non-finite or non-positive mass; warns when a mass is
+    outside :data:`PLAUSIBLE_MASS_KG`.
+    """
+    import warnings
+
+    from hiform.errors import HiformWarning
+
+    try:
+        arr = np.asarray(plant_mass_kg, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"plant_mass_kg must be numbers [kg], got {str(plant_mass_kg)[:80]}") from None
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
+        raise ConfigError(f"plant_mass_kg must be one mass per drone, shape ({n},), or a scalar; "
+                          f"got shape {arr.shape}")
+    masses = np.broadcast_to(arr, (n,))
+    if not np.all(np.isfinite(masses)) or np.any(masses <= 0):
+        raise ConfigError(f"plant_mass_kg must be finite and positive [kg], got "
+                          f"{np.array2string(masses, threshold=6)[:80]}")
+    lo, hi = PLAUSIBLE_MASS_KG
+    if np.any(masses < lo) or np.any(masses > hi):
+        warnings.warn(f"plant_mass_kg from {masses.min():g} to {masses.max():g} kg lies outside "
+                      f"{lo:g}-{hi:g} kg (masses are in kilograms; the paper's drone is 0.8 kg)",
+                      HiformWarning, stacklevel=4)
+    return masses
 
 
 def _phi_matrices(L: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:

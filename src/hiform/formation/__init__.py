@@ -23,7 +23,7 @@ One module per concept:
 from __future__ import annotations
 
 from hiform.formation.display import format_formation, plot_formation
-from hiform.formation.io import load_formation, save_formation
+from hiform.formation.io import formation_toml, load_formation, save_formation
 from hiform.formation.shapes import (
     FORMATION_SHAPES,
     chain_formation,
@@ -43,6 +43,7 @@ __all__ = [
     "paper_formation",
     "load_formation",
     "save_formation",
+    "formation_toml",
     "neighbour_pairs",
     "tree_formation",
     "chain_formation",

@@ -58,8 +58,10 @@ def format_formation(formation: Formation) -> str:
     if f.description:
         header += f": {f.description}"
     lines.append(header)
+    lw = len(str(f.depth))  # levels padded to one width, so the columns stay in line
     for (label, i), w in zip(rows, what):
-        line = f"{label:<{width}}level {int(f.level[i])}  {w:<{wwidth}}initial {_fmt_vec(f.initial_position_m[i])}"
+        line = (f"{label:<{width}}level {int(f.level[i]):<{lw}}  {w:<{wwidth}}"
+                f"initial {_fmt_vec(f.initial_position_m[i])}")
         if f.gains[i]:
             line += "  gains " + ", ".join(f"{k}={v}" for k, v in f.gains[i].items())
         lines.append(line.rstrip())

@@ -31,6 +31,7 @@ documents every key with its unit.
 from __future__ import annotations
 
 import math
+import re
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -46,7 +47,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["load_formation", "save_formation"]
+__all__ = ["formation_toml", "load_formation", "save_formation"]
 
 _TOP_KEYS = ("description", "drone", "levels")
 _DRONE_KEYS = ("name", "leader", "offset_m", "initial_position_m", "gains")
@@ -253,9 +254,26 @@ def save_formation(formation: Formation, path: str | Path) -> Path:
     >>> load_formation(p).names == paper_formation().names
     True
     """
-    import tomli_w
-
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(tomli_w.dumps(formation.to_dict()), encoding="utf-8")
+    p.write_text(formation_toml(formation), encoding="utf-8")
     return p
+
+
+_NUMBER_ARRAY = re.compile(r"\[\n((?:[ \t]+[-+0-9.eEinfa]+,\n)+)\]")
+
+
+def formation_toml(formation: Formation) -> str:
+    """The TOML text of a formation file, vectors written inline (``offset_m = [-1.0, 0.0, 0.0]``).
+
+    Examples
+    --------
+    >>> from hiform.formation import chain_formation
+    >>> print(formation_toml(chain_formation(2)).splitlines()[-2])
+    initial_position_m = [-1.0, 0.0, 0.0]
+    """
+    import tomli_w
+
+    text = tomli_w.dumps(formation.to_dict())
+    return _NUMBER_ARRAY.sub(lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in
+                                                       m.group(1).splitlines()) + "]", text)

@@ -26,6 +26,10 @@ from hiform.errors import FormationError
 
 __all__ = ["Formation", "neighbour_pairs"]
 
+PLAUSIBLE_OFFSET_M = 100.0
+"""Offsets longer than this draw a :class:`~hiform.errors.HiformWarning` (millimetres given
+for metres?); the paper's are 1-3 m."""
+
 
 def _readonly(array: np.ndarray) -> np.ndarray:
     array.flags.writeable = False
@@ -185,6 +189,17 @@ class Formation:
                 f"drone {names[root]!r}: offset_m: the root has no leader, its offset must be zero, "
                 f"got {self.offset_m[root].tolist()}"
             )
+        far = np.flatnonzero(np.linalg.norm(self.offset_m, axis=1) > PLAUSIBLE_OFFSET_M)
+        if far.size:
+            import warnings
+
+            from hiform.errors import HiformWarning
+
+            i = int(far[0])
+            warnings.warn(f"drone {names[i]!r}: offset_m {self.offset_m[i].tolist()} is more than "
+                          f"{PLAUSIBLE_OFFSET_M:g} m from its leader ({far.size} such drone"
+                          f"{'s' if far.size != 1 else ''}; offsets are in metres)", HiformWarning,
+                          stacklevel=3)
 
         children: list[list[int]] = [[] for _ in range(n)]
         for i in range(n):

@@ -24,6 +24,7 @@ mutates its input.
 from hiform.metrics.cost import CostBreakdown, control_cost
 from hiform.metrics.distances import (
     ClosePair,
+    SAFETY_DISTANCE_M,
     MinSeparation,
     close_pairs,
     min_distances,
@@ -54,7 +55,7 @@ __all__ = [
     "StepInfo", "stepinfo", "SETTLING_BANDS",
     "kinetic_energy", "potential_energy", "ke_max", "t_pe", "EnergyIndices", "energy_indices",
     "pair_keys", "nominal_positions", "nominal_distances", "min_distances", "ClosePair",
-    "close_pairs", "neighbour_pairs", "MinSeparation", "min_separation",
+    "close_pairs", "neighbour_pairs", "MinSeparation", "min_separation", "SAFETY_DISTANCE_M",
     "tracking_error", "mean_tracking_error", "level_error_stats",
     "CostBreakdown", "control_cost", "Settling", "settling", "SETTLED_TOL_M", "to_json_metrics",
 ]

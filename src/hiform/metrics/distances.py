@@ -17,8 +17,12 @@ from hiform.result import SimResult
 
 __all__ = [
     "pair_keys", "nominal_positions", "nominal_distances", "min_distances", "ClosePair",
-    "close_pairs", "neighbour_pairs", "MinSeparation", "min_separation",
+    "close_pairs", "neighbour_pairs", "MinSeparation", "min_separation", "SAFETY_DISTANCE_M",
 ]
+
+SAFETY_DISTANCE_M = 0.5
+"""The paper's safety distance between two drones [m] (Sec. III: the offsets keep every pair at
+least this far apart)."""
 
 # Pairs are evaluated this many at a time in min_distances, to bound memory at (T, chunk).
 _PAIR_CHUNK = 256

@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any, Iterable, Sequence
 
 from hiform.control import CONTROLLER_LABELS, CONTROLLERS
+from hiform.metrics.distances import SAFETY_DISTANCE_M
 from hiform.paper.aggregate import ROBUSTNESS_TOL_PCT
 from hiform.paper.plan import ROBUSTNESS_CASES, ROBUSTNESS_REFERENCE, run_name
 from hiform.paper.published import DISTANCE_TABLE_NUMBER, PAPER_REFERENCES
@@ -119,7 +120,35 @@ def _summary(data) -> str:
         out.append(md_table(["table", "controller", "worst", "mean",
                              f"within {DISTANCE_MATCH_TOL_M:g} m",
                              "unreliable (left out)"], rows))
+    closest = _closest_pairs(data)
+    if closest:
+        out += ["", closest]
     return "\n".join(out)
+
+
+def _closest_pairs(data) -> str:
+    """The closest pair of each run's whole flight (every pair, every sample), against the
+    paper's safety distance: one line per controller, and the runs below it."""
+    runs = [r for r in data["runs"].values() if (r.get("metrics") or {}).get("min_separation_m")]
+    if not runs:
+        return ""
+    lines = [f"Closest pair of the whole flight (every pair of drones, every sample; the paper's "
+             f"safety distance is {SAFETY_DISTANCE_M:g} m):", ""]
+    for ctrl in CONTROLLERS:
+        mine = [r for r in runs if r["controller"] == ctrl]
+        if not mine:
+            continue
+        worst = min(mine, key=lambda r: r["metrics"]["min_separation_m"]["distance_m"])
+        sep = worst["metrics"]["min_separation_m"]
+        below = [r for r in mine if r["metrics"]["min_separation_m"]["distance_m"] < SAFETY_DISTANCE_M]
+        verdict = (f"{len(below)} of {len(mine)} runs come closer than {SAFETY_DISTANCE_M:g} m "
+                   f"({', '.join(run_name(r['controller'], r['reference'], r['case']) for r in below)})"
+                   if below else f"no run comes closer than {SAFETY_DISTANCE_M:g} m")
+        lines.append(f"- **{CONTROLLER_LABELS[ctrl]}**: closest {sep['distance_m']:.4f} m, "
+                     f"{sep['pair']} at t = {sep['time_s']:.2f} s "
+                     f"({run_name(worst['controller'], worst['reference'], worst['case'])}); "
+                     f"{verdict}.")
+    return "\n".join(lines)
 
 
 def _choices(data) -> str:
@@ -214,6 +243,11 @@ def _table4(data) -> str:
             rows.append([_REF_TITLE[ref], label] + _cells(rec, dev_spec=".5f"))
     out = ["## Table 4: performance indices (Eqs. 32-33)", "",
            md_table(["reference", "quantity", "paper", "ours", "deviation", "deviation %"], rows),
+           "",
+           "E_KE = (KE_max,LQR - KE_max,SMC) / (KE_max,LQR + KE_max,SMC) x 100 % (Eq. 32) compares "
+           "the peak kinetic energies: negative when SMC-PD's peak is the larger. E_PE = (t_PE,LQR "
+           "- t_PE,SMC) / t_PE,LQR x 100 % (Eq. 33) compares the settling times of the total "
+           "potential energy: positive when SMC-PD settles sooner.",
            ""]
     ke_smc, tp_smc = table4_key("smc-pd", "KE_max_J"), table4_key("smc-pd", "t_PE_s")
     smc = [(ref, t4[ref]) for ref in PAPER_REFERENCES if t4[ref][ke_smc]["ours"] is not None]

@@ -6,7 +6,7 @@ the index names of :mod:`hiform.dynamics` (``x[X]``, ``x[VX]``, ... in Eq. 7 ord
 ``numba.njit`` it is compiled into the simulation kernel; undecorated it runs on the slower
 pure-Python path with identical results.
 
-Run it:  python examples/custom_pd.py
+Run it:  hiform examples --copy examples && python examples/custom_pd.py
 """
 
 import math
