@@ -31,6 +31,8 @@ BAD_FORMATIONS = {
              '[[drone]]\nname="B"\nleader="A"\noffset_m=[1,0,0]\ninitial_position_m=[1,0,0]\n',
     "syntax": '[[drone]\nname="A"\n',
     "nan": '[[drone]]\nname="A"\ninitial_position_m=[0,nan,0]\n',
+    "huge-gain": '[[drone]]\nname="A"\ninitial_position_m=[0,0,0]\n[drone.gains]\nx_P=' + "9" * 400 + "\n",
+    "huge-position": '[[drone]]\nname="A"\ninitial_position_m=[0,' + "9" * 400 + ',0]\n',
 }
 
 
@@ -40,6 +42,11 @@ BAD_FORMATIONS = {
     ["run", "--duration", "-1"],
     ["run", "--dt", "0"],
     ["run", "--formation", "/nonexistent/formation.toml"],
+    ["run", "--duration", "1e308"],
+    ["run", "--dt", "1e-9"],
+    ["run", "--dt", "1e-300"],
+    ["run", "--substeps", "1000000000"],
+    ["run", "--duration", "10", "--record-every", "5000"],
 ] + [["run", "--formation", f"@{k}"] for k in BAD_FORMATIONS])
 def test_bad_input_exits_2_with_one_line(args, tmp_path):
     args = list(args)
@@ -52,7 +59,25 @@ def test_bad_input_exits_2_with_one_line(args, tmp_path):
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in proc.stderr
+    assert len(lines[0]) < 400  # values are echoed cut short
     assert proc.stdout == ""
+
+
+def test_cost_errors_say_how_much_and_what_to_change():
+    from hiform.errors import ConfigError
+    from hiform.simulation import simulate
+
+    with pytest.raises(ConfigError, match=r"needs .* GiB .* the machine has .* GiB: record fewer "
+                                          r"samples \(--record-every\) or take a coarser step"):
+        simulate(duration_s=25.0, dt_s=1e-7)
+
+
+def test_absurd_thread_counts_are_capped_with_a_warning(capsys):
+    import os
+
+    assert main(["run", "--duration", "1", "--threads", "1000", "--json"]) == 0
+    err = capsys.readouterr().err
+    assert f"threads = 1000 is more than this machine's {os.cpu_count()} CPUs" in err
 
 
 def test_diverging_run_exits_1_and_still_prints_json(tmp_path):

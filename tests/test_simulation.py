@@ -262,3 +262,15 @@ def test_a_fresh_process_runs_the_kernels_this_one_cached():
             "print('ok')\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", (proc.returncode, proc.stderr[-2000:])
+
+
+def test_threads_give_the_same_flight_bit_for_bit():
+    # The real threaded kernel (Numba parallel loops, compiled in the session), not the staged
+    # path run serially: a 111-drone tree split over 2 threads flies as on one thread.
+    from hiform.formation import tree_formation
+
+    form = tree_formation(111, branching=10)
+    one = simulate(form, "lqr-i", "step", 2.0, threads=1)
+    two = simulate(form, "lqr-i", "step", 2.0, threads=2)
+    np.testing.assert_array_equal(one.x, two.x)
+    np.testing.assert_array_equal(one.u, two.u)

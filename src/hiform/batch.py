@@ -21,6 +21,7 @@ from hiform.errors import ConfigError
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.result import ExitStatus, SimResult
 from hiform.engine import STATUS_OK, ClosedLoopProblem, closed_loop_problem, integrate
+from hiform.engine.dispatch import check_memory, checked_threads
 from hiform.simulation import _divergence_message, default_duration_s, resolve_timing
 
 __all__ = ["BatchResult", "simulate_batch", "monte_carlo"]
@@ -151,13 +152,16 @@ def _integrate_samples(prob, n, b, n_out, h, substeps, method, record_every, mod
 
     if threads is None:
         threads = numba.get_num_threads() if n * b >= PARALLEL_MIN_DRONES else 1
-    threads = max(1, min(int(threads), b))
+    else:
+        threads = checked_threads(threads)
+    threads = max(1, min(threads, b))
     # One record for the whole batch; each thread writes its own block of drones into it. A
     # caller flying chunk after chunk passes ``buffers`` (a dict) to reuse the record: fresh
     # memory costs a page fault per 4 KiB on first touch (about 0.2 s per 100 samples).
     n_rec = n_out // record_every + 1
     ns, na = prob.z0.shape[1], len(prob.controller.aux_names)
     key = (n_rec, n * b, ns, na)
+    check_memory(n_rec, n * b, ns, na, n_out * substeps, 1, 2)  # before the record is allocated
     if buffers is not None and buffers.get("key") == key:
         full = buffers["arrays"]
     else:

@@ -156,7 +156,7 @@ def _cmd_run(args) -> int:
     from hiform.formation import load_formation, paper_formation
     from hiform.metrics import level_error_stats, to_json_metrics
     from hiform.references import get_reference
-    from hiform.simulation import default_duration_s, get_controller, simulate
+    from hiform.simulation import MAX_OUTPUT_STEPS, default_duration_s, get_controller, simulate
 
     formation = load_formation(args.formation) if args.formation else paper_formation()
     overridden = sum(1 for g in formation.gains if g)
@@ -168,7 +168,8 @@ def _cmd_run(args) -> int:
     if duration_s is None:
         duration_s = default_duration_s(get_reference(args.reference), get_case(args.case),
                                         formation.depth)
-    n_out = int(round(duration_s / args.dt))
+    ratio = duration_s / args.dt  # simulate() refuses a run of too many steps, in one line
+    n_out = int(round(ratio)) if ratio < MAX_OUTPUT_STEPS else 1
     doubles = record_doubles(get_controller(args.controller))
     record_every = args.record_every
     if record_every is None:

@@ -21,7 +21,7 @@ from hiform.dynamics import STATE_NAMES
 from hiform.engine import (STATUS_NONFINITE, STATUS_OK, ClosedLoopProblem, closed_loop_problem,
                            get_controller, integrate)
 from hiform.engine.loop import METHOD_CODES
-from hiform.errors import ConfigError, HiformWarning
+from hiform.errors import ConfigError, HiformWarning, shown
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.references import Reference
 from hiform.result import ExitStatus, SimResult
@@ -53,6 +53,10 @@ SECONDS_PER_EXTRA_LEVEL = 5.0
 follows its leader with a lag (a 30-drone vee of 16 levels with LQR-I settles by about 85 s;
 :func:`hiform.metrics.settling`)."""
 
+MAX_OUTPUT_STEPS = 1e10
+"""Output steps beyond this are refused before anything is allocated (the memory check of
+:func:`hiform.engine.dispatch.check_memory` refuses most runs far earlier)."""
+
 COARSE_DT_S = 0.05
 """Output steps above this (5x the paper's 0.01 s) draw a :class:`~hiform.errors.HiformWarning`:
 the closed loops' time constants are 0.1-2 s, and the integration step is ``dt_s / substeps``."""
@@ -76,7 +80,11 @@ def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
     if not (isinstance(duration_s, (int, float, np.floating)) and np.isfinite(duration_s)
             and duration_s > 0):
         raise ConfigError(f"duration_s must be a positive number of seconds, got {duration_s!r}")
-    n_out = int(round(duration_s / dt_s))
+    ratio = float(duration_s) / float(dt_s)
+    if not ratio < MAX_OUTPUT_STEPS:
+        raise ConfigError(f"duration_s / dt_s = {ratio:.3g} output steps is more than hiform "
+                          f"takes ({MAX_OUTPUT_STEPS:.0e}): shorten the run or take a coarser dt_s")
+    n_out = int(round(ratio))
     if n_out < 1:
         raise ConfigError(f"duration_s ({duration_s}) is shorter than one output step ({dt_s})")
     if dt_s > COARSE_DT_S:
@@ -90,7 +98,10 @@ def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
     if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
-        raise ConfigError(f"substeps must be an integer >= 1, got {substeps!r}")
+        raise ConfigError(f"substeps must be an integer >= 1, got {shown(substeps)}")
+    if record_every > n_out:
+        raise ConfigError(f"record_every ({record_every}) is more than the run's {n_out} output "
+                          f"steps: its metrics would come from its first sample alone")
     return float(duration_s), n_out, method, int(substeps), dt_s / substeps
 
 

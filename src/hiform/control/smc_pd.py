@@ -46,7 +46,7 @@ from hiform.control.base import Controller
 from hiform.control.filters import lead_compensator
 from hiform.dynamics import (PHI, PSI, THETA, VX, VY, VZ, WX, WY, WZ, X, Y, Z,
                              world_velocity_from_trig)
-from hiform.errors import ConfigError, HiformError
+from hiform.errors import ConfigError, HiformError, finite_float, shown
 from hiform.params import QuadParams, PAPER_PARAMS
 
 __all__ = ["TABLE9_GAINS", "APPENDIX_A", "SmcPd", "smc_pd_law", "smc_pd_thrust_gradient",
@@ -170,25 +170,26 @@ def validate_gains(gains: Any, where: str, *,
     {'x_P': -1.0, 'y_lead': False}
     """
     if not isinstance(gains, Mapping):
-        raise error(f"{where}: expected a table of gains, got {type(gains).__name__} {gains!r}")
+        raise error(f"{where}: expected a table of gains, got {type(gains).__name__} {shown(gains)}")
     checked: dict[str, float | bool] = {}
     for key, value in gains.items():
         spec = GAIN_SCHEMA.get(key)
         if spec is None:
-            raise error(f"{where}: unknown gain {key!r} (valid: {', '.join(GAIN_SCHEMA)})")
+            raise error(f"{where}: unknown gain {shown(key)} (valid: {', '.join(GAIN_SCHEMA)})")
         if spec.kind is bool:
             if not isinstance(value, (bool, np.bool_)):
-                raise error(f"{where}: {key}: expected true or false, got {value!r}")
+                raise error(f"{where}: {key}: expected true or false, got {shown(value)}")
             checked[key] = bool(value)
             continue
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-            raise error(f"{where}: {key}: expected a number, got {value!r}")
-        if not math.isfinite(float(value)):
-            raise error(f"{where}: {key}: expected a finite number, got {value!r}")
-        if spec.positive and not float(value) > 0.0:
+            raise error(f"{where}: {key}: expected a number, got {shown(value)}")
+        number = finite_float(value)
+        if number is None:
+            raise error(f"{where}: {key}: expected a finite number, got {shown(value)}")
+        if spec.positive and not number > 0.0:
             raise error(f"{where}: {key}: expected a number > 0 (a multiple of Appendix A's lower "
-                        f"bound), got {value!r}")
-        checked[key] = float(value)
+                        f"bound), got {shown(value)}")
+        checked[key] = number
     return checked
 
 

@@ -14,11 +14,46 @@ from hiform.engine.rosw import ROSW_C2, ROSW_C3
 from hiform.engine.threads import kernel_variant
 from hiform.params import QuadParams
 
-__all__ = ["integrate", "thread_chunks", "ROSW_RK4_STABILITY"]
+__all__ = ["integrate", "thread_chunks", "check_memory", "ROSW_RK4_STABILITY", "MEMORY_FRACTION"]
+
+MEMORY_FRACTION = 0.8
+"""A run may use at most this fraction of the machine's memory (:func:`check_memory`)."""
 
 ROSW_RK4_STABILITY = 2.4
 """h * rate kept by the RK4 substeps that redo a ROS34PW2 step at a mode change (RK4 is stable
 up to 2.78 on the real axis)."""
+
+
+def _machine_memory_bytes() -> float:
+    import os
+
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # not POSIX: no check
+        return float("inf")
+
+
+def check_memory(n_rec: int, n: int, ns: int, na: int, n_steps: int, n_refs: int,
+                 per_step: int) -> None:
+    """Refuse, with one line that says how much and what to change, a run whose record and
+    reference grids would not fit in :data:`MEMORY_FRACTION` of the machine's memory.
+
+    ``n_rec`` recorded samples of ``n`` drones of ``ns`` states and ``na`` diagnostics;
+    ``n_steps`` integration steps, ``n_refs`` distinct references sampled ``per_step`` times a
+    step (setpoints and their derivatives).
+    """
+    from hiform.errors import ConfigError
+
+    record = float(n_rec) * n * (ns + 4 + 3 + na) * 8
+    grids = float(n_refs) * (float(per_step) * n_steps + per_step + 1) * 3 * 8 * 2
+    need, have = record + grids, _machine_memory_bytes()
+    if need > MEMORY_FRACTION * have:
+        gib = 2.0 ** 30
+        raise ConfigError(
+            f"this run needs {need / gib:.3g} GiB ({n_rec} recorded samples of {n} drones: "
+            f"{record / gib:.3g} GiB; {n_steps} integration steps of reference: {grids / gib:.3g} "
+            f"GiB), the machine has {have / gib:.3g} GiB: record fewer samples (--record-every) "
+            f"or take a coarser step (--dt, --substeps)")
 
 
 def thread_chunks(n: int, threads: int | None) -> np.ndarray:
@@ -29,8 +64,25 @@ def thread_chunks(n: int, threads: int | None) -> np.ndarray:
     cores at 1,000 drones) and costs up to 50x when another process holds a core. Batches of
     independent samples are split by sample instead, without barriers (:mod:`hiform.batch`).
     """
-    threads = 1 if threads is None else max(1, min(int(threads), n))
+    threads = 1 if threads is None else max(1, min(checked_threads(threads), n))
     return np.linspace(0, n, threads + 1).round().astype(np.int64)
+
+
+def checked_threads(threads) -> int:
+    """``threads`` as an integer >= 1, capped (with a warning) at the machine's CPU count."""
+    import os
+    import warnings
+
+    from hiform.errors import ConfigError, HiformWarning, shown
+
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ConfigError(f"threads must be an integer >= 1, got {shown(threads)}")
+    cpus = os.cpu_count() or 1
+    if threads > cpus:
+        warnings.warn(f"threads = {threads} is more than this machine's {cpus} CPUs: using {cpus}",
+                      HiformWarning, stacklevel=4)
+        return cpus
+    return int(threads)
 
 
 def _rosw_redo(prob: ClosedLoopProblem, kernel, law, h: float) -> Redo:
@@ -64,15 +116,18 @@ def integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, meth
     if len(bounds) > 2 and kind == "cached":
         kind = "threaded"  # threaded stages: compiled in the session
     kernel = kernel_variant(kind)
+    redo = _rosw_redo(prob, kernel, law, h) if code == 2 else Redo(1, np.ones(n, dtype=np.int64))
+    mfb = redo.mfb
+    n_rec = n_out // record_every + 1
+    n_refs = len({id(r) for r in prob.references})
+    check_memory(0 if outs is not None else n_rec, n, ns, na, n_steps, n_refs,
+                 2 * mfb + (2 if code == 2 else 0))
     if code == 2:
-        redo = _rosw_redo(prob, kernel, law, h)
         # The two interior stage times of every step.
         stage_t = (np.arange(n_steps)[:, None] + np.array([ROSW_C2, ROSW_C3])) * h
         ref_sr, ref_srd, _ = prob.reference_rows(stage_t.reshape(-1))
     else:
-        redo = Redo(1, np.ones(n, dtype=np.int64))
         ref_sr = ref_srd = np.zeros((1, 1, 3))
-    mfb = redo.mfb
     # i / (2 mfb) * h: the same times, bit for bit, whatever power of two mfb is (batch = single).
     t_fine = np.arange(2 * mfb * n_steps + 2 * mfb + 1) / (2 * mfb) * h
     ref_r, ref_rd, ref_id = prob.reference_rows(t_fine)
@@ -84,7 +139,6 @@ def integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, meth
     lin = Linear(cls, *mats)
     modes = Modes(int(ctrl.n_modes), na)
     if outs is None:
-        n_rec = n_out // record_every + 1
         outs = (np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),
                 np.zeros((n_rec, n, na)))
     out = Record(*outs)

@@ -30,7 +30,6 @@ documents every key with its unit.
 
 from __future__ import annotations
 
-import math
 import re
 import sys
 from collections.abc import Mapping
@@ -39,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from hiform.errors import FormationError
+from hiform.errors import FormationError, finite_float, shown
 from hiform.formation.tree import Formation, _check_gains
 
 if sys.version_info >= (3, 11):
@@ -74,16 +73,18 @@ def _to_dict(formation: Formation) -> dict[str, Any]:
 
 def _vector(value: Any, where: str) -> list[float]:
     if not isinstance(value, (list, tuple, np.ndarray)):
-        raise FormationError(f"{where}: expected [x, y, z], got {value!r}")
+        raise FormationError(f"{where}: expected [x, y, z], got {shown(value)}")
     if len(value) != 3:
-        raise FormationError(f"{where}: expected 3 numbers [x, y, z], got {len(value)}: {list(value)!r}")
+        raise FormationError(f"{where}: expected 3 numbers [x, y, z], got {len(value)}: "
+                             f"{shown(list(value))}")
     out = []
     for v in value:
         if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.number)):
-            raise FormationError(f"{where}: expected numbers [x, y, z], got {list(value)!r}")
-        if not math.isfinite(float(v)):
-            raise FormationError(f"{where}: expected finite numbers, got {list(value)!r}")
-        out.append(float(v))
+            raise FormationError(f"{where}: expected numbers [x, y, z], got {shown(list(value))}")
+        f = finite_float(v)
+        if f is None:
+            raise FormationError(f"{where}: expected finite numbers, got {shown(list(value))}")
+        out.append(f)
     return out
 
 
