@@ -271,7 +271,7 @@ def formation_toml(formation: Formation) -> str:
     --------
     >>> from hiform.formation import chain_formation
     >>> print(formation_toml(chain_formation(2)).splitlines()[-2])
-    initial_position_m = [-1.0, 0.0, 0.0]
+    offset_m = [-1.0, 0.0, 0.0]
     """
     import tomli_w
 

@@ -77,7 +77,7 @@ def settling(result: SimResult, *, tol_m: float = SETTLED_TOL_M) -> Settling:
     --------
     >>> from hiform import simulate, metrics
     >>> metrics.settling(simulate(duration_s=0.5)).reason
-    'the potential energy left its 2 % band 0.00174 s before the end (needs 1.00 s inside)'
+    'the potential energy left its 2 % band 0.00172 s before the end (needs 1.00 s inside)'
     """
     t = np.asarray(result.t)
     if t.size < 2:
