@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hiform.errors import ConfigError
+from hiform.errors import ConfigError, shown
 from hiform.params import QuadParams, PAPER_PARAMS
 
 __all__ = ["Case", "CASES", "get_case", "PlantArrays"]
@@ -115,4 +115,4 @@ def get_case(case: str | Case) -> Case:
     try:
         return CASES[case]
     except (KeyError, TypeError):
-        raise ConfigError(f"unknown case {case!r}; valid: {', '.join(CASES)}") from None
+        raise ConfigError(f"unknown case {shown(case)}; valid: {', '.join(CASES)}") from None

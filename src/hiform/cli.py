@@ -20,6 +20,8 @@ from pathlib import Path
 
 __all__ = ["main", "auto_record_every", "record_doubles", "RECORD_BUDGET_BYTES"]
 
+from hiform.errors import shown  # noqa: E402  (light: no numerical imports)
+
 EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT = 0, 1, 2
 
 RECORD_BUDGET_BYTES = 512 * 2**20
@@ -38,9 +40,9 @@ def _positive_float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        raise argparse.ArgumentTypeError(f"{shown(text)} is not a number") from None
     if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {shown(text)}")
     return value
 
 
@@ -48,9 +50,9 @@ def _positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        raise argparse.ArgumentTypeError(f"{shown(text)} is not an integer") from None
     if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text}")
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {shown(text)}")
     return value
 
 
@@ -218,8 +220,8 @@ def _fmt(v, spec=".4f"):
 def _level_line(levels: dict) -> str:
     """One line of the mean tracking error per level, and how it changes from level 1 to the deepest."""
     keys = sorted(levels, key=int)
-    shown = keys if len(keys) <= 8 else keys[:5] + ["..."] + keys[-2:]
-    parts = ["..." if k == "..." else f"{k}: {_fmt(levels[k]['mean_m'], '.3g')}" for k in shown]
+    keys_shown = keys if len(keys) <= 8 else keys[:5] + ["..."] + keys[-2:]
+    parts = ["..." if k == "..." else f"{k}: {_fmt(levels[k]['mean_m'], '.3g')}" for k in keys_shown]
     line = "  mean error by level [m]: " + ", ".join(parts)
     first, last = levels[keys[0]]["mean_m"], levels[keys[-1]]["mean_m"]
     if len(keys) > 1 and first > 0:

@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from hiform.errors import ConfigError
+from hiform.errors import ConfigError, shown
 
 __all__ = [
     "Reference", "StepReference", "EightReference", "SpiralReference", "CallableReference",
@@ -127,7 +127,7 @@ class CallableReference(Reference):
 
     def __post_init__(self):
         if not callable(self.fn):
-            raise ConfigError(f"CallableReference needs a callable, got {self.fn!r}")
+            raise ConfigError(f"CallableReference needs a callable, got {shown(self.fn)}")
 
     def _positions(self, t):
         out = self.fn(t)
@@ -146,7 +146,7 @@ class CallableReference(Reference):
             rdot = (rp - rm) / (2 * h)
         rdot = np.asarray(rdot, dtype=np.float64).reshape(t.size, 3)
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(rdot))):
-            raise ConfigError(f"reference {self.name!r} returned non-finite values")
+            raise ConfigError(f"reference {shown(self.name)} returned non-finite values")
         return r, rdot
 
 
@@ -172,7 +172,7 @@ def get_reference(reference: str | Reference | Callable) -> Reference:
             return REFERENCES[reference]()
         except KeyError:
             raise ConfigError(
-                f"unknown reference {reference!r}; valid: {', '.join(REFERENCES)}") from None
+                f"unknown reference {shown(reference)}; valid: {', '.join(REFERENCES)}") from None
     if callable(reference):
         return CallableReference(fn=reference)
-    raise ConfigError(f"reference must be a name, a Reference or a callable, got {reference!r}")
+    raise ConfigError(f"reference must be a name, a Reference or a callable, got {shown(reference)}")

@@ -74,12 +74,12 @@ def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
     """Validate the timing arguments of :func:`simulate`; returns
     ``(duration_s, n_out, method, substeps, h)`` with the controller's integration defaults."""
     if not (isinstance(dt_s, (int, float, np.floating)) and np.isfinite(dt_s) and dt_s > 0):
-        raise ConfigError(f"dt_s must be a positive number of seconds, got {dt_s!r}")
+        raise ConfigError(f"dt_s must be a positive number of seconds, got {shown(dt_s)}")
     if not (isinstance(record_every, (int, np.integer)) and record_every >= 1):
-        raise ConfigError(f"record_every must be an integer >= 1, got {record_every!r}")
+        raise ConfigError(f"record_every must be an integer >= 1, got {shown(record_every)}")
     if not (isinstance(duration_s, (int, float, np.floating)) and np.isfinite(duration_s)
             and duration_s > 0):
-        raise ConfigError(f"duration_s must be a positive number of seconds, got {duration_s!r}")
+        raise ConfigError(f"duration_s must be a positive number of seconds, got {shown(duration_s)}")
     ratio = float(duration_s) / float(dt_s)
     if not ratio < MAX_OUTPUT_STEPS:
         raise ConfigError(f"duration_s / dt_s = {ratio:.3g} output steps is more than hiform "
@@ -96,7 +96,7 @@ def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
     method = default_method if method is None else method
     substeps = default_substeps if substeps is None else substeps
     if method not in METHODS:
-        raise ConfigError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
+        raise ConfigError(f"unknown method {shown(method)}; valid: {', '.join(METHODS)}")
     if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
         raise ConfigError(f"substeps must be an integer >= 1, got {shown(substeps)}")
     if record_every > n_out:
@@ -108,7 +108,7 @@ def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
 def _divergence_message(prob, status, drone, step, comp, z, dt_s) -> str:
     label = STATE_NAMES[comp] if comp < 12 else f"controller state {comp - 12}"
     why = "became non-finite" if status == STATUS_NONFINITE else "left the valid range"
-    return (f"drone {prob.names[drone]!r} diverged at t = {step * dt_s:.2f} s: "
+    return (f"drone {shown(prob.names[drone])} diverged at t = {step * dt_s:.2f} s: "
             f"{label} {why} ({z[drone, comp]:.3g})")
 
 

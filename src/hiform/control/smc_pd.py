@@ -348,7 +348,7 @@ def smc_pd_thrust_gradient(t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
 def _option_code(name: str, value: str) -> float:
     valid = SMC_OPTIONS[name]
     if value not in valid:
-        raise ConfigError(f"SMC-PD {name} {value!r} is not valid; valid: {', '.join(valid)}")
+        raise ConfigError(f"SMC-PD {name} {shown(value)} is not valid; valid: {', '.join(valid)}")
     return float(valid.index(value))
 
 
@@ -407,7 +407,7 @@ class SmcPd(Controller):
         for label, vec in (("c", self.c), ("beta", self.beta), ("k_factors", self.k_factors)):
             arr = np.asarray(vec, dtype=float)
             if arr.shape != (4,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-                raise ConfigError(f"SMC-PD {label} must be 4 finite positive numbers, got {vec!r}")
+                raise ConfigError(f"SMC-PD {label} must be 4 finite positive numbers, got {shown(vec)}")
         for name in SMC_OPTIONS:
             _option_code(name, getattr(self, name))
         if not self.level_gains:
@@ -450,7 +450,7 @@ class SmcPd(Controller):
             values = self.gains_for_level(int(formation.level[i]))
             values.update(zip(K_KEYS, self.k_factors))
             if overrides[i]:
-                where = f"drone {formation.names[i]!r}: SMC-PD gains"
+                where = f"drone {shown(formation.names[i])}: SMC-PD gains"
                 values.update(validate_gains(overrides[i], where))
             row = rows[i]
             for key, spec in GAIN_SCHEMA.items():

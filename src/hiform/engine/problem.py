@@ -17,7 +17,7 @@ from hiform._laws import law_argument
 from hiform.cases import Case, PlantArrays, get_case
 from hiform.control.base import Controller, aux_size, validate_controller
 from hiform.engine.bundles import Disturbance, Drones, Plant, Tree, make_eval, make_scratch
-from hiform.errors import ConfigError
+from hiform.errors import ConfigError, shown
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.references import Reference, get_reference
 
@@ -35,7 +35,7 @@ def get_controller(controller):
     if isinstance(controller, str):
         if controller not in CONTROLLERS:
             raise ConfigError(
-                f"unknown controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
+                f"unknown controller {shown(controller)}; valid: {', '.join(CONTROLLERS)}")
         if controller not in _CONTROLLER_CACHE:
             _CONTROLLER_CACHE[controller] = CONTROLLERS[controller]()
         return _CONTROLLER_CACHE[controller]
@@ -225,7 +225,7 @@ def closed_loop_problem(formation=None, controller="lqr-i", reference: str | Ref
     cp = np.ascontiguousarray(np.atleast_2d(np.asarray(ctrl.parameters(formation, model),
                                                        dtype=float)))
     if cp.shape[0] != n:
-        raise ConfigError(f"controller {ctrl.name!r} returned parameters for {cp.shape[0]} "
+        raise ConfigError(f"controller {shown(ctrl.name)} returned parameters for {cp.shape[0]} "
                           f"drones, the formation has {n}")
     c0 = np.asarray(ctrl.initial_state(formation, model), dtype=float).reshape(n, nc)
     x0_pos = np.ascontiguousarray(np.asarray(formation.initial_position_m, dtype=float))

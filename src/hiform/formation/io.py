@@ -94,15 +94,15 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
         raise FormationError(f"expected a table with a [[drone]] array, got {type(d).__name__}")
     for key in d:
         if key not in _TOP_KEYS:
-            raise FormationError(f"unknown top-level key {key!r} (valid: {', '.join(_TOP_KEYS)})")
+            raise FormationError(f"unknown top-level key {shown(key)} (valid: {', '.join(_TOP_KEYS)})")
     description = d.get("description", "")
     if not isinstance(description, str):
-        raise FormationError(f"description: expected a string, got {description!r}")
+        raise FormationError(f"description: expected a string, got {shown(description)}")
     drones = d.get("drone")
     if drones is None:
         raise FormationError("no [[drone]] entries")
     if not isinstance(drones, (list, tuple)) or not drones:
-        raise FormationError(f"drone: expected a non-empty array of tables [[drone]], got {drones!r}")
+        raise FormationError(f"drone: expected a non-empty array of tables [[drone]], got {shown(drones)}")
 
     names: list[str] = []
     leader_names: list[str | None] = []
@@ -113,19 +113,19 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
     for k, entry in enumerate(drones):
         label = f"drone #{k + 1}"
         if not isinstance(entry, Mapping):
-            raise FormationError(f"{label}: expected a table, got {entry!r}")
+            raise FormationError(f"{label}: expected a table, got {shown(entry)}")
         name = entry.get("name")
         if name is None:
             raise FormationError(f"{label}: name: missing")
         if not isinstance(name, str) or not name.strip():
-            raise FormationError(f"{label}: name: expected a non-empty string, got {name!r}")
-        label = f"drone {name!r}"
+            raise FormationError(f"{label}: name: expected a non-empty string, got {shown(name)}")
+        label = f"drone {shown(name)}"
         if name in seen:
             raise FormationError(f"{label}: name: duplicate (drones #{seen[name] + 1} and #{k + 1})")
         seen[name] = k
         for key in entry:
             if key not in _DRONE_KEYS:
-                raise FormationError(f"{label}: unknown key {key!r} (valid: {', '.join(_DRONE_KEYS)})")
+                raise FormationError(f"{label}: unknown key {shown(key)} (valid: {', '.join(_DRONE_KEYS)})")
         if "initial_position_m" not in entry:
             raise FormationError(f"{label}: initial_position_m: missing")
         initial.append(_vector(entry["initial_position_m"], f"{label}: initial_position_m"))
@@ -138,7 +138,7 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
             offsets.append([0.0, 0.0, 0.0])
         else:
             if not isinstance(lead, str):
-                raise FormationError(f"{label}: leader: expected a drone name, got {lead!r}")
+                raise FormationError(f"{label}: leader: expected a drone name, got {shown(lead)}")
             if "offset_m" not in entry:
                 raise FormationError(f"{label}: offset_m: missing (a drone with a leader needs one)")
             offsets.append(_vector(entry["offset_m"], f"{label}: offset_m"))
@@ -152,7 +152,7 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
         if lead is None:
             leader.append(-1)
         elif lead not in seen:
-            raise FormationError(f"drone {name!r}: leader {lead!r} is not a drone in this formation")
+            raise FormationError(f"drone {shown(name)}: leader {shown(lead)} is not a drone in this formation")
         else:
             leader.append(seen[lead])
 
@@ -163,7 +163,7 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
     if levels is None:
         return tree
     if not isinstance(levels, Mapping):
-        raise FormationError(f"levels: expected tables [levels.N], got {levels!r}")
+        raise FormationError(f"levels: expected tables [levels.N], got {shown(levels)}")
     level_gains: dict[int, dict] = {}
     for key, table in levels.items():
         try:
@@ -172,7 +172,7 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
                 raise ValueError
         except ValueError:
             raise FormationError(
-                f"levels: unknown key {key!r} (expected a level number 1..{tree.depth}, e.g. [levels.2])"
+                f"levels: unknown key {shown(key)} (expected a level number 1..{tree.depth}, e.g. [levels.2])"
             ) from None
         if number > tree.depth:
             raise FormationError(

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from hiform.errors import FormationError
+from hiform.errors import FormationError, shown
 from hiform.formation.tree import Formation
 
 __all__ = [
@@ -75,14 +75,14 @@ def paper_formation() -> Formation:
 # ---------------------------------------------------------------------- generators
 def _check_shape_args(n_drones: Any, spacing_m: Any) -> None:
     if isinstance(n_drones, bool) or not isinstance(n_drones, (int, np.integer)) or n_drones < 1:
-        raise FormationError(f"n_drones: expected an integer >= 1, got {n_drones!r}")
+        raise FormationError(f"n_drones: expected an integer >= 1, got {shown(n_drones)}")
     if (
         isinstance(spacing_m, bool)
         or not isinstance(spacing_m, (int, float, np.number))
         or not math.isfinite(float(spacing_m))
         or spacing_m <= 0
     ):
-        raise FormationError(f"spacing_m: expected a finite number > 0, got {spacing_m!r}")
+        raise FormationError(f"spacing_m: expected a finite number > 0, got {shown(spacing_m)}")
 
 
 def _from_offsets(leader: Sequence[int], offsets: np.ndarray, description: str) -> Formation:
@@ -134,7 +134,7 @@ def tree_formation(n_drones: int, *, branching: int = 3, spacing_m: float = 1.0)
     """
     _check_shape_args(n_drones, spacing_m)
     if isinstance(branching, bool) or not isinstance(branching, (int, np.integer)) or branching < 1:
-        raise FormationError(f"branching: expected an integer >= 1, got {branching!r}")
+        raise FormationError(f"branching: expected an integer >= 1, got {shown(branching)}")
     n, b = int(n_drones), int(branching)
     leader = [-1] + [(i - 1) // b for i in range(1, n)]
     kids = [list(range(b * i + 1, min(b * i + b, n - 1) + 1)) for i in range(n)]
@@ -329,7 +329,7 @@ def generate_formation(shape: str, n_drones: int, *, branching: int = 3, spacing
     """
     make = FORMATION_SHAPES.get(shape)
     if make is None:
-        raise FormationError(f"shape: unknown formation shape {shape!r} (valid: {', '.join(FORMATION_SHAPES)})")
+        raise FormationError(f"shape: unknown formation shape {shown(shape)} (valid: {', '.join(FORMATION_SHAPES)})")
     if shape == "tree":
         return make(n_drones, branching=branching, spacing_m=spacing_m)
     return make(n_drones, spacing_m=spacing_m)

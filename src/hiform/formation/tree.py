@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from hiform.errors import FormationError
+from hiform.errors import FormationError, shown
 
 __all__ = ["Formation", "neighbour_pairs"]
 
@@ -46,7 +46,7 @@ def _cycle_message(names: Sequence[str], leader: np.ndarray, start: int) -> str:
         start = int(leader[start])
     cycle = path[path.index(start):]
     chain = " -> ".join(repr(names[i]) for i in [*cycle, cycle[0]])
-    return f"drone {names[cycle[0]]!r}: leader: cycle of leaders {chain} (every drone must lead back to the root)"
+    return f"drone {shown(names[cycle[0]])}: leader: cycle of leaders {chain} (every drone must lead back to the root)"
 
 
 def _check_gains(gains: Any, where: str) -> dict[str, float | bool]:
@@ -115,12 +115,12 @@ class Formation:
             raise FormationError("formation has no drones")
         for i, name in enumerate(names):
             if not isinstance(name, str) or not name.strip():
-                raise FormationError(f"drone #{i + 1}: name: expected a non-empty string, got {name!r}")
+                raise FormationError(f"drone #{i + 1}: name: expected a non-empty string, got {shown(name)}")
         seen: dict[str, int] = {}
         for i, name in enumerate(names):
             if name in seen:
                 raise FormationError(
-                    f"drone {name!r}: name: duplicate (drones #{seen[name] + 1} and #{i + 1})"
+                    f"drone {shown(name)}: name: duplicate (drones #{seen[name] + 1} and #{i + 1})"
                 )
             seen[name] = i
         object.__setattr__(self, "names", names)
@@ -149,7 +149,7 @@ class Formation:
             if bad.size:
                 i = int(bad[0])
                 raise FormationError(
-                    f"drone {names[i]!r}: {attr}: expected finite numbers, got {value[i].tolist()}"
+                    f"drone {shown(names[i])}: {attr}: expected finite numbers, got {value[i].tolist()}"
                 )
             object.__setattr__(self, attr, _readonly(value))
 
@@ -160,20 +160,20 @@ class Formation:
         if len(gains_in) != n:
             raise FormationError(f"gains: expected {n} entries (one per drone), got {len(gains_in)}")
         gains = tuple(
-            None if g is None else _check_gains(g, f"drone {names[i]!r}: gains")
+            None if g is None else _check_gains(g, f"drone {shown(names[i])}: gains")
             for i, g in enumerate(gains_in)
         )
         object.__setattr__(self, "gains", gains)
         if not isinstance(self.description, str):
-            raise FormationError(f"description: expected a string, got {self.description!r}")
+            raise FormationError(f"description: expected a string, got {shown(self.description)}")
 
         for i in range(n):
             j = int(leader[i])
             if j == i:
-                raise FormationError(f"drone {names[i]!r}: leader: a drone cannot lead itself")
+                raise FormationError(f"drone {shown(names[i])}: leader: a drone cannot lead itself")
             if not -1 <= j < n:
                 raise FormationError(
-                    f"drone {names[i]!r}: leader: index {j} is not a drone (valid 0..{n - 1}, -1 for the root)"
+                    f"drone {shown(names[i])}: leader: index {j} is not a drone (valid 0..{n - 1}, -1 for the root)"
                 )
         roots = np.flatnonzero(leader == -1)
         if roots.size == 0:
@@ -186,7 +186,7 @@ class Formation:
         root = int(roots[0])
         if np.any(self.offset_m[root] != 0.0):
             raise FormationError(
-                f"drone {names[root]!r}: offset_m: the root has no leader, its offset must be zero, "
+                f"drone {shown(names[root])}: offset_m: the root has no leader, its offset must be zero, "
                 f"got {self.offset_m[root].tolist()}"
             )
         far = np.flatnonzero(np.linalg.norm(self.offset_m, axis=1) > PLAUSIBLE_OFFSET_M)
@@ -196,7 +196,7 @@ class Formation:
             from hiform.errors import HiformWarning
 
             i = int(far[0])
-            warnings.warn(f"drone {names[i]!r}: offset_m {self.offset_m[i].tolist()} is more than "
+            warnings.warn(f"drone {shown(names[i])}: offset_m {self.offset_m[i].tolist()} is more than "
                           f"{PLAUSIBLE_OFFSET_M:g} m from its leader ({far.size} such drone"
                           f"{'s' if far.size != 1 else ''}; offsets are in metres)", HiformWarning,
                           stacklevel=3)
@@ -221,8 +221,8 @@ class Formation:
             key = tuple(float(v) + 0.0 for v in row)
             if key in first:
                 raise FormationError(
-                    f"drone {names[i]!r}: initial_position_m: {list(key)} is the same as drone "
-                    f"{names[first[key]]!r}'s (two drones cannot start at the same place)"
+                    f"drone {shown(names[i])}: initial_position_m: {list(key)} is the same as drone "
+                    f"{shown(names[first[key]])}'s (two drones cannot start at the same place)"
                 )
             first[key] = i
 
@@ -309,8 +309,8 @@ class Formation:
         try:
             return self.names.index(name)
         except ValueError:
-            shown = ", ".join(self.names[:20]) + (", ..." if self.n_drones > 20 else "")
-            raise KeyError(f"no drone named {name!r} in this formation (drones: {shown})") from None
+            listed = ", ".join(self.names[:20]) + (", ..." if self.n_drones > 20 else "")
+            raise KeyError(f"no drone named {shown(name)} in this formation (drones: {listed})") from None
 
     def nominal_position_m(self, root_position: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
         """Nominal (setpoint) positions: root at ``root_position``, every follower at leader + offset.
@@ -333,7 +333,7 @@ class Formation:
         """
         r = np.asarray(root_position, dtype=float)
         if r.shape != (3,) or not np.all(np.isfinite(r)):
-            raise FormationError(f"root_position: expected 3 finite numbers, got {root_position!r}")
+            raise FormationError(f"root_position: expected 3 finite numbers, got {shown(root_position)}")
         pos = np.empty((self.n_drones, 3))
         pos[self.root] = r
         for i in self._order[1:]:
@@ -361,7 +361,7 @@ class Formation:
         """
         s = np.asarray(shift_m, dtype=float)
         if s.shape != (3,) or not np.all(np.isfinite(s)):
-            raise FormationError(f"shift_m: expected 3 finite numbers, got {shift_m!r}")
+            raise FormationError(f"shift_m: expected 3 finite numbers, got {shown(shift_m)}")
         return Formation(
             names=self.names,
             leader=self.leader,

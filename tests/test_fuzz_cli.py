@@ -1,0 +1,105 @@
+"""Property-based: mutated formation files and random command lines end in success or in exit
+status 2 with one line on stderr, within a time bound, never with a traceback."""
+
+import time
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from hiform.cli import main
+from hiform.formation import formation_toml, paper_formation
+
+MAX_EXAMPLES = 60  # a lasting check; 400 each were run once without a failure
+BASE = formation_toml(paper_formation()).splitlines()
+ODD_VALUES = ["0", "-1", "1e308", "-1e308", "nan", "inf", "-inf", "9" * 400, '"x"', "[]", "[1, 2]",
+              "true", "{}", '""', "1e-300", "[0, 0]", "[0, 0, 0, 0]"]
+
+
+def _mutate(lines, draw):
+    lines = list(lines)
+    for _ in range(draw(st.integers(1, 3))):
+        kind = draw(st.sampled_from(["value", "delete", "duplicate", "truncate", "rename"]))
+        k = draw(st.integers(0, len(lines) - 1))
+        if kind == "value" and "=" in lines[k]:
+            key = lines[k].split("=", 1)[0]
+            lines[k] = f"{key}= {draw(st.sampled_from(ODD_VALUES))}"
+        elif kind == "delete":
+            del lines[k]
+        elif kind == "duplicate":
+            lines.insert(k, lines[k])
+        elif kind == "truncate":
+            lines[k] = lines[k][: draw(st.integers(0, len(lines[k])))]
+        elif kind == "rename" and lines[k].startswith("name"):
+            lines[k] = f'name = "{draw(st.sampled_from(["L", "f1", "", "f9"]))}"'
+        if not lines:
+            break
+    return lines
+
+
+@st.composite
+def mutated_files(draw):
+    return "\n".join(_mutate(BASE, draw)) + "\n"
+
+
+def _one_line_or_ok(code, err):
+    # 1: a run that diverged (not bad input), which says so in one line too.
+    assert code in (0, 2) or (code == 1 and "diverged" in err), (code, err)
+    assert "Traceback" not in err
+    if code in (1, 2):
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and len(lines[0]) < 500, err
+        assert "error" in lines[0] or "diverged" in lines[0], err
+
+
+@settings(max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(mutated_files())
+def test_mutated_formation_files_load_or_fail_in_one_line(tmp_path, capsys, text):
+    path = tmp_path / "f.toml"
+    path.write_text(text)
+    t0 = time.perf_counter()
+    try:
+        code = main(["formation", "show", str(path)])
+    except SystemExit as exc:  # argparse
+        code = exc.code
+    _one_line_or_ok(code, capsys.readouterr().err)
+    assert time.perf_counter() - t0 < 10
+
+
+ARGS = {
+    "--controller": ["lqr-i", "smc-pd", "pid", "", "LQR-I"],
+    "--reference": ["step", "eight", "spiral", "circle", ""],
+    "--case": ["nominal", "mass-mismatch", "thrust-gain", "disturbance", "gust"],
+    "--duration": ["0.3", "1", "0", "-1", "nan", "inf", "1e308", "x", "9" * 400],
+    "--dt": ["0.01", "0.02", "0", "-0.01", "1e-300", "nan", "x"],
+    "--substeps": ["1", "2", "0", "-3", "1.5", "1000000000", "x"],
+    "--record-every": ["1", "3", "0", "100000", "x"],
+    "--threads": ["1", "0", "-2", "x"],
+    "--method": ["euler", ""],
+    "--shape": ["circle"],
+}
+
+
+@st.composite
+def command_lines(draw):
+    args = ["run"]
+    for flag in draw(st.lists(st.sampled_from(sorted(ARGS)), unique=True, max_size=5)):
+        args += [flag, draw(st.sampled_from(ARGS[flag]))]
+    if "--duration" not in args:
+        args += ["--duration", "0.5"]
+    return args + ["--json"]
+
+
+@pytest.mark.filterwarnings("ignore::hiform.errors.HiformWarning")
+@settings(max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(command_lines())
+def test_random_command_lines_run_or_fail_in_one_line(capsys, args):
+    t0 = time.perf_counter()
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse
+        code = exc.code
+    captured = capsys.readouterr()
+    err = "\n".join(line for line in captured.err.splitlines() if "warning" not in line)
+    _one_line_or_ok(code, err)
+    assert time.perf_counter() - t0 < 60, args
