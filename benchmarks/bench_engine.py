@@ -51,6 +51,7 @@ from hiform import metrics  # noqa: E402
 from hiform.formation import tree_formation  # noqa: E402
 from hiform.paper.published import table4  # noqa: E402
 from hiform.params import PAPER_PARAMS  # noqa: E402
+from hiform.engine import thread_chunks  # noqa: E402
 from hiform.simulation import closed_loop_problem  # noqa: E402
 
 STEP_TARGET_S = {"lqr-i": 0.030, "smc-pd": 0.060}
@@ -62,13 +63,27 @@ DT_S = 0.01
 SEED = 20240404
 
 
+def clear_design_memos():
+    """Forget every design this process remembers (controllers, LQR gains and filter matrices
+    read from disk, ETD2 matrices), so that a timed call designs its controller again."""
+    from hiform import _cache
+    from hiform.engine import problem
+
+    _cache._IN_MEMORY.clear()
+    problem._LINEAR_CACHE.clear()
+    problem._CONTROLLER_CACHE.clear()
+
+
 def bench_step(rows, repeats):
     """Section 1; returns the last result of each controller."""
-    section(f"1. paper step case, 10 drones, 25 s (fresh controller per call, {repeats} repeats "
-            "after 1 warm-up)")
+    section(f"1. paper step case, 10 drones, 25 s (a fresh controller per call, in-process design "
+            f"memos cleared before each: LQR gains and filter matrices read from hiform's on-disk "
+            f"memo as a fresh process does, ETD2 matrices recomputed; {repeats} repeats after 1 "
+            f"warm-up)")
     results, medians = {}, {}
     for name in CONTROLLER_NAMES:
         def call():
+            clear_design_memos()
             return hiform.simulate(None, new_controller(name), "step")
         call()  # warm-up: loads the compiled kernel from the on-disk cache
         with CpuMeter() as cpu:
@@ -209,7 +224,7 @@ def bench_throughput(rows, quick):
         rate = n * steps / wall
         rate_ex = n * (steps - 1) / max(wall - setup, 1e-9)
         th = f"{threads}{' (default)' if threads == 1 else ''}"
-        used = threads
+        used = len(thread_chunks(n, threads)) - 1  # the threads the formation was split over
         print(f"{name:7s} {n:>7d} drones x {steps:>5d} steps, threads={th} ({used} used): "
               f"{fmt_s(wall):>9s} -> {rate / 1e6:6.3f} M drone-steps/s "
               f"({rate_ex / 1e6:.3f} M excluding the setup of a 1-step run, {fmt_s(setup)}); "
@@ -324,8 +339,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true",
                     help="smoke check: fewer repeats, shorter large runs, 100-sample Monte Carlo")
     ap.add_argument("--skip", default="", help="comma-separated sections to skip: "
-                    "step,reference,throughput,mc,accuracy,cli (step is needed by reference and "
-                    "accuracy)")
+                    "step,reference,throughput,mc,accuracy,cli (skipping step skips reference and "
+                    "accuracy too)")
     ap.add_argument("--mc-threads", type=int, default=None,
                     help="threads of the Monte Carlo batches (default: the library's, i.e. all of "
                     "Numba's threads for its 1,000-drone batches); 1 avoids the threaded kernel "
@@ -337,11 +352,14 @@ def main(argv=None) -> int:
     for line in machine_header():
         print(line)
     rows: list[Row] = []
-    step_results, step_medians = bench_step(rows, 3 if args.quick else 7)
-    if "reference" not in skip:
-        bench_reference(rows, step_results, step_medians, 1 if args.quick else 3)
-    if "accuracy" not in skip:
-        bench_accuracy(rows, step_results)
+    if "step" in skip:
+        print("(section 1 skipped, and with it 2 and 3, which compare with its runs)")
+    else:
+        step_results, step_medians = bench_step(rows, 3 if args.quick else 7)
+        if "reference" not in skip:
+            bench_reference(rows, step_results, step_medians, 1 if args.quick else 3)
+        if "accuracy" not in skip:
+            bench_accuracy(rows, step_results)
     if "throughput" not in skip:
         bench_throughput(rows, args.quick)
     if "mc" not in skip:
