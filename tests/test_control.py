@@ -260,3 +260,25 @@ def test_memoised_lqr_design_equals_python_control(tmp_path, monkeypatch):
     for g in (first, second):
         np.testing.assert_array_equal(g.Kp, direct.Kp)
         np.testing.assert_array_equal(g.Ki, direct.Ki)
+
+
+def test_function_controller_takes_named_parameters_and_records_them():
+    from dataclasses import dataclass
+
+    from hiform.control.base import FunctionController
+    from hiform.formation import chain_formation
+
+    def law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
+        u[0] = cp[0]
+
+    @dataclass(frozen=True)
+    class Gains:
+        thrust_N: float = 7.848
+        spare: float = 1.0
+
+    f = chain_formation(2)
+    for params in ({"thrust_N": 7.848, "spare": 1.0}, Gains()):
+        ctrl = FunctionController(law=law, params=params)
+        np.testing.assert_array_equal(ctrl.parameters(f), [[7.848, 1.0], [7.848, 1.0]])
+        assert ctrl.settings()["params"] == {"thrust_N": 7.848, "spare": 1.0}
+    assert FunctionController(law=law, params=[1.0, 2.0]).settings()["params"] == [1.0, 2.0]

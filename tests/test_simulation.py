@@ -140,10 +140,18 @@ def test_identical_siblings_keep_their_spacing():
 
 
 def test_python_and_compiled_user_laws_agree_and_fly():
+    import warnings
+
+    from numba.core.errors import NumbaWarning
+
     pd = _load_example("custom_pd")
-    a = simulate(None, pd.make_controller(compiled=True), "step", 2.0)
+    with warnings.catch_warnings(record=True) as seen:  # the filters in force, as a user has them
+        a = simulate(None, pd.make_controller(compiled=True), "step", 2.0)
+    assert not [w for w in seen if issubclass(w.category, NumbaWarning)], [str(w.message) for w in seen]
     b = simulate(None, pd.make_controller(compiled=False), "step", 2.0)
     assert a.settings["compiled"] and not b.settings["compiled"]
+    assert a.settings["controller_settings"]["law"] == "pd_law" and a.settings["controller_settings"]["compiled"]
+    assert len(a.settings["controller_settings"]["params"]) == 11
     np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-12)
     c = simulate(None, pd.make_controller(), "step", 25.0)
     assert c.success, c.message

@@ -55,6 +55,8 @@ controller.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Protocol, runtime_checkable
 
@@ -140,8 +142,10 @@ class FunctionController(Controller):
     ----------
     law : callable
         ``law(t, x, c, sp, spdot, x0, cp, u, cdot, aux)`` as in the module docstring.
-    params : array_like
-        The parameter row ``cp`` every drone receives (one zero when empty).
+    params : array_like, mapping or dataclass
+        The parameter row ``cp`` every drone receives (one zero when empty). A mapping
+        (``{"kp": 0.3, ...}``) or a dataclass instance gives the row in its order and its
+        names, which :meth:`settings` records (with the values) in ``SimResult.settings``.
     n_ctrl_states : int
         Size of the controller memory.
     name : str
@@ -164,12 +168,34 @@ class FunctionController(Controller):
     name: str = "custom"
     aux_names: tuple[str, ...] = ()
 
+    def named_params(self) -> dict[str, float] | None:
+        """The parameters by name when :attr:`params` is a mapping or a dataclass, else None."""
+        import dataclasses
+
+        if dataclasses.is_dataclass(self.params) and not isinstance(self.params, type):
+            return {f.name: float(getattr(self.params, f.name)) for f in dataclasses.fields(self.params)}
+        if isinstance(self.params, Mapping):
+            return {str(k): float(v) for k, v in self.params.items()}
+        return None
+
     def parameters(self, formation: Formation, model: QuadParams | None = None) -> np.ndarray:
         """:attr:`params` as the row of every drone, shape (N, n_params)."""
-        row = np.atleast_1d(np.asarray(self.params, dtype=np.float64))
+        named = self.named_params()
+        values = list(named.values()) if named is not None else self.params
+        row = np.atleast_1d(np.asarray(values, dtype=np.float64))
         if row.size == 0:
             row = np.zeros(1)
         return np.tile(row, (formation.n_drones, 1))
+
+    def settings(self) -> dict[str, Any]:
+        """Name, parameters (by name when given so) and memory size, JSON-serialisable."""
+        named = self.named_params()
+        params = named if named is not None else [float(v) for v in np.atleast_1d(
+            np.asarray(self.params, dtype=np.float64))]
+        compiled = hasattr(self.law, "py_func")
+        return {"name": self.name, "params": params, "n_ctrl_states": int(self.n_ctrl_states),
+                "aux_names": list(self.aux_names), "law": getattr(self.law, "__name__", repr(self.law)),
+                "compiled": compiled}
 
 
 _PROTOCOL_METHODS = ("parameters", "initial_state", "settings", "mode_parameters")

@@ -155,3 +155,4 @@ def integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, meth
         result = loop.run_staged(law, code, timing, z, drones, refs, lin, modes, redo,
                                  Chunks(bounds, np.zeros((n, 3))), out)
     return (*result, z, out)
+

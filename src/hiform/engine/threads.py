@@ -44,7 +44,19 @@ def _jit_shim(kind: str) -> types.ModuleType:
     return shim
 
 
+def _quiet_first_class_functions() -> None:
+    """Keep Numba's note that first-class function types are experimental (drawn by every user
+    law passed to the session-compiled kernel) from hiform's users; only that note."""
+    import warnings
+
+    from numba.core.errors import NumbaExperimentalFeatureWarning
+
+    warnings.filterwarnings("ignore", message="First-class function type feature is experimental",
+                            category=NumbaExperimentalFeatureWarning)
+
+
 def _build(kind: str) -> types.SimpleNamespace:
+    _quiet_first_class_functions()
     copies: dict[str, types.ModuleType] = {"hiform._jit": _jit_shim(kind)}
 
     def redirected_import(name, globals=None, locals=None, fromlist=(), level=0):
