@@ -3,7 +3,9 @@
 :func:`render_report` turns the document written by :func:`hiform.paper.reproduce.reproduce`
 into Markdown: the checks, the interpretation choices and errata, Tables 4-8 side by side with
 the paper, the two readings of Table 3, the robustness cases, the SMC-PD studies, the figures and
-the runs. It computes nothing new: every number comes from the document.
+the runs. It simulates nothing: every number, count, ratio and verdict in its sentences is read
+or computed from the document, so the wording follows the run (a verdict that can go either way is
+worded from the data, e.g. "reproduces" / "does not reproduce").
 """
 
 from __future__ import annotations
@@ -28,6 +30,13 @@ _REF_TITLE = {"step": "step change", "eight": "8 curve", "spiral": "arithmetic s
 _NOT_RUN = "—"
 _UNDERSHOOT_M = 0.01    # a robustness deficit below the nominal run counts as an undershoot above this
 _SMALL_ERROR_M = 0.01   # steady altitude errors below this are too small to compare with the figures
+_CARRY_OVER_PCT = 2.0   # an SMC-PD KE_max within this % of the paper's counts as reproduced
+_CLOSE_PCT = 5.0        # Table 8 terms within this % of the paper's "agree closely"
+_FIT_PCT = 5.0          # LQR-I's L from-e within this % of the paper's "fits" it
+_RETURN_PCT = 0.1       # LQR-I ends within this % of its setpoint: the altitude error is removed
+_TPE_CLOSE_S = 0.1      # a study reading's t_PE within this of the paper's "climbs as fast"
+_LQR_CHOICES = ("Q's entries in Eq. 7 order, no hover trim, the prefilter on the leader's z "
+                "reference only, state feedback on x - x(0), a continuous-time controller")
 
 
 def _table4_labels() -> dict[str, str]:
@@ -73,6 +82,36 @@ def _cells(rec: dict, spec: str = ".4f", pct_spec: str = ".2f", dev_spec: str | 
 
 def _run(data, name):
     return data["runs"].get(name)
+
+
+def _level_of(name: str) -> int | None:
+    """The level of a drone from :data:`LEVEL_LABELS` (``"f3-f7"`` is a range)."""
+    num = lambda n: int(n[1:]) if n[1:].isdigit() else None  # noqa: E731
+    for level, label in LEVEL_LABELS.items():
+        for part in label.split(","):
+            lo, _, hi = part.strip().partition("-")
+            if name == lo or (hi and num(name) is not None and num(lo) is not None
+                              and num(lo) <= num(name) <= num(hi)):
+                return level
+    return None
+
+
+def _lqr_evidence(data) -> str:
+    """What LQR-I's interpretation choices rest on in this run: its Table 4 and Tables 5-7 checks,
+    and the readings of Table 3 (computed; empty when none of them was run)."""
+    checks = [c for c in data["checks"] if c["name"].startswith(("Table 4 LQR-I", "d_min LQR-I"))]
+    parts = []
+    if checks:
+        n_pass = sum(c["passed"] for c in checks)
+        parts.append(f"{n_pass} of {len(checks)} LQR-I checks against Table 4 and Tables 5-7 "
+                     "pass in this run (Summary)")
+    m = {b: (data["comparison"]["readings"].get(b) or {}).get("matches") for b in ("eight", "spiral")}
+    m = {b: v for b, v in m.items() if v}
+    if m:
+        parts.append("the reading of Table 3 closest to the paper is "
+                     + ", ".join(f"`{v}` for the {_REF_TITLE[b]}" for b, v in m.items())
+                     + " (Table 3 read two ways)")
+    return "; ".join(parts)
 
 
 # ============================================================================ sections
@@ -167,12 +206,14 @@ def _choices(data) -> str:
              "*left-handed*. Tables 5-7 depend on it, so it is kept; the 3-D figures plot "
              "(x, -y, z) and label the axis *-y*, so the pictures are not mirrored.",
              "* **LQR-I**: Q's 15 entries in Eq. 7 order then the three integrals; no hover trim "
-             "(u = K_i int e - K_p x, the z integrator builds up m g, so drones sink a little at "
-             "first: there is no ground); the prefilter 1/(0.57 s + 1) on the leader's z reference "
-             "only; state feedback on x - x(0); continuous-time controller (0.01 s is the logging "
-             "rate).",
-             "* **References**: the 8 curve and the spiral at **0.05 rad/s** (what the paper "
-             "flew), not Table 3's printed 2*pi*0.05; both readings are compared below.",
+             "(u = K_i int e - K_p x, the z integrator builds up m g; there is no ground); the "
+             "prefilter 1/(0.57 s + 1) on the leader's z reference only; state feedback on "
+             "x - x(0); continuous-time controller (0.01 s is the logging rate). No gain is "
+             "tuned, but these readings were chosen because they reproduce the tables"
+             + (f": {ev}." if (ev := _lqr_evidence(data)) else "."),
+             "* **References**: the 8 curve and the spiral at **0.05 rad/s**, not Table 3's "
+             "printed 2*pi*0.05; both readings are compared below"
+             + _reference_evidence(data) + ".",
              "* **t_PE**: MATLAB `stepinfo` on data, 2 % band of the step (final value = last "
              "sample), settling time interpolated at the last exit from the band.",
              "* **Table 8**: computed per drone as int e'Q_e e dt + int x'Q_x x dt + "
@@ -199,39 +240,127 @@ def _choices(data) -> str:
                          f"{s['substeps']} substeps per {s['dt_s']:g} s output step "
                          f"(h = {s['dt_s'] / s['substeps'] * 1e3:g} ms)")
     if integ:
-        lines.append("* **Integration**: " + "; ".join(integ) + ". The LQR-I loop is stiff "
-                     "(poles near -2.2e4 1/s), hence the exponential integrator (etd2); so is "
-                     "SMC-PD's thrust loop inside its boundary layer (about 2.7e3 1/s), hence "
-                     "the Rosenbrock-W step (rosw) that is implicit on that loop alone "
-                     "(hiform.engine).")
-    t5, t6 = data["comparison"]["table5"], data["comparison"]["table6"]
-    t8_l = data["comparison"]["table8"]["spiral"]["smc-pd"]["L"]
-
-    def printed(table, pair, ctrl):
-        return f"{table[pair][ctrl]['paper']:.4f}"
-
-    lines += ["", "### Errata and unreliable entries", "",
-              "* Table 5, row f4: the printed SMC entries f4-f8, f4-f9 "
-              f"({printed(t5, 'f4-f8', 'smc-pd')}, {printed(t5, 'f4-f9', 'smc-pd')}) are what "
-              "the LQR-I simulation gives, and the printed LQR entries "
-              f"({printed(t5, 'f4-f8', 'lqr-i')}, {printed(t5, 'f4-f9', 'lqr-i')}) fit "
-              "neither controller: both columns' f4-f8 and f4-f9 are marked unreliable.",
-              f"* Table 6, SMC f4-f9 ({printed(t6, 'f4-f9', 'smc-pd')}) equals the LQR value "
-              "while its SMC neighbours imply about 6.99: unreliable.",
-              f"* Table 8: the SMC spiral entries for L ({t8_l['from_x']['paper']:.2E}, total "
-              f"{t8_l['total']['paper']:.2E}) break the "
-              "pattern of every other column, and the quoted SMC spiral total uses them: "
-              "unreliable. Its caption's derivatives are not what its values are (see above).",
-              "* Eq. 19 writes the lead compensator (s - z_z)/(s - z_p), Table 9 (s + 0.01)/(s + 1): "
-              "zero at -0.01, pole at -1 used. Its DC gain is 0.01.",
+        lines.append("* **Integration**: " + "; ".join(integ) + ". The exponential integrator "
+                     "(etd2) is for the stiff LQR-I loop, the Rosenbrock-W step (rosw), implicit "
+                     "on the thrust loop alone, for SMC-PD's thrust loop inside its boundary "
+                     "layer (hiform.engine); the step-halving checks above test the SMC-PD runs.")
+    lead = (smc or {}).get("settings", {}).get("controller_settings", {}).get("lead")
+    lead_text = ("* Eq. 19 writes the lead compensator (s - z_z)/(s - z_p), Table 9 "
+                 "(s + 0.01)/(s + 1): zero at -0.01, pole at -1 used.")
+    if lead and len(lead) == 2 and lead[1]:
+        lead_text = (f"* Eq. 19 writes the lead compensator (s - z_z)/(s - z_p), Table 9 "
+                     f"(s + 0.01)/(s + 1): zero at -{lead[0]:g}, pole at -{lead[1]:g} used. Its DC "
+                     f"gain is {lead[0] / lead[1]:g}.")
+    lines += ["", "### Errata and unreliable entries", ""] + _errata(data) + [
+              lead_text,
               "* Eq. 23 vs Eq. 26: u_hat_T's gravity term; the SMC settings above say which form "
               "(`uhat_t_form`).",
               "* Eq. 2 is the Jx = Jy case and its gyroscopic term vanishes with J_mp = 0 "
               "(Table 1).",
-              "* Table 7, LQR-I: 14 of 45 pairs, whose minimum falls after t = 100 s, differ by "
-              "one unit in the 4th decimal (up to 0.00012 m) in an independent implementation "
-              "too; not explained by solver tolerance."]
+              ] + _table7_note(data)
     return "\n".join(lines)
+
+
+def _reference_evidence(data) -> str:
+    """Which reading of Table 3 the run's LQR-I numbers pick (computed), for the choices list."""
+    m = {b: (data["comparison"]["readings"].get(b) or {}).get("matches") for b in ("eight", "spiral")}
+    m = {b: v for b, v in m.items() if v}
+    if not m:
+        return " (not both flown in this run, so no verdict)"
+    if all(v == b for b, v in m.items()):
+        return (" and LQR-I picks 0.05 rad/s for " + " and ".join(_REF_TITLE[b] for b in m)
+                + " (Table 3 read two ways)")
+    return (" and LQR-I picks " + ", ".join(f"`{v}` for the {_REF_TITLE[b]}" for b, v in m.items())
+            + ": the printed reading fits better there, 0.05 rad/s is flown nonetheless")
+
+
+def _close(a, b) -> bool:
+    return a is not None and b is not None and abs(a - b) <= DISTANCE_MATCH_TOL_M
+
+
+def _errata(data) -> list[str]:
+    """The errata of Tables 5, 6 and 8, each checked against this run's numbers."""
+    cmp_ = data["comparison"]
+    t5, t6 = cmp_["table5"], cmp_["table6"]
+    pairs = ("f4-f8", "f4-f9")
+    pr = lambda t, p, c: f"{t[p][c]['paper']:.4f}"  # noqa: E731
+    ours = lambda t, p, c: fmt(t[p][c]["ours"])  # noqa: E731
+    lines = []
+    if all(p in t5 for p in pairs):
+        smc_is_lqr = all(_close(t5[p]["smc-pd"]["paper"], t5[p]["lqr-i"]["ours"]) for p in pairs)
+        flown = [c for c in CONTROLLERS if all(t5[p][c]["ours"] is not None for p in pairs)]
+        lqr_fits = [c for c in flown
+                    if all(_close(t5[p]["lqr-i"]["paper"], t5[p][c]["ours"]) for p in pairs)]
+        have_lqr = all(t5[p]["lqr-i"]["ours"] is not None for p in pairs)
+        flagged = all(t5[p][c]["unreliable"] for p in pairs for c in CONTROLLERS)
+        smc_text = (("are what the LQR-I simulation gives" if smc_is_lqr else
+                     "are not what the LQR-I simulation gives")
+                    + f" (ours {ours(t5, pairs[0], 'lqr-i')}, {ours(t5, pairs[1], 'lqr-i')}, "
+                    + ("" if smc_is_lqr else "not ") + f"within {DISTANCE_MATCH_TOL_M:g} m)"
+                    if have_lqr else
+                    "are, in docs/paper-notes.md, what LQR-I gives (LQR-I not run here)")
+        fit_text = ("fit " + " and ".join(CONTROLLER_LABELS[c] for c in lqr_fits) if lqr_fits else
+                    "fit neither controller" if len(flown) == len(CONTROLLERS) else
+                    "do not fit " + (" or ".join(CONTROLLER_LABELS[c] for c in flown) or
+                                     "anything flown in this run"))
+        lines.append(
+            f"* Table 5, row f4: the printed SMC entries f4-f8, f4-f9 ({pr(t5, 'f4-f8', 'smc-pd')}, "
+            f"{pr(t5, 'f4-f9', 'smc-pd')}) {smc_text}, and the printed LQR entries "
+            f"({pr(t5, 'f4-f8', 'lqr-i')}, {pr(t5, 'f4-f9', 'lqr-i')}) {fit_text} (ours SMC-PD "
+            f"{ours(t5, pairs[0], 'smc-pd')}, {ours(t5, pairs[1], 'smc-pd')}): both columns' "
+            f"f4-f8 and f4-f9 are {'marked' if flagged else 'NOT all marked'} unreliable.")
+    if all(p in t6 for p in ("f3-f9", "f4-f9", "f5-f9")):
+        p_smc, p_lqr = t6["f4-f9"]["smc-pd"]["paper"], t6["f4-f9"]["lqr-i"]["paper"]
+        implied = (t6["f3-f9"]["smc-pd"]["paper"] + t6["f5-f9"]["smc-pd"]["paper"]) / 2
+        same = abs(p_smc - p_lqr) < 5e-5
+        lines.append(
+            f"* Table 6, SMC f4-f9 ({p_smc:.4f}) {'equals' if same else 'differs from'} the LQR "
+            f"value ({p_lqr:.4f}) while its SMC neighbours f3-f9, f5-f9 imply about {implied:.2f} "
+            f"(their mean; ours {ours(t6, 'f4-f9', 'smc-pd')}): "
+            + ("unreliable." if t6["f4-f9"]["smc-pd"]["unreliable"] else "not marked unreliable."))
+    lines.append(_table8_erratum(cmp_["table8"]))
+    return lines
+
+
+def _table8_erratum(t8: dict) -> str:
+    """The SMC spiral L entries of Table 8 against the other five columns' L entries (computed)."""
+    rec = t8["spiral"]["smc-pd"]["L"]
+    second = LEVEL_LABELS[2]
+
+    def ratio(ref, ctrl):  # the paper's L from x over the level-2 drones' from x, same column
+        return t8[ref][ctrl]["L"]["from_x"]["paper"] / t8[ref][ctrl][second]["from_x"]["paper"]
+
+    others = [ratio(r, c) for r in PAPER_REFERENCES for c in CONTROLLERS
+              if (r, c) != ("spiral", "smc-pd")]
+    this = ratio("spiral", "smc-pd")
+    odd = not min(others) <= this <= max(others)
+    ours_txt = (f"; ours {rec['from_x']['ours']:.2E}, {rec['from_x']['dev_pct']:+.0f} %"
+                if rec["from_x"]["ours"] is not None else "")
+    return (f"* Table 8: the SMC spiral entries for L (from x {rec['from_x']['paper']:.2E}, total "
+            f"{rec['total']['paper']:.2E}{ours_txt}) "
+            + ("break" if odd else "do not break")
+            + f" the pattern of the other {len(others)} columns: L's from x is {this:.3f} times the "
+            f"{second} entry's, against {min(others):.3f}-{max(others):.3f} elsewhere; the "
+            "quoted SMC spiral total uses them: "
+            + ("unreliable." if rec["from_x"]["unreliable"] else "not marked unreliable.")
+            + " Its caption's derivatives are not what its values are (see above).")
+
+
+def _table7_note(data) -> list[str]:
+    """LQR-I's Table 7 pairs that differ from the printed 4th decimal (computed)."""
+    t7 = data["comparison"]["table7"]
+    recs = [(p, r["lqr-i"]) for p, r in t7.items()
+            if r["lqr-i"]["ours"] is not None and not r["lqr-i"]["unreliable"]]
+    if not recs:
+        return []
+    off = [(p, r) for p, r in recs if round(r["ours"], 4) != r["paper"]]
+    if not off:
+        return [f"* Table 7, LQR-I: all {len(recs)} pairs round to the printed 4th decimal."]
+    units = max(round(abs(round(r["ours"], 4) - r["paper"]) * 1e4) for _, r in off)
+    worst = max(off, key=lambda pr: abs(pr[1]["dev"]))
+    return [f"* Table 7, LQR-I: {len(off)} of {len(recs)} pairs differ from the printed value in "
+            f"the 4th decimal (by at most {units} unit(s); largest deviation "
+            f"{abs(worst[1]['dev']):.5f} m, {worst[0]}); docs/paper-notes.md discusses them."]
 
 
 def _table4(data) -> str:
@@ -261,22 +390,51 @@ def _table4(data) -> str:
             "altitude PD enters the thrust sliding surface, so these entries come from our "
             "calibrated reading (see the SMC-PD study), not from the paper's controller: "
             + "; ".join(parts) + ". E_KE and E_PE are computed from our two controllers' numbers, "
-            "so they inherit the SMC-PD deviations. The LQR-I entries use no free parameter.")
+            "so they inherit the SMC-PD deviations. The LQR-I entries tune no gain: Q and R are "
+            f"the paper's, read with choices the paper leaves open ({_LQR_CHOICES}; see "
+            "Interpretation choices), chosen because they reproduce the tables"
+            + (f": {ev}." if (ev := _lqr_evidence(data)) else "."))
         if len(smc) == 3:
             ke = {ref: r[ke_smc] for ref, r in smc}
             kl = {ref: r[table4_key("lqr-i", "KE_max_J")] for ref, r in smc}
             out.append("")
-            out.append(
-                f"In the paper, SMC-PD's KE_max rises from the step to the 8 curve and the spiral "
-                f"({ke['step']['paper']:.2f} -> {ke['eight']['paper']:.2f}, "
-                f"{ke['spiral']['paper']:.2f} J) while LQR-I's falls "
-                f"({kl['step']['paper']:.2f} -> {kl['eight']['paper']:.2f}, "
-                f"{kl['spiral']['paper']:.2f} J); ours goes "
-                f"{ke['step']['ours']:.2f} -> {ke['eight']['ours']:.2f}, {ke['spiral']['ours']:.2f} J "
-                "for SMC-PD. A calibration on the step alone therefore does not carry over to the "
-                "curves; from what is printed we cannot tell why the paper's SMC-PD climbs with "
-                "more kinetic energy on the curves than on the step.")
+            out.append(_carry_over(ke, kl))
     return "\n".join(out)
+
+
+def _trend(vals: Sequence[float]) -> str:
+    """'rises' / 'falls' / 'does not move one way' for step -> 8 curve, spiral."""
+    first, rest = vals[0], vals[1:]
+    if all(v > first for v in rest):
+        return "rises"
+    if all(v < first for v in rest):
+        return "falls"
+    return "does not move one way"
+
+
+def _carry_over(ke: dict, kl: dict) -> str:
+    """Does the SMC-PD calibration on the step carry over to the curves? (Table 4's KE_max.)"""
+    refs = ("step", "eight", "spiral")
+    sp, lp, so = ([d[r][k] for r in refs] for d, k in ((ke, "paper"), (kl, "paper"), (ke, "ours")))
+    within = {r: abs(ke[r]["dev_pct"]) <= _CARRY_OVER_PCT for r in refs}
+    text = (f"In the paper, SMC-PD's KE_max {_trend(sp)} from the step to the 8 curve and the spiral "
+            f"({sp[0]:.2f} -> {sp[1]:.2f}, {sp[2]:.2f} J) while LQR-I's {_trend(lp)} "
+            f"({lp[0]:.2f} -> {lp[1]:.2f}, {lp[2]:.2f} J); ours {_trend(so)} "
+            f"({so[0]:.2f} -> {so[1]:.2f}, {so[2]:.2f} J) for SMC-PD. ")
+    curves = [f"{_REF_TITLE[r]} {ke[r]['dev_pct']:+.1f} %" for r in ("eight", "spiral")]
+    if within["step"] and not (within["eight"] and within["spiral"]):
+        text += (f"The calibration on the step (within {_CARRY_OVER_PCT:g} % of the paper's KE_max) "
+                 f"therefore does not carry over to the curves ({', '.join(curves)})")
+        if _trend(sp) == "rises" and _trend(so) != "rises":
+            text += ("; from what is printed we cannot tell why the paper's SMC-PD climbs with "
+                     "more kinetic energy on the curves than on the step")
+        return text + "."
+    if all(within.values()):
+        return text + (f"The calibration on the step carries over to the curves (every KE_max "
+                       f"within {_CARRY_OVER_PCT:g} % of the paper's).")
+    return text + (f"SMC-PD's KE_max is not within {_CARRY_OVER_PCT:g} % of the paper's on the step "
+                   f"({ke['step']['dev_pct']:+.1f} %), so the calibration itself is off; the "
+                   f"curves: {', '.join(curves)}.")
 
 
 def _readings(data) -> str:
@@ -300,9 +458,9 @@ def _readings(data) -> str:
         m = rd[base].get("matches")
         if m:
             verdict.append(f"the paper's {_REF_TITLE[base]} numbers match **{m}** "
-                           + ("(0.05 rad/s, as flown)" if m == base else "(Table 3 as printed)"))
+                           + ("(0.05 rad/s)" if m == base else "(Table 3 as printed)"))
     out = ["## Table 3 read two ways: 0.05 rad/s (flown) vs 2*pi*0.05 rad/s (printed)", "",
-           "Table 3 prints the trig argument as 2*pi*0.05*t; the paper's results come from "
+           "Table 3 prints the trig argument as 2*pi*0.05*t; the nominal curves are flown at "
            "0.05 rad/s. Both readings were flown with both controllers and compared with the "
            "paper's Table 4 and Tables 6-7:", ""]
     if rows:
@@ -311,7 +469,9 @@ def _readings(data) -> str:
                              "mean abs d_min dev [m]", "worst d_min dev [m]"], rows))
         out.append("")
     if verdict:
-        out.append("Judged on LQR-I (which has no free parameter): " + "; ".join(verdict) + ".")
+        out.append("Judged on LQR-I (its gains come from the paper's Q and R, SMC-PD's are "
+                   "calibrated), by the smallest |KE_max dev| + |t_PE dev| + mean |d_min dev|: "
+                   + "; ".join(verdict) + ".")
     else:
         out.append("(Both readings are needed for the verdict; run without --only.)")
     return "\n".join(out)
@@ -377,14 +537,65 @@ def _table8(data) -> str:
         out += ["", "Swarm totals quoted in Sec. VI's text (sum over the ten drones):", "",
                 md_table(["reference", "controller", "paper", "ours", "deviation", "deviation %"],
                          rows)]
-        out += ["", "The from-x and from-u terms are dominated by flying at z = 10 m and by the "
-                "hover thrust, so they agree closely for both controllers; from-e reflects the "
-                "transient, and the SMC-PD costs depend on our calibrated SMC-PD (above)."]
-    out += ["", "**from e** is the error each controller integrates: for LQR-I's leader, against its "
-            "prefiltered z reference 1/(0.57 s + 1) (`aux[\"r_z\"]`), which is what the paper's L "
-            "entries fit (against the raw step, L's term is about 2.6 times larger). SMC-PD has no "
-            "prefilter; its L row is not explained this way."]
+    agree = _table8_agreement(t8)
+    if agree:
+        out += ["", agree]
+    out += ["", _table8_from_e(t8)]
     return "\n".join(out)
+
+
+def _worst_pct(t8: dict, ctrl: str, terms: Sequence[str], levels=None) -> tuple[float, str] | None:
+    """Largest |dev %| of the reliable Table 8 entries of ``terms`` (and ``levels``) of a controller,
+    with where it is (``"spiral L from x"``); None when none was run."""
+    worst = None
+    for ref in PAPER_REFERENCES:
+        for level in (levels or LEVEL_LABELS.values()):
+            for term in terms:
+                rec = t8[ref][ctrl][level][term]
+                if rec["dev_pct"] is None or rec.get("unreliable"):
+                    continue
+                if worst is None or abs(rec["dev_pct"]) > abs(worst[0]):
+                    worst = (rec["dev_pct"], f"{_REF_TITLE[ref]}, {level}, {_TERMS[term]}")
+    return worst
+
+
+def _table8_agreement(t8: dict) -> str:
+    """How closely the from-x / from-u terms agree, per controller (computed)."""
+    parts, close = [], []
+    for ctrl in CONTROLLERS:
+        w = _worst_pct(t8, ctrl, ("from_x", "from_u"))
+        if w is None:
+            continue
+        close.append(abs(w[0]) <= _CLOSE_PCT)
+        parts.append(f"{CONTROLLER_LABELS[ctrl]} worst {w[0]:+.1f} % ({w[1]})")
+    if not parts:
+        return ""
+    if all(close):
+        verdict = f"agree within {_CLOSE_PCT:g} % for every controller run"
+    elif any(close):
+        verdict = f"agree within {_CLOSE_PCT:g} % for one controller only"
+    else:
+        verdict = f"do not agree within {_CLOSE_PCT:g} %"
+    return (f"The from-x and from-u terms (reliable entries) {verdict}: {'; '.join(parts)}. They are "
+            "dominated by flying at z = 10 m and by the hover thrust; from-e reflects the "
+            "transient, and the SMC-PD costs depend on our calibrated SMC-PD (above).")
+
+
+def _table8_from_e(t8: dict) -> str:
+    """Whether LQR-I's L from-e, against the prefiltered reference, fits the paper (computed)."""
+    text = ("**from e** is the error each controller integrates: for LQR-I's leader, against its "
+            "prefiltered z reference 1/(0.57 s + 1) (`aux[\"r_z\"]`)")
+    devs = [(ref, t8[ref]["lqr-i"]["L"]["from_e"]["dev_pct"]) for ref in PAPER_REFERENCES
+            if t8[ref]["lqr-i"]["L"]["from_e"]["dev_pct"] is not None]
+    if devs:
+        fits = all(abs(d) <= _FIT_PCT for _, d in devs)
+        text += ((", which the paper's L entries fit" if fits else
+                  ", which the paper's L entries do not fit")
+                 + f" (LQR-I L from e: " + ", ".join(f"{_REF_TITLE[r]} {d:+.1f} %" for r, d in devs)
+                 + f"; fit means within {_FIT_PCT:g} %)")
+    w = _worst_pct(t8, "smc-pd", ("from_e",), ("L",))
+    smc = (f" (worst reliable SMC-PD L from-e deviation {w[0]:+.1f} %, {w[1]})" if w else "")
+    return text + ". SMC-PD has no prefilter; its L row is not explained this way" + smc + "."
 
 
 def _level_summary(rob: dict) -> dict[int, dict]:
@@ -444,11 +655,16 @@ def _case_text(case: str, runs: dict) -> str:
     if lqr:
         rob = lqr["robustness"]
         worst = max(abs(r["final_error_pct"]) for r in rob["per_drone"].values())
+        removed = rob["all_within_2pct"] and worst <= _RETURN_PCT
         parts.append(f"LQR-I: every drone ends within {worst:.4f} % of its altitude setpoint "
                      f"({'meets' if rob['all_within_2pct'] else 'FAILS'} the "
-                     f"{ROBUSTNESS_TOL_PCT:g} % criterion); its "
-                     "integral action removes the altitude error, as the paper says (\"very much "
-                     "insensitive\").")
+                     f"{ROBUSTNESS_TOL_PCT:g} % criterion); "
+                     + ("its integral action removes the altitude error (every drone within "
+                        f"{_RETURN_PCT:g} %), as the paper says (\"very much insensitive\")."
+                        if removed else
+                        f"its integral action does not remove the altitude error (some drone ends "
+                        f"more than {_RETURN_PCT:g} % off), unlike the paper's \"very much "
+                        "insensitive\"."))
     if smc:
         lv = _level_summary(smc["robustness"])
         steady = {k: sum(v["steady"]) / len(v["steady"]) for k, v in lv.items()}
@@ -484,9 +700,22 @@ def _case_text(case: str, runs: dict) -> str:
         if lqr:
             ld = _level_summary(lqr["robustness"])
             if case == "disturbance":
-                drops = {k: max(v["drop"]) for k, v in ld.items() if v["drop"]}
+                ldrops = {k: max(v["drop"]) for k, v in ld.items() if v["drop"]}
                 parts.append("LQR-I's largest fall after the step: "
-                             + ", ".join(f"level {k}: {d:.3f} m" for k, d in drops.items()) + ".")
+                             + ", ".join(f"level {k}: {d:.3f} m" for k, d in ldrops.items()) + ".")
+                common = sorted(set(ldrops) & set(drops))
+                if common:
+                    smaller = [k for k in common if drops[k] < ldrops[k]]
+                    lsteady = {k: abs(sum(v["steady"]) / len(v["steady"])) for k, v in ld.items()}
+                    keeps = [k for k in common if abs(steady[k]) > lsteady.get(k, 0.0)]
+                    fall = ("on every level" if len(smaller) == len(common) else
+                            "on no level" if not smaller else
+                            "on levels " + ", ".join(map(str, smaller)) + " only")
+                    kept = ("on every level" if len(keeps) == len(common) else
+                            "on no level" if not keeps else
+                            "on levels " + ", ".join(map(str, keeps)) + " only")
+                    parts.append(f"SMC-PD falls less than LQR-I {fall} and keeps a larger "
+                                 f"steady error than LQR-I {kept}.")
     return "\n".join(f"* {p}" for p in parts)
 
 
@@ -535,13 +764,43 @@ def _smc_studies(data) -> str:
                              "worst d_min dev [m]", "mean d_min dev [m]", "converged"], rows))
         ok = [r for r in st["rows"] if r.get("d_min_mean_dev_m") is not None]
         if ok:
-            best = min(ok, key=lambda r: r["d_min_mean_dev_m"])
-            out += ["", f"No reading reproduces Table 5's SMC column: the best mean deviation is "
-                    f"{best['d_min_mean_dev_m']:.3f} m (`{best['label']}`). Readings that climb as "
-                    "fast as the paper's t_PE put the level-3/4 followers closer to L than the paper "
-                    "reports; the x/y loops, or their coupling with the tilt during the climb, "
-                    "probably differ from what is printed."]
+            out += ["", _study_verdict(data, ok)]
     return "\n".join(out)
+
+
+def _study_verdict(data, ok: list[dict]) -> str:
+    """Whether a reading reproduces Table 5's SMC column, and what the fast-climbing ones do."""
+    best = min(ok, key=lambda r: r["d_min_mean_dev_m"])
+    good = [r for r in ok if r.get("d_min_worst_dev_m") is not None
+            and r["d_min_worst_dev_m"] <= DISTANCE_MATCH_TOL_M]
+    if good:
+        text = (f"{len(good)} reading(s) reproduce Table 5's SMC column (every reliable pair within "
+                f"{DISTANCE_MATCH_TOL_M:g} m): " + ", ".join(f"`{r['label']}`" for r in good) + ".")
+    else:
+        text = (f"No reading reproduces Table 5's SMC column (every reliable pair within "
+                f"{DISTANCE_MATCH_TOL_M:g} m): the best mean deviation is "
+                f"{best['d_min_mean_dev_m']:.3f} m (`{best['label']}`), the smallest worst "
+                f"deviation {min(r['d_min_worst_dev_m'] for r in ok):.3f} m.")
+    paper_tpe = data["comparison"]["table4"]["step"][table4_key("smc-pd", "t_PE_s")]["paper"]
+    fast = [r for r in ok if r.get("t_PE_s") is not None
+            and abs(r["t_PE_s"] - paper_tpe) <= _TPE_CLOSE_S]
+    if fast:
+        deep = [r for r in fast if r.get("worst_pair")
+                and (lambda a, b: a == "L" and (_level_of(b) or 0) >= 3)(*r["worst_pair"].split("-"))]
+        text += (f" Of the {len(fast)} readings whose t_PE lies within {_TPE_CLOSE_S:g} s of the "
+                 f"paper's, {len(deep)} have their worst pair between L and a level-3/4 follower")
+        t5 = data["comparison"]["table5"]
+        lpairs = [p for p, r in t5.items() if p.startswith("L-") and (_level_of(p[2:]) or 0) >= 3
+                  and r["smc-pd"]["dev"] is not None and not r["smc-pd"].get("unreliable")]
+        if lpairs:
+            closer = [p for p in lpairs if t5[p]["smc-pd"]["dev"] < 0]
+            text += (f"; with the default reading, {len(closer)} of the {len(lpairs)} L-to-level-3/4 "
+                     "pairs come closer than the paper reports")
+        text += "."
+    if not good:
+        text += (" The x/y loops, or their coupling with the tilt during the climb, probably "
+                 "differ from what is printed.")
+    return text
 
 
 def _figures(data) -> str:
