@@ -114,3 +114,195 @@ def test_robustness_analysis_by_hand(runs):
     after = res.t >= 1.0
     assert rec["drop_after_onset_m"] == pytest.approx(
         -np.min(res.pos_w[after, 0, 2] - res.setpoint[after, 0, 2]), rel=1e-12)
+
+
+# ============================================================================ report sentences
+# Every sentence of report.md that states a number, a comparison or a verdict is computed from
+# metrics.json: feed a real document with altered numbers and the sentence must follow.
+import copy  # noqa: E402
+import json  # noqa: E402
+
+from hiform.report.markdown import render_report  # noqa: E402
+
+_SMALL_RUNS = ["lqr-i/step", "smc-pd/step", "lqr-i/step/disturbance", "smc-pd/step/disturbance",
+               "lqr-i/step/mass-mismatch"]
+
+
+@pytest.fixture(scope="module")
+def doc(tmp_path_factory):
+    """A real metrics.json document of a small reproduction (step runs and two robustness cases)."""
+    from hiform.paper.reproduce import reproduce
+
+    out = tmp_path_factory.mktemp("rep")
+    reproduce(out, only=_SMALL_RUNS, jobs=1)
+    return json.loads((out / "metrics.json").read_text())
+
+
+def _line(report: str, start: str) -> str:
+    hits = [ln for ln in report.splitlines() if ln.startswith(start)]
+    assert len(hits) == 1, (start, hits)
+    return hits[0]
+
+
+def _altered(doc, change):
+    d = copy.deepcopy(doc)
+    change(d)
+    return render_report(d)
+
+
+def test_table7_note_counts_the_pairs_off_in_the_4th_decimal(doc):
+    def flown(d, bumps):
+        for i, r in enumerate(d["comparison"]["table7"].values()):
+            r["lqr-i"]["ours"] = r["lqr-i"]["paper"] + bumps.get(i, 0.0)
+            r["lqr-i"]["dev"] = bumps.get(i, 0.0)
+    assert "Table 7, LQR-I" not in render_report(doc)  # spiral not flown: no sentence
+    line = _line(_altered(doc, lambda d: flown(d, {})), "* Table 7, LQR-I")
+    assert "all 45 pairs round to the printed 4th decimal" in line
+    line = _line(_altered(doc, lambda d: flown(d, {0: 1e-4, 3: -2.2e-4, 7: 4e-5})), "* Table 7")
+    assert "2 of 45 pairs" in line and "at most 2 unit(s)" in line and "0.00022 m" in line
+
+
+def test_table5_and_table6_errata_follow_the_numbers(doc):
+    rep = render_report(doc)
+    assert "are what the LQR-I simulation gives" in _line(rep, "* Table 5, row f4")
+    assert "fit neither controller" in _line(rep, "* Table 5, row f4")
+    assert "equals the LQR value" in _line(rep, "* Table 6, SMC f4-f9")
+
+    def lqr_moves(d):
+        d["comparison"]["table5"]["f4-f8"]["lqr-i"]["ours"] = 1.60
+
+    assert "are not what the LQR-I simulation gives" in _line(_altered(doc, lqr_moves),
+                                                              "* Table 5, row f4")
+
+    def smc_fits(d):
+        for p in ("f4-f8", "f4-f9"):
+            r = d["comparison"]["table5"][p]
+            r["smc-pd"]["ours"] = r["lqr-i"]["paper"]
+
+    assert "fit SMC-PD" in _line(_altered(doc, smc_fits), "* Table 5, row f4")
+
+    def t6(d):
+        r = d["comparison"]["table6"]
+        r["f4-f9"]["smc-pd"]["paper"] = 6.99
+        r["f3-f9"]["smc-pd"]["paper"], r["f5-f9"]["smc-pd"]["paper"] = 5.90, 7.90
+    line = _line(_altered(doc, t6), "* Table 6, SMC f4-f9")
+    assert "differs from the LQR value" in line and "imply about 6.90" in line
+
+
+def test_table8_sentences_follow_the_numbers(doc):
+    rep = render_report(doc)
+    assert "break the pattern" in _line(rep, "* Table 8: the SMC spiral")
+    assert "agree within 5 % for every controller run" in _line(rep, "The from-x and from-u")
+    assert "which the paper's L entries fit" in _line(rep, "**from e**")
+
+    def regular(d):
+        d["comparison"]["table8"]["spiral"]["smc-pd"]["L"]["from_x"]["paper"] = 2.55e7
+    assert "do not break the pattern" in _line(_altered(doc, regular), "* Table 8: the SMC spiral")
+
+    def off(d):
+        t8 = d["comparison"]["table8"]["step"]["lqr-i"]["L"]
+        t8["from_x"]["dev_pct"] = 12.0
+        t8["from_e"]["dev_pct"] = -30.0
+    rep = _altered(doc, off)
+    line = _line(rep, "The from-x and from-u")
+    assert "for one controller only" in line and "LQR-I worst +12.0 %" in line
+    assert "do not fit (LQR-I L from e: step change -30.0 %" in _line(rep, "**from e**")
+
+
+def test_table4_carry_over_and_lqr_evidence_follow_the_numbers(doc):
+    def curves(pct):
+        def change(d):
+            t4 = d["comparison"]["table4"]
+            for ref, p in zip(("eight", "spiral"), pct):
+                for ctrl in ("lqr-i", "smc-pd"):
+                    rec = t4[ref][tb.table4_key(ctrl, "KE_max_J")]
+                    rec["ours"] = rec["paper"] * (1 + p / 100)
+                    rec["dev"], rec["dev_pct"] = rec["ours"] - rec["paper"], p
+                    rec = t4[ref][tb.table4_key(ctrl, "t_PE_s")]
+                    rec["ours"], rec["dev"], rec["dev_pct"] = rec["paper"], 0.0, 0.0
+        return change
+    line = _line(_altered(doc, curves((-18.0, -20.0))), "In the paper, SMC-PD's KE_max")
+    assert "rises" in line and "ours falls" in line and "does not carry over" in line
+    line = _line(_altered(doc, curves((1.0, 0.5))), "In the paper, SMC-PD's KE_max")
+    assert "ours rises" in line and "carries over to the curves" in line
+    assert "cannot tell why" not in line
+
+    rep = render_report(doc)
+    assert "no free parameter" not in rep
+    assert "2 of 2 LQR-I checks" in _line(rep, "**SMC-PD entries.**")
+
+    def fail(d):
+        next(c for c in d["checks"] if c["name"].startswith("Table 4 LQR-I"))["passed"] = False
+    assert "1 of 2 LQR-I checks" in _altered(doc, fail)
+
+
+def test_reading_verdict_follows_the_readings(doc):
+    rep = render_report(doc)
+    assert "not both flown in this run, so no verdict" in _line(rep, "* **References**")
+
+    def printed(d):
+        d["comparison"]["readings"]["eight"]["matches"] = "eight-printed"
+        d["comparison"]["readings"]["spiral"]["matches"] = "spiral"
+    rep = _altered(doc, printed)
+    assert "the printed reading fits better there" in _line(rep, "* **References**")
+    assert "match **eight-printed** (Table 3 as printed)" in _line(rep, "Judged on LQR-I")
+
+    def flown(d):
+        d["comparison"]["readings"]["eight"]["matches"] = "eight"
+        d["comparison"]["readings"]["spiral"]["matches"] = "spiral"
+    assert "LQR-I picks 0.05 rad/s" in _line(_altered(doc, flown), "* **References**")
+
+
+def test_robustness_verdicts_follow_the_numbers(doc):
+    rep = render_report(doc)
+    lqr_lines = [ln for ln in rep.splitlines() if ln.startswith("* LQR-I: every drone ends")]
+    assert lqr_lines and all("removes the altitude error" in ln for ln in lqr_lines)
+    assert "SMC-PD falls less than LQR-I on every level" in rep
+
+    def off(pct, ok):
+        def change(d):
+            rob = d["runs"]["lqr-i/step/disturbance"]["robustness"]
+            rob["per_drone"]["f3"]["final_error_pct"] = pct
+            rob["all_within_2pct"] = ok
+        return change
+    rep = _altered(doc, off(-1.0, True))
+    assert "within 1.0000 %" in rep and "does not remove the altitude error" in rep
+    assert "FAILS the 2 % criterion" in _altered(doc, off(-3.0, False))
+
+    def big_fall(d):
+        for rec in d["runs"]["smc-pd/step/disturbance"]["robustness"]["per_drone"].values():
+            if rec["level"] == 1:
+                rec["drop_after_onset_m"] = 1.0
+    assert "falls less than LQR-I on levels 2, 3, 4 only" in _altered(doc, big_fall)
+
+
+def test_study_verdict_follows_the_rows(doc):
+    paper_tpe = doc["comparison"]["table4"]["step"][tb.table4_key("smc-pd", "t_PE_s")]["paper"]
+
+    def study(worst):
+        def change(d):
+            d["smc_study"] = {"requested": True, "available": True, "default_reading": "a",
+                              "readings": [], "rows": [
+                                  {"label": "a", "status": "success", "KE_max_J": 54.0,
+                                   "t_PE_s": paper_tpe, "d_min_worst_dev_m": worst,
+                                   "d_min_mean_dev_m": 0.0002, "worst_pair": "L-f8",
+                                   "converged": True},
+                                  {"label": "b", "status": "success", "KE_max_J": 60.0,
+                                   "t_PE_s": paper_tpe + 1.0, "d_min_worst_dev_m": 0.4,
+                                   "d_min_mean_dev_m": 0.1, "worst_pair": "f1-f3",
+                                   "converged": True}]}
+        return change
+    line = _line(_altered(doc, study(0.3)), "No reading reproduces")
+    assert "best mean deviation is 0.000 m (`a`)" in line and "Of the 1 readings" in line
+    assert "1 have their worst pair between L and a level-3/4 follower" in line
+    assert "7 of the 7 L-to-level-3/4 pairs come closer" in line
+    line = _line(_altered(doc, study(0.0004)), "1 reading(s) reproduce")
+    assert "`a`" in line and "probably differ" not in line
+
+
+def test_lead_dc_gain_is_computed(doc):
+    assert "Its DC gain is 0.01." in render_report(doc)
+
+    def lead(d):
+        d["runs"]["smc-pd/step"]["settings"]["controller_settings"]["lead"] = [0.02, 1.0]
+    assert "zero at -0.02, pole at -1 used. Its DC gain is 0.02." in _altered(doc, lead)
