@@ -591,7 +591,7 @@ def _table8_from_e(t8: dict) -> str:
         fits = all(abs(d) <= _FIT_PCT for _, d in devs)
         text += ((", which the paper's L entries fit" if fits else
                   ", which the paper's L entries do not fit")
-                 + f" (LQR-I L from e: " + ", ".join(f"{_REF_TITLE[r]} {d:+.1f} %" for r, d in devs)
+                 + " (LQR-I L from e: " + ", ".join(f"{_REF_TITLE[r]} {d:+.1f} %" for r, d in devs)
                  + f"; fit means within {_FIT_PCT:g} %)")
     w = _worst_pct(t8, "smc-pd", ("from_e",), ("L",))
     smc = (f" (worst reliable SMC-PD L from-e deviation {w[0]:+.1f} %, {w[1]})" if w else "")
