@@ -296,7 +296,7 @@ def _run_checks(name: str, run: dict) -> list[dict]:
 def evaluate_checks(data: dict) -> list[dict]:
     """The acceptance criteria of the reproduction, evaluated on our numbers.
 
-    LQR-I, which has no free parameter, must meet Table 4 (:data:`TABLE4_TOL_J`,
+    LQR-I, whose gains come from the paper's Q and R, must meet Table 4 (:data:`TABLE4_TOL_J`,
     :data:`TABLE4_TOL_S`) and every reliable pair of Tables 5-7
     (:data:`hiform.report.tables.DISTANCE_MATCH_TOL_M`) and end every robustness case within
     :data:`ROBUSTNESS_TOL_PCT` of its altitude setpoint; every step-halving check must pass.
