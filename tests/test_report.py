@@ -306,3 +306,18 @@ def test_lead_dc_gain_is_computed(doc):
     def lead(d):
         d["runs"]["smc-pd/step"]["settings"]["controller_settings"]["lead"] = [0.02, 1.0]
     assert "zero at -0.02, pole at -1 used. Its DC gain is 0.02." in _altered(doc, lead)
+
+
+def test_3d_figure_explains_its_markers_and_frame():
+    from hiform.formation import tree_formation
+    from hiform.report.figures import plot_trajectories_3d, use_agg
+
+    use_agg()
+    for res in (simulate(None, "lqr-i", "step", 0.5), simulate(tree_formation(20), "lqr-i", "step", 0.5)):
+        ax = plot_trajectories_3d(res)
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert {"start", "end", "reference"} <= set(labels)
+        assert ax.get_ylabel() == "-y [m]"
+        assert any("left-handed" in t.get_text() for t in ax.figure.texts)
+        import matplotlib.pyplot as plt
+        plt.close(ax.figure)

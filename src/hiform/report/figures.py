@@ -46,7 +46,8 @@ def use_agg() -> None:
 
 
 def plot_trajectories_3d(result, ax=None, *, title: str | None = None, max_labels: int = 12):
-    """3-D paths of every drone with start (o) and end (x) markers and the root's setpoint.
+    """3-D paths of every drone with start (o) and end (x) markers and the root's setpoint, a
+    legend for all of them, and a note on the paper's left-handed frame (y drawn as -y).
 
     Parameters
     ----------
@@ -72,24 +73,31 @@ def plot_trajectories_3d(result, ax=None, *, title: str | None = None, max_label
         kw = {"lw": 0.8}
         if many:
             kw.update(color="tab:blue", alpha=0.4, lw=0.5)
+            if i == 0:
+                kw["label"] = f"drones ({n})"
         else:
             kw["label"] = result.names[i]
         ax.plot(pos[:, i, 0], -pos[:, i, 1], pos[:, i, 2], **kw)
-    ax.scatter(pos[0, :, 0], -pos[0, :, 1], pos[0, :, 2], marker="o", s=10, color="k")
-    ax.scatter(pos[-1, :, 0], -pos[-1, :, 1], pos[-1, :, 2], marker="x", s=14, color="k")
+    ax.scatter(pos[0, :, 0], -pos[0, :, 1], pos[0, :, 2], marker="o", s=10, color="k",
+               label="start")
+    ax.scatter(pos[-1, :, 0], -pos[-1, :, 1], pos[-1, :, 2], marker="x", s=14, color="k",
+               label="end")
     roots = np.flatnonzero(np.asarray(result.leader) < 0)
     for r in roots[:1]:
         sp = result.setpoint[:, r]
         ax.plot(sp[:, 0], -sp[:, 1], sp[:, 2], "k--", lw=0.8, label="reference")
     ax.set_xlabel("x [m]")
-    ax.set_ylabel("-y [m] (frame left-handed)")
+    ax.set_ylabel("-y [m]")
     ax.set_zlabel("z [m]")
+    if not getattr(ax.figure, "_hiform_frame_note", False):  # once per figure, however many panels
+        ax.figure.text(0.01, 0.01, "The paper's world frame is left-handed (Eq. 5): -y is drawn, "
+                       "so that the view is not mirrored.", fontsize=7, color="0.3")
+        ax.figure._hiform_frame_note = True
     if title is None:
         s = result.settings
         title = f"{s.get('controller', '')}, {s.get('reference', '')}, {s.get('case', '')}"
     ax.set_title(title)
-    if not many:
-        ax.legend(fontsize=7, ncol=2, loc="upper left")
+    ax.legend(fontsize=7, ncol=2, loc="upper left")
     return ax
 
 
