@@ -1,0 +1,339 @@
+"""The prose sections of ``report.md``: the interpretation choices and errata, the robustness
+cases and the SMC-PD studies, every verdict computed from the document
+(:mod:`hiform.report.markdown`)."""
+
+from __future__ import annotations
+
+from hiform.control import CONTROLLER_LABELS, CONTROLLERS
+from hiform.paper.aggregate import ROBUSTNESS_TOL_PCT
+from hiform.paper.plan import ROBUSTNESS_CASES, ROBUSTNESS_REFERENCE, run_name
+from hiform.report.md_common import (_level_of, _lqr_evidence, _RETURN_PCT, _run, _SMALL_ERROR_M,
+                                     _TPE_CLOSE_S, _UNDERSHOOT_M, fmt, md_table, PAPER_NOTES_DOC)
+from hiform.report.md_tables import _reference_evidence, _table7_note, _table8_erratum
+from hiform.report.tables import DISTANCE_MATCH_TOL_M, table4_key
+
+
+def _choices(data) -> str:
+    smc = _run(data, run_name("smc-pd", "step")) or next((r for r in data["runs"].values()
+                                                          if r["controller"] == "smc-pd"), None)
+    lqr = _run(data, run_name("lqr-i", "step")) or next((r for r in data["runs"].values()
+                                                         if r["controller"] == "lqr-i"), None)
+    lines = ["## Interpretation choices", "",
+             "The paper leaves these open or prints them inconsistently; the reproduction uses "
+             f"(the reasons and the evidence are in hiform's `{PAPER_NOTES_DOC}`):",
+             "",
+             "* **Formation** (Fig. 2 is missing): L -> f1, f2; f1 -> f3, f4, f5; f2 -> f6, f7; "
+             "f4 -> f8; f6 -> f9 (levels 1-4), offsets and initial positions of Table 2, every "
+             "drone at rest at z = 0.",
+             "* **World frame**: x, y, z up with Eq. 5's rotation, which makes the frame "
+             "*left-handed*. Tables 5-7 depend on it, so it is kept; the 3-D figures plot "
+             "(x, -y, z) and label the axis *-y*, so the pictures are not mirrored.",
+             "* **LQR-I**: Q's 15 entries in Eq. 7 order then the three integrals; no hover trim "
+             "(u = K_i int e - K_p x, the z integrator builds up m g; there is no ground); the "
+             "prefilter 1/(0.57 s + 1) on the leader's z reference only; state feedback on "
+             "x - x(0); continuous-time controller (0.01 s is the logging rate). No gain is "
+             "tuned, but these readings were chosen because they reproduce the tables"
+             + (f": {ev}." if (ev := _lqr_evidence(data)) else "."),
+             "* **References**: the 8 curve and the spiral at **0.05 rad/s**, not Table 3's "
+             "printed 2*pi*0.05; both readings are compared below"
+             + _reference_evidence(data) + ".",
+             "* **t_PE**: MATLAB `stepinfo` on data, 2 % band of the step (final value = last "
+             "sample), settling time interpolated at the last exit from the band.",
+             "* **Table 8**: computed per drone as int e'Q_e e dt + int x'Q_x x dt + "
+             "int u'R u dt (the values, not the derivatives the caption writes), with x the "
+             "absolute state and u the absolute input; the quoted swarm totals are sums over "
+             "all drones (1 L + 2 + 5 + 2 followers).",
+             "* **Eq. 28** weights the derivative of x_a; the design uses the standard LQR cost "
+             "on x_a.",
+             "* **SMC-PD**: Appendix A gives only lower bounds for the switching gains and does "
+             "not say how the z PD enters the thrust surface; these are our calibration, not the "
+             "paper's (see the SMC-PD study below).",
+             ]
+    if smc:
+        cs = smc["settings"].get("controller_settings", {})
+        keep = {k: cs[k] for k in ("c", "beta", "k_factors", "thrust_mode", "uhat_t_form",
+                                   "lead_mode", "d_mode", "sat_mode", "lead") if k in cs}
+        lines.append(f"  Settings used: `{keep}`.")
+    integ = []
+    for run in (lqr, smc):
+        if run:
+            s = run["settings"]
+            integ.append(f"{CONTROLLER_LABELS.get(run['controller'], run['controller'])}: "
+                         f"{s['method']} with "
+                         f"{s['substeps']} substeps per {s['dt_s']:g} s output step "
+                         f"(h = {s['dt_s'] / s['substeps'] * 1e3:g} ms)")
+    if integ:
+        lines.append("* **Integration**: " + "; ".join(integ) + ". The exponential integrator "
+                     "(etd2) is for the stiff LQR-I loop, the Rosenbrock-W step (rosw), implicit "
+                     "on the thrust loop alone, for SMC-PD's thrust loop inside its boundary "
+                     "layer (hiform.engine); the step-halving checks above test the SMC-PD runs.")
+    lead = (smc or {}).get("settings", {}).get("controller_settings", {}).get("lead")
+    lead_text = ("* Eq. 19 writes the lead compensator (s - z_z)/(s - z_p), Table 9 "
+                 "(s + 0.01)/(s + 1): zero at -0.01, pole at -1 used.")
+    if lead and len(lead) == 2 and lead[1]:
+        lead_text = (f"* Eq. 19 writes the lead compensator (s - z_z)/(s - z_p), Table 9 "
+                     f"(s + 0.01)/(s + 1): zero at -{lead[0]:g}, pole at -{lead[1]:g} used. Its DC "
+                     f"gain is {lead[0] / lead[1]:g}.")
+    lines += ["", "### Errata and unreliable entries", ""] + _errata(data) + [
+              lead_text,
+              "* Eq. 23 vs Eq. 26: u_hat_T's gravity term; the SMC settings above say which form "
+              "(`uhat_t_form`).",
+              "* Eq. 2 is the Jx = Jy case and its gyroscopic term vanishes with J_mp = 0 "
+              "(Table 1).",
+              ] + _table7_note(data)
+    return "\n".join(lines)
+
+
+def _close(a, b) -> bool:
+    return a is not None and b is not None and abs(a - b) <= DISTANCE_MATCH_TOL_M
+
+
+def _errata(data) -> list[str]:
+    """The errata of Tables 5, 6 and 8, each checked against this run's numbers."""
+    cmp_ = data["comparison"]
+    t5, t6 = cmp_["table5"], cmp_["table6"]
+    pairs = ("f4-f8", "f4-f9")
+    pr = lambda t, p, c: f"{t[p][c]['paper']:.4f}"  # noqa: E731
+    ours = lambda t, p, c: fmt(t[p][c]["ours"])  # noqa: E731
+    lines = []
+    if all(p in t5 for p in pairs):
+        smc_is_lqr = all(_close(t5[p]["smc-pd"]["paper"], t5[p]["lqr-i"]["ours"]) for p in pairs)
+        flown = [c for c in CONTROLLERS if all(t5[p][c]["ours"] is not None for p in pairs)]
+        lqr_fits = [c for c in flown
+                    if all(_close(t5[p]["lqr-i"]["paper"], t5[p][c]["ours"]) for p in pairs)]
+        have_lqr = all(t5[p]["lqr-i"]["ours"] is not None for p in pairs)
+        flagged = all(t5[p][c]["unreliable"] for p in pairs for c in CONTROLLERS)
+        smc_text = (("are what the LQR-I simulation gives" if smc_is_lqr else
+                     "are not what the LQR-I simulation gives")
+                    + f" (ours {ours(t5, pairs[0], 'lqr-i')}, {ours(t5, pairs[1], 'lqr-i')}, "
+                    + ("" if smc_is_lqr else "not ") + f"within {DISTANCE_MATCH_TOL_M:g} m)"
+                    if have_lqr else
+                    "are, in docs/paper-notes.md, what LQR-I gives (LQR-I not run here)")
+        fit_text = ("fit " + " and ".join(CONTROLLER_LABELS[c] for c in lqr_fits) if lqr_fits else
+                    "fit neither controller" if len(flown) == len(CONTROLLERS) else
+                    "do not fit " + (" or ".join(CONTROLLER_LABELS[c] for c in flown) or
+                                     "anything flown in this run"))
+        lines.append(
+            f"* Table 5, row f4: the printed SMC entries f4-f8, f4-f9 ({pr(t5, 'f4-f8', 'smc-pd')}, "
+            f"{pr(t5, 'f4-f9', 'smc-pd')}) {smc_text}, and the printed LQR entries "
+            f"({pr(t5, 'f4-f8', 'lqr-i')}, {pr(t5, 'f4-f9', 'lqr-i')}) {fit_text} (ours SMC-PD "
+            f"{ours(t5, pairs[0], 'smc-pd')}, {ours(t5, pairs[1], 'smc-pd')}): both columns' "
+            f"f4-f8 and f4-f9 are {'marked' if flagged else 'NOT all marked'} unreliable.")
+    if all(p in t6 for p in ("f3-f9", "f4-f9", "f5-f9")):
+        p_smc, p_lqr = t6["f4-f9"]["smc-pd"]["paper"], t6["f4-f9"]["lqr-i"]["paper"]
+        implied = (t6["f3-f9"]["smc-pd"]["paper"] + t6["f5-f9"]["smc-pd"]["paper"]) / 2
+        same = abs(p_smc - p_lqr) < 5e-5
+        lines.append(
+            f"* Table 6, SMC f4-f9 ({p_smc:.4f}) {'equals' if same else 'differs from'} the LQR "
+            f"value ({p_lqr:.4f}) while its SMC neighbours f3-f9, f5-f9 imply about {implied:.2f} "
+            f"(their mean; ours {ours(t6, 'f4-f9', 'smc-pd')}): "
+            + ("unreliable." if t6["f4-f9"]["smc-pd"]["unreliable"] else "not marked unreliable."))
+    lines.append(_table8_erratum(cmp_["table8"]))
+    return lines
+
+
+def _level_summary(rob: dict) -> dict[int, dict]:
+    out: dict[int, dict] = {}
+    for rec in rob["per_drone"].values():
+        lv = out.setdefault(rec["level"], {"n": 0, "worst_pct": 0.0, "steady": [], "deficit": [],
+                                           "drop": [], "overshoot": []})
+        lv["n"] += 1
+        lv["worst_pct"] = max(lv["worst_pct"], abs(rec["final_error_pct"]))
+        lv["steady"].append(rec["steady_error_m"])
+        lv["overshoot"].append(rec["overshoot_m"])
+        if rec.get("deficit_vs_nominal_m") is not None:
+            lv["deficit"].append(rec["deficit_vs_nominal_m"])
+        if rec.get("drop_after_onset_m") is not None:
+            lv["drop"].append(rec["drop_after_onset_m"])
+    return dict(sorted(out.items()))
+
+
+def _robustness(data) -> str:
+    out = ["## Robustness cases (Sec. VI-A and VI-B), step reference", "",
+           "The plant changes, the controllers keep the nominal model: *mass-mismatch* (Eq. 35: "
+           "0.9, 1.0, 1.1, 1.2 kg on levels 1-4), *thrust-gain* (Eq. 36: T_real = K T with "
+           "K = 0.9, 0.8, 0.7, 0.6), *disturbance* (T_real = T - 1 N from t = 15, 20, 25, 30 s "
+           "on levels 1-4, 40 s run). Per level: worst final altitude error (last sample, % of the "
+           "setpoint), mean steady error z - z_s over the last second, largest overshoot above "
+           "the setpoint, largest deficit below the same controller's nominal trajectory "
+           "(undershoot w.r.t. the nominal case) and, for the disturbance, the largest fall "
+           "below the setpoint after the thrust step."]
+    any_case = False
+    for case in ROBUSTNESS_CASES:
+        runs = {c: _run(data, run_name(c, ROBUSTNESS_REFERENCE, case)) for c in CONTROLLERS}
+        runs = {c: r for c, r in runs.items() if r and r.get("robustness")}
+        if not runs:
+            continue
+        any_case = True
+        rows = []
+        for ctrl, r in runs.items():
+            for lv, s in _level_summary(r["robustness"]).items():
+                mean = lambda v: sum(v) / len(v) if v else None  # noqa: E731
+                rows.append([CONTROLLER_LABELS[ctrl], lv, s["n"], f"{s['worst_pct']:.4f}",
+                             fmt(mean(s["steady"]), "+.4f"), fmt(max(s["overshoot"]), ".4f"),
+                             fmt(max(s["deficit"]) if s["deficit"] else None, ".4f"),
+                             fmt(max(s["drop"]) if s["drop"] else None, ".4f")])
+        out += ["", f"### {case}", "",
+                md_table(["controller", "level", "drones", "worst final error [%]",
+                          "steady error [m]", "overshoot [m]", "deficit vs nominal [m]",
+                          "drop after onset [m]"], rows), ""]
+        out.append(_case_text(case, runs))
+    if not any_case:
+        out += ["", "(No robustness case was run.)"]
+    return "\n".join(out)
+
+
+def _case_text(case: str, runs: dict) -> str:
+    parts = []
+    lqr, smc = runs.get("lqr-i"), runs.get("smc-pd")
+    if lqr:
+        rob = lqr["robustness"]
+        worst = max(abs(r["final_error_pct"]) for r in rob["per_drone"].values())
+        removed = rob["all_within_2pct"] and worst <= _RETURN_PCT
+        parts.append(f"LQR-I: every drone ends within {worst:.4f} % of its altitude setpoint "
+                     f"({'meets' if rob['all_within_2pct'] else 'FAILS'} the "
+                     f"{ROBUSTNESS_TOL_PCT:g} % criterion); "
+                     + ("its integral action removes the altitude error (every drone within "
+                        f"{_RETURN_PCT:g} %), as the paper says (\"very much insensitive\")."
+                        if removed else
+                        f"its integral action does not remove the altitude error (some drone ends "
+                        f"more than {_RETURN_PCT:g} % off), unlike the paper's \"very much "
+                        "insensitive\"."))
+    if smc:
+        lv = _level_summary(smc["robustness"])
+        steady = {k: sum(v["steady"]) / len(v["steady"]) for k, v in lv.items()}
+        st = ", ".join(f"level {k}: {v * 1000:+.1f} mm" for k, v in steady.items())
+        if case in ("mass-mismatch", "thrust-gain"):
+            deficits = {k: max(v["deficit"]) for k, v in lv.items() if v["deficit"]}
+            if deficits:
+                und = all(d > _UNDERSHOOT_M for d in deficits.values())
+                undershoot_text = ('an undershoot on every level, as in the paper' if und else
+                                   'not an undershoot on every level (threshold 1 cm), unlike the paper')
+                dtxt = ", ".join(f"level {k}: {d:.3f} m" for k, d in deficits.items())
+                parts.append(f"SMC-PD: the paper (Sec. VI-A, Figs. 11(c)/12(c)) reports z undershoots "
+                             f"on every level compared with the nominal case; ours stays below the "
+                             f"nominal trajectory by at most {dtxt} "
+                             f"({undershoot_text}).")
+            mags = [abs(steady[k]) for k in sorted(steady)]
+            grows = all(b >= a for a, b in zip(mags, mags[1:]))
+            small = max(mags) < _SMALL_ERROR_M
+            parts.append(f"The paper reports steady altitude errors that may grow with the mass; "
+                         f"our steady errors are {st} ("
+                         + ("growing with the level, i.e. with the mass or thrust loss"
+                            if grows else "not monotonic in the level")
+                         + ("; all below 1 cm: the paper quotes no number and its figures are not in "
+                            "the text, so only the sign and the trend can be compared"
+                            if small else "") + ").")
+        else:
+            drops = {k: max(v["drop"]) for k, v in lv.items() if v["drop"]}
+            dtxt = ", ".join(f"level {k}: {d:.3f} m" for k, d in drops.items())
+            parts.append(f"SMC-PD: the paper (Sec. VI-B) says both controllers reject the "
+                         f"-1 N thrust step, LQR-I removing the altitude error and SMC-PD "
+                         f"responding faster but keeping an error. Ours: largest fall after the "
+                         f"step {dtxt}; steady errors {st}.")
+        if lqr:
+            ld = _level_summary(lqr["robustness"])
+            if case == "disturbance":
+                ldrops = {k: max(v["drop"]) for k, v in ld.items() if v["drop"]}
+                parts.append("LQR-I's largest fall after the step: "
+                             + ", ".join(f"level {k}: {d:.3f} m" for k, d in ldrops.items()) + ".")
+                common = sorted(set(ldrops) & set(drops))
+                if common:
+                    smaller = [k for k in common if drops[k] < ldrops[k]]
+                    lsteady = {k: abs(sum(v["steady"]) / len(v["steady"])) for k, v in ld.items()}
+                    keeps = [k for k in common if abs(steady[k]) > lsteady.get(k, 0.0)]
+                    fall = ("on every level" if len(smaller) == len(common) else
+                            "on no level" if not smaller else
+                            "on levels " + ", ".join(map(str, smaller)) + " only")
+                    kept = ("on every level" if len(keeps) == len(common) else
+                            "on no level" if not keeps else
+                            "on levels " + ", ".join(map(str, keeps)) + " only")
+                    parts.append(f"SMC-PD falls less than LQR-I {fall} and keeps a larger "
+                                 f"steady error than LQR-I {kept}.")
+    return "\n".join(f"* {p}" for p in parts)
+
+
+def _smc_studies(data) -> str:
+    out = ["## SMC-PD: step convergence and the calibration study", ""]
+    rows = []
+    tolerance_s = None
+    for name, run in data["runs"].items():
+        c = run.get("convergence")
+        if c:
+            tolerance_s = c["tolerance_s"]
+            rows.append([name, f"{c['substeps']} -> {c['substeps_doubled']}", fmt(c["t_PE_s"]),
+                         fmt(c["t_PE_doubled_s"]), fmt(c["delta_t_PE_s"], ".5f", sign=True),
+                         fmt(c["delta_KE_max_J"], ".5f", sign=True),
+                         fmt(c["max_delta_d_min_m"], ".5f"),
+                         "yes" if c["converged"] else "**no**"])
+    if rows:
+        out += ["Every SMC-PD nominal run is repeated with the integration step halved (substeps doubled); "
+                f"its figures count only if t_PE moves by less than {tolerance_s:g} s:", "",
+                md_table(["run", "substeps", "t_PE [s]", "t_PE halved step [s]", "change [s]",
+                          "KE_max change [J]", "max d_min change [m]", "converged"], rows), ""]
+    st = data["smc_study"]
+    if not st["requested"]:
+        out.append("The calibration study was not requested (`--only` without `smc-study`).")
+    elif not st["available"]:
+        out.append(f"**{st.get('message', 'study not available')}.**")
+    else:
+        t4 = data["comparison"]["table4"]["step"]
+        out += ["The readings of Sec. IV-A / Appendix A tried (module `hiform.paper.smc_study`), "
+                "each on the step reference against Table 4's step row (KE_max "
+                f"{t4[table4_key('smc-pd', 'KE_max_J')]['paper']:.4f} J, t_PE "
+                f"{t4[table4_key('smc-pd', 't_PE_s')]['paper']:.4f} s) and Table 5's SMC column "
+                "(deviations without the unreliable pairs). "
+                f"The default SMC-PD is reading `{st.get('default_reading')}`.", ""]
+        rows = []
+        desc = {r["label"]: r.get("description", "") for r in st.get("readings", [])}
+        for r in st["rows"]:
+            rows.append([f"`{r.get('label')}`" + (" (default)" if r.get("label") == st.get("default_reading") else ""),
+                         desc.get(r.get("label"), ""), r.get("status", ""),
+                         fmt(r.get("KE_max_J"), ".2f"), fmt(r.get("t_PE_s"), ".3f"),
+                         fmt(r.get("d_min_worst_dev_m"), ".3f")
+                         + (f" ({r['worst_pair']})" if r.get("worst_pair") else ""),
+                         fmt(r.get("d_min_mean_dev_m"), ".3f"),
+                         fmt(r.get("converged"))])
+        out.append(md_table(["reading", "description", "status", "KE_max [J]", "t_PE [s]",
+                             "worst d_min dev [m]", "mean d_min dev [m]", "converged"], rows))
+        ok = [r for r in st["rows"] if r.get("d_min_mean_dev_m") is not None]
+        if ok:
+            out += ["", _study_verdict(data, ok)]
+    return "\n".join(out)
+
+
+def _study_verdict(data, ok: list[dict]) -> str:
+    """Whether a reading reproduces Table 5's SMC column, and what the fast-climbing ones do."""
+    best = min(ok, key=lambda r: r["d_min_mean_dev_m"])
+    good = [r for r in ok if r.get("d_min_worst_dev_m") is not None
+            and r["d_min_worst_dev_m"] <= DISTANCE_MATCH_TOL_M]
+    if good:
+        text = (f"{len(good)} reading(s) reproduce Table 5's SMC column (every reliable pair within "
+                f"{DISTANCE_MATCH_TOL_M:g} m): " + ", ".join(f"`{r['label']}`" for r in good) + ".")
+    else:
+        text = (f"No reading reproduces Table 5's SMC column (every reliable pair within "
+                f"{DISTANCE_MATCH_TOL_M:g} m): the best mean deviation is "
+                f"{best['d_min_mean_dev_m']:.3f} m (`{best['label']}`), the smallest worst "
+                f"deviation {min(r['d_min_worst_dev_m'] for r in ok):.3f} m.")
+    paper_tpe = data["comparison"]["table4"]["step"][table4_key("smc-pd", "t_PE_s")]["paper"]
+    fast = [r for r in ok if r.get("t_PE_s") is not None
+            and abs(r["t_PE_s"] - paper_tpe) <= _TPE_CLOSE_S]
+    if fast:
+        deep = [r for r in fast if r.get("worst_pair")
+                and (lambda a, b: a == "L" and (_level_of(b) or 0) >= 3)(*r["worst_pair"].split("-"))]
+        text += (f" Of the {len(fast)} readings whose t_PE lies within {_TPE_CLOSE_S:g} s of the "
+                 f"paper's, {len(deep)} have their worst pair between L and a level-3/4 follower")
+        t5 = data["comparison"]["table5"]
+        lpairs = [p for p, r in t5.items() if p.startswith("L-") and (_level_of(p[2:]) or 0) >= 3
+                  and r["smc-pd"]["dev"] is not None and not r["smc-pd"].get("unreliable")]
+        if lpairs:
+            closer = [p for p in lpairs if t5[p]["smc-pd"]["dev"] < 0]
+            text += (f"; with the default reading, {len(closer)} of the {len(lpairs)} L-to-level-3/4 "
+                     "pairs come closer than the paper reports")
+        text += "."
+    if not good:
+        text += (" The x/y loops, or their coupling with the tilt during the climb, probably "
+                 "differ from what is printed.")
+    return text
+
+
