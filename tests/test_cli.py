@@ -122,3 +122,31 @@ def test_formation_files_write_vectors_inline_and_show_keeps_columns(tmp_path, c
     assert load_formation(tmp_path / "c.toml").to_dict() == f.to_dict()
     lines = format_formation(f).splitlines()[1:]
     assert len({line.index("initial") for line in lines}) == 1  # levels 1-12 in one column
+
+
+def test_controllers_by_reference(tmp_path, capsys):
+    law_file = tmp_path / "my_law.py"
+    law_file.write_text(
+        "from hiform.control.base import FunctionController\n"
+        "def hover(t, x, c, sp, spdot, x0, cp, u, cdot, aux):\n"
+        "    u[0] = cp[0] - 2.0 * (x[11] - sp[2]) + 2.0 * x[2]\n"
+        "def make():\n"
+        "    return FunctionController(law=hover, params=[7.848], name='hover')\n"
+        "def broken():\n"
+        "    raise RuntimeError('no gains')\n"
+        "def wrong():\n"
+        "    return object()\n")
+    assert main(["run", "--controller", f"{law_file}:make", "--duration", "0.2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["status"] == "success"
+    assert main(["run", "--controller", "hiform.examples.custom_pd:make_controller", "--duration",
+                 "0.2", "--json"]) == 0
+    capsys.readouterr()
+    for ref, words in ((f"{law_file}:broken", "the factory raised RuntimeError: no gains"),
+                       (f"{law_file}:wrong", "does not follow hiform's controller protocol"),
+                       (f"{law_file}:missing", "has no attribute 'missing'"),
+                       ("no_such_module_xyz:make", "cannot import module 'no_such_module_xyz'"),
+                       (f"{tmp_path}/nofile.py:make", "no file"),
+                       ("pid", "unknown controller 'pid'")):
+        assert main(["run", "--controller", ref, "--duration", "0.2"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], (ref, err)

@@ -68,7 +68,9 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="fly one formation with one controller and reference")
-    run.add_argument("--controller", choices=list(CONTROLLERS), default="lqr-i")
+    run.add_argument("--controller", default="lqr-i", metavar="CONTROLLER",
+                     help=f"{', '.join(CONTROLLERS)}, or a factory of your own: MODULE:FACTORY or "
+                     f"path/to/file.py:FACTORY (default: lqr-i)")
     run.add_argument("--reference", choices=list(REFERENCES), default="step")
     run.add_argument("--case", choices=list(CASES), default="nominal",
                      help="plant case of Sec. VI (default: nominal)")
@@ -172,11 +174,12 @@ def _cmd_run(args) -> int:
                                         formation.depth)
     ratio = duration_s / args.dt  # simulate() refuses a run of too many steps, in one line
     n_out = int(round(ratio)) if ratio < MAX_OUTPUT_STEPS else 1
-    doubles = record_doubles(get_controller(args.controller))
+    controller = get_controller(args.controller)  # a name, or a factory run once here
+    doubles = record_doubles(controller)
     record_every = args.record_every
     if record_every is None:
         record_every = auto_record_every(formation.n_drones, n_out, doubles)
-    result = simulate(formation, args.controller, args.reference, args.duration, dt_s=args.dt,
+    result = simulate(formation, controller, args.reference, args.duration, dt_s=args.dt,
                       case=args.case, substeps=args.substeps, method=args.method,
                       record_every=record_every, threads=args.threads)
     out = {

@@ -21,7 +21,8 @@ from hiform.errors import ConfigError, shown
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.references import Reference, get_reference
 
-__all__ = ["ClosedLoopProblem", "closed_loop_problem", "get_controller", "linear_parts",
+__all__ = ["ClosedLoopProblem", "closed_loop_problem", "get_controller", "controller_from_reference",
+           "linear_parts",
            "kernel_kind"]
 
 _CONTROLLER_CACHE: dict[str, Controller] = {}
@@ -33,13 +34,70 @@ def get_controller(controller):
     from hiform.control import CONTROLLERS
 
     if isinstance(controller, str):
-        if controller not in CONTROLLERS:
-            raise ConfigError(
-                f"unknown controller {shown(controller)}; valid: {', '.join(CONTROLLERS)}")
-        if controller not in _CONTROLLER_CACHE:
-            _CONTROLLER_CACHE[controller] = CONTROLLERS[controller]()
-        return _CONTROLLER_CACHE[controller]
+        if controller in CONTROLLERS:
+            if controller not in _CONTROLLER_CACHE:
+                _CONTROLLER_CACHE[controller] = CONTROLLERS[controller]()
+            return _CONTROLLER_CACHE[controller]
+        if ":" in controller:
+            return validate_controller(controller_from_reference(controller))
+        raise ConfigError(f"unknown controller {shown(controller)}; valid: {', '.join(CONTROLLERS)}, "
+                          f"or MODULE:FACTORY or path/to/file.py:FACTORY")
     return validate_controller(controller)
+
+
+def _brief(exc: BaseException) -> str:
+    """``Type: message`` of an exception from user code, cut to one short line."""
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())
+    return text if len(text) <= 160 else text[:140] + "..."
+
+
+def controller_from_reference(ref: str):
+    """The controller that ``MODULE:FACTORY`` or ``path/to/file.py:FACTORY`` makes: the factory
+    is called without arguments and must return an object following
+    :class:`hiform.control.base.ControllerProtocol` (checked by :func:`get_controller`).
+
+    Examples
+    --------
+    >>> controller_from_reference("hiform.examples.custom_pd:make_controller").name
+    'custom-pd'
+    """
+    import importlib
+    import importlib.util
+    from pathlib import Path
+
+    where, _, attr = ref.rpartition(":")
+    if not where or not attr:
+        raise ConfigError(f"controller {shown(ref, 120)}: expected MODULE:FACTORY or path/to/file.py:FACTORY")
+    if where.endswith(".py"):
+        path = Path(where)
+        if not path.is_file():
+            raise ConfigError(f"controller {shown(ref, 120)}: no file {shown(where)}")
+        spec = importlib.util.spec_from_file_location(f"hiform_user_{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        try:
+            spec.loader.exec_module(module)
+        except Exception as exc:  # the user's code: any error, reported in one line
+            raise ConfigError(f"controller {shown(ref, 120)}: {where} failed to load: "
+                              f"{_brief(exc)}") from None
+    else:
+        try:
+            module = importlib.import_module(where)
+        except ImportError as exc:
+            raise ConfigError(f"controller {shown(ref, 120)}: cannot import module {shown(where)}: "
+                              f"{_brief(exc)}") from None
+        except Exception as exc:  # the user's code: any error, reported in one line
+            raise ConfigError(f"controller {shown(ref, 120)}: module {shown(where)} failed to load: "
+                              f"{_brief(exc)}") from None
+    factory = getattr(module, attr, None)
+    if factory is None:
+        raise ConfigError(f"controller {shown(ref, 120)}: {shown(where)} has no attribute {shown(attr)}")
+    if not callable(factory):
+        raise ConfigError(f"controller {shown(ref, 120)}: {shown(attr)} is not callable")
+    try:
+        return factory()
+    except Exception as exc:  # the user's code: any error, reported in one line
+        raise ConfigError(f"controller {shown(ref, 120)}: the factory raised "
+                          f"{_brief(exc)}") from None
 
 
 def _is_compiled(fn) -> bool:
