@@ -47,10 +47,23 @@ BAD_FORMATIONS = {
     ["run", "--dt", "1e-300"],
     ["run", "--substeps", "1000000000"],
     ["run", "--duration", "10", "--record-every", "5000"],
+    ["run", "--dt", "30"],
+    ["run", "--duration", "inf"],
+    ["run", "--substeps", "0"],
+    ["run", "--threads", "-1"],
+    ["run", "--case", "gust"],
+    ["run", "--method", "euler"],
+    ["run", "--formation", "/"],
+    ["formation", "new", "--shape", "circle"],
+    ["formation", "show", "/"],
+    ["formation"],
+    [],
+    ["reproduce", "--only", ","],
+    ["reproduce", "--only", "lqr-i/loop"],
 ] + [["run", "--formation", f"@{k}"] for k in BAD_FORMATIONS])
 def test_bad_input_exits_2_with_one_line(args, tmp_path):
     args = list(args)
-    if args[-1].startswith("@"):
+    if args and args[-1].startswith("@"):
         path = tmp_path / f"{args[-1][1:]}.toml"
         path.write_text(BAD_FORMATIONS[args[-1][1:]])
         args[-1] = str(path)

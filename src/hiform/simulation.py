@@ -80,13 +80,13 @@ def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
     if not (isinstance(duration_s, (int, float, np.floating)) and np.isfinite(duration_s)
             and duration_s > 0):
         raise ConfigError(f"duration_s must be a positive number of seconds, got {shown(duration_s)}")
+    if dt_s > duration_s:
+        raise ConfigError(f"dt_s ({dt_s:g} s) is longer than the run (duration_s = {duration_s:g} s)")
     ratio = float(duration_s) / float(dt_s)
     if not ratio < MAX_OUTPUT_STEPS:
         raise ConfigError(f"duration_s / dt_s = {ratio:.3g} output steps is more than hiform "
                           f"takes ({MAX_OUTPUT_STEPS:.0e}): shorten the run or take a coarser dt_s")
-    n_out = int(round(ratio))
-    if n_out < 1:
-        raise ConfigError(f"duration_s ({duration_s}) is shorter than one output step ({dt_s})")
+    n_out = int(round(ratio))  # >= 1: dt_s <= duration_s
     if dt_s > COARSE_DT_S:
         warnings.warn(f"dt_s = {dt_s:g} s is coarse for the closed loop (time constants of "
                       f"0.1-2 s): {n_out} output steps over {duration_s:g} s, integrated in steps "
