@@ -71,6 +71,9 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", default="lqr-i", metavar="CONTROLLER",
                      help=f"{', '.join(CONTROLLERS)}, or a factory of your own: MODULE:FACTORY or "
                      f"path/to/file.py:FACTORY (default: lqr-i)")
+    run.add_argument("--gains", type=Path, default=None, metavar="FILE",
+                     help="controller settings from a TOML file: [lqr-i] q_diag, r_diag, ...; "
+                     "[smc-pd] c, beta, k_factors, [smc-pd.levels.N] gains (hiform.control.settings)")
     run.add_argument("--reference", choices=list(REFERENCES), default="step")
     run.add_argument("--case", choices=list(CASES), default="nominal",
                      help="plant case of Sec. VI (default: nominal)")
@@ -160,6 +163,7 @@ def _cmd_run(args) -> int:
     from hiform.formation import load_formation, paper_formation
     from hiform.metrics import level_error_stats, to_json_metrics
     from hiform.references import get_reference
+    from hiform.errors import ConfigError
     from hiform.simulation import MAX_OUTPUT_STEPS, default_duration_s, get_controller, simulate
 
     formation = load_formation(args.formation) if args.formation else paper_formation()
@@ -174,7 +178,17 @@ def _cmd_run(args) -> int:
                                         formation.depth)
     ratio = duration_s / args.dt  # simulate() refuses a run of too many steps, in one line
     n_out = int(round(ratio)) if ratio < MAX_OUTPUT_STEPS else 1
-    controller = get_controller(args.controller)  # a name, or a factory run once here
+    if args.gains is not None:
+        from hiform.control.settings import controller_from_settings, load_gains
+
+        gains = load_gains(args.gains)
+        if args.controller not in gains:
+            raise ConfigError(f"{args.gains}: no [{args.controller}] table for --controller "
+                              f"{args.controller} (tables: {', '.join(gains) or 'none'})")
+        controller = controller_from_settings(args.controller, gains[args.controller],
+                                              where=str(args.gains))
+    else:
+        controller = get_controller(args.controller)  # a name, or a factory run once here
     doubles = record_doubles(controller)
     record_every = args.record_every
     if record_every is None:
