@@ -61,7 +61,8 @@ def _build_parser() -> argparse.ArgumentParser:
     from hiform.references import REFERENCES
     from hiform.simulation import CONTROLLERS, METHODS
 
-    parser = _Parser(prog="hiform", description=__doc__.split("\n\n")[0])
+    parser = _Parser(prog="hiform", description="Distributed control of hierarchical formations "
+                     "of quadcopters: fly them, reproduce the paper, make formation files.")
     from hiform import __version__
 
     parser.add_argument("--version", action="version", version=f"hiform {__version__}")
@@ -80,7 +81,8 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--formation", type=Path, default=None,
                      help="formation TOML file (default: the paper's 10 drones)")
     run.add_argument("--duration", type=_positive_float, default=None,
-                     help="run length [s] (default: the paper's: 25, 150, 250 s; 40 s for disturbance)")
+                     help="run length [s] (default: the paper's, 25, 150, 250 s, 40 s for "
+                     "disturbance, plus 5 s per level beyond four)")
     run.add_argument("--dt", type=_positive_float, default=0.01, help="output step [s] (default 0.01)")
     run.add_argument("--substeps", type=_positive_int, default=None,
                      help="integration steps per output step (default per controller)")
