@@ -219,3 +219,30 @@ def test_flight_matches_radau_on_the_independent_model(controller, kind, duratio
     assert err < 2e-4, err
     # The flight went somewhere: the root climbed most of the way to 10 m.
     assert ref[-1, 0, 11] > 5.0
+
+
+# ------------------------------------------------------------------------ the settling metric
+def _settling_time(t, y, fraction=0.02):
+    """Last exit from the band |y - y_final| <= fraction |y_final - y_0|, interpolated linearly
+    on the band edge it left through (MATLAB's stepinfo definition, the paper's t_PE)."""
+    yf, tol = y[-1], fraction * abs(y[-1] - y[0])
+    for k in range(len(y) - 2, -1, -1):
+        if abs(y[k] - yf) > tol:
+            edge = yf + np.sign(y[k] - yf) * tol
+            return t[k] + (edge - y[k]) / (y[k + 1] - y[k]) * (t[k + 1] - t[k])
+    return t[0]
+
+
+def test_stepinfo_settling_band_and_final_window():
+    from hiform.metrics.stepinfo import final_window_s, stepinfo
+
+    rng = np.random.default_rng(3)
+    t = np.arange(2501) * 0.01
+    for _ in range(20):
+        zeta, wn, gain = rng.uniform(0.2, 0.9), rng.uniform(0.5, 3.0), rng.uniform(1.0, 100.0)
+        wd = wn * np.sqrt(1 - zeta**2)
+        y = gain * (1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t)))
+        assert stepinfo(t, y).settling_time == pytest.approx(_settling_time(t, y), abs=1e-9)
+    # hiform's documented final window: max(1 s, 20 % of the run).
+    for d in (1.0, 3.0, 5.0, 25.0, 150.0):
+        assert final_window_s(d) == max(1.0, 0.2 * d)
