@@ -163,3 +163,18 @@ def test_controllers_by_reference(tmp_path, capsys):
         assert main(["run", "--controller", ref, "--duration", "0.2"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0], (ref, err)
+
+
+def test_threads_do_not_change_the_cli_figures(tmp_path, capsys):
+    # The real threaded kernel through the command line: 111 drones on 2 threads as on 1.
+    from hiform.formation import save_formation, tree_formation
+
+    path = str(tmp_path / "tree.toml")
+    save_formation(tree_formation(111, branching=10), path)
+    outs = []
+    for threads in ("1", "2"):
+        assert main(["run", "--formation", path, "--duration", "2", "--threads", threads, "--json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        out.pop("wall_time_s")
+        outs.append(out)
+    assert outs[0] == outs[1]
