@@ -61,8 +61,6 @@ def test_plant_masses_of_the_wrong_shape_are_a_one_line_error():
     with pytest.raises(ConfigError, match=r"plant_mass_kg must be one mass per drone, shape \(10,\), "
                                           r"or a scalar; got shape \(9,\)"):
         simulate(None, "lqr-i", "step", 0.1, plant_mass_kg=[0.8] * 9)
-    with pytest.raises(ConfigError, match=r"shape \(10,\)"):
-        simulate_batch(None, "lqr-i", "step", 0.1, plant_mass_kg=np.full((3, 9), 0.8))
     with pytest.raises(ConfigError, match="finite and positive"):
         simulate(None, "lqr-i", "step", 0.1, plant_mass_kg=-1.0)
 
@@ -84,3 +82,11 @@ def test_mass_rel_draws_around_the_nominal_mass():
         monte_carlo(n_samples=2, seed=3, mass_rel=0.2, mass_range_kg=(0.7, 0.9))
     with pytest.raises(ConfigError, match=r"mass_rel must be a number in \[0, 1\)"):
         monte_carlo(n_samples=2, seed=3, mass_rel=1.5)
+
+
+def test_batch_masses_must_be_samples_by_drones():
+    with pytest.raises(ConfigError, match=r"must be \(samples, drones\), one row of masses per sample; "
+                                          r"got shape \(\)"):
+        simulate_batch(None, "lqr-i", "step", 0.1, plant_mass_kg=0.8)
+    with pytest.raises(ConfigError, match=r"must be \(samples, drones\) = \(3, 10\); got shape \(3, 9\)"):
+        simulate_batch(None, "lqr-i", "step", 0.1, plant_mass_kg=np.full((3, 9), 0.8))

@@ -114,8 +114,8 @@ def test_formation_new_and_show(tmp_path, capsys):
 
 def test_examples_are_shipped_and_copied(tmp_path, capsys):
     assert main(["examples"]) == 0
-    listed = capsys.readouterr().out.split()
-    names = {p.rsplit("/", 1)[-1] for p in listed}
+    listed = capsys.readouterr().out.splitlines()
+    names = {line.split()[0] for line in listed[:-1]}  # the last line says where they are
     assert {"custom_pd.py", "paper_formation.toml", "vee_7.toml"} <= names
     assert main(["examples", "--copy", str(tmp_path)]) == 0
     assert f"copied {len(names)} example files" in capsys.readouterr().out

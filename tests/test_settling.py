@@ -63,7 +63,7 @@ def test_json_and_summary_say_unsettled(capsys):
     assert "ended unsettled" in captured.err
     assert main(["run", "--duration", "0.5"]) == 0
     summary = capsys.readouterr().out
-    assert "t_PE = n/a s (not settled)" in summary and "ENDED UNSETTLED" in summary
+    assert "t_PE = n/a (the potential energy had not settled)" in summary and "ENDED UNSETTLED" in summary
     assert main(["run", "--duration", "25", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["settled"] is True and out["unsettled_reason"] is None
@@ -80,3 +80,22 @@ def test_a_coarse_output_step_is_warned_about(capsys):
     err = capsys.readouterr().err
     assert "hiform: warning: dt_s = 10 s is coarse" in err
 
+
+
+def test_a_duration_off_the_output_grid_is_warned_about():
+    with pytest.warns(HiformWarning, match="not a multiple of dt_s = 0.03 s: the run ends at 0.99 s"):
+        res = simulate(controller="lqr-i", duration_s=1.0, dt_s=0.03)
+    assert abs(res.t[-1] - 0.99) < 1e-12
+
+
+def test_summary_marks_a_settled_energy_in_an_unsettled_run_and_close_pairs(tmp_path, capsys):
+    from hiform.formation import save_formation
+
+    path = tmp_path / "vee.toml"
+    save_formation(generate_formation("vee", 30), path)
+    assert main(["run", "--formation", str(path), "--duration", "25"]) == 0
+    out = capsys.readouterr().out
+    assert "(the energy settled; the run did not, see below)" in out and "ENDED UNSETTLED" in out
+    assert main(["run", "--reference", "spiral", "--duration", "200"]) == 0
+    out = capsys.readouterr().out
+    assert "BELOW the paper's 0.5 m safety distance" in out

@@ -235,10 +235,10 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     wall0 = time.perf_counter()
     lists = [len(v) for v in (controller, reference, case) if isinstance(v, (list, tuple))]
     if plant_mass_kg is not None:
-        plant_mass_kg = np.atleast_2d(np.asarray(plant_mass_kg, dtype=float))
+        plant_mass_kg = np.asarray(plant_mass_kg, dtype=float)
         if plant_mass_kg.ndim != 2:
-            raise ConfigError(f"plant_mass_kg must be (samples, drones), got shape "
-                              f"{plant_mass_kg.shape}")
+            raise ConfigError(f"simulate_batch's plant_mass_kg must be (samples, drones), one row of "
+                              f"masses per sample; got shape {plant_mass_kg.shape}")
         lists.append(plant_mass_kg.shape[0])
     if n_samples is not None:
         lists.append(int(n_samples))
@@ -252,6 +252,16 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     refs = _per_sample(reference, b, "reference")
     cases = [get_case(c) for c in _per_sample(case, b, "case")]
     masses = list(plant_mass_kg) if plant_mass_kg is not None else [None] * b
+    if plant_mass_kg is not None:
+        from hiform.formation import Formation, load_formation, paper_formation
+
+        form = (paper_formation() if formation is None else formation
+                if isinstance(formation, Formation) else load_formation(formation))
+        if plant_mass_kg.shape[1] != form.n_drones:
+            raise ConfigError(f"simulate_batch's plant_mass_kg must be (samples, drones) = "
+                              f"({plant_mass_kg.shape[0]}, {form.n_drones}); got shape "
+                              f"{plant_mass_kg.shape}")
+        formation = form
     probs = [closed_loop_problem(formation, c, r, case=k, model=model, plant_mass_kg=m)
              for c, r, k, m in zip(ctrls, refs, cases, masses)]
     prob = _stack(probs)

@@ -251,20 +251,28 @@ def _level_line(levels: dict) -> str:
 
 
 def _summary(out: dict, n: int, *, automatic: bool = True) -> str:
+    from hiform.metrics.distances import SAFETY_DISTANCE_M
+
     lines = [
         f"hiform {out['hiform_version']}: {out['controller']} on {out['reference']} "
         f"({out['case']}), {n} drones, {out['duration_s']:g} s: {out['status']}",
         f"  peak kinetic energy KE_max = {_fmt(out.get('KE_max_J'))} J",
-        f"  potential-energy settling time t_PE = {_fmt(out.get('t_PE_s'))} s"
-        + ("" if out.get("t_PE_s") is not None or out.get("settled") else " (not settled)"),
+        "  potential-energy settling time t_PE = "
+        + (f"{_fmt(out['t_PE_s'])} s" if out.get("t_PE_s") is not None
+           else "n/a (the potential energy had not settled)")
+        + (" (the energy settled; the run did not, see below)"
+           if out.get("t_PE_s") is not None and out.get("settled") is False else ""),
     ]
     if out.get("settled") is False:
         lines.append(f"  ENDED UNSETTLED: {out['unsettled_reason']}; "
                      f"fly longer (--duration) before reading its figures")
     ms = out.get("min_separation_m") or {}
     if ms:
-        lines.append(f"  minimum separation {_fmt(ms.get('distance_m'))} m "
-                     f"({ms.get('pair')}, t = {_fmt(ms.get('time_s'), '.2f')} s)")
+        d = ms.get("distance_m")
+        below = d is not None and d < SAFETY_DISTANCE_M
+        lines.append(f"  minimum separation {_fmt(d)} m ({ms.get('pair')}, t = "
+                     f"{_fmt(ms.get('time_s'), '.2f')} s)"
+                     + (f": BELOW the paper's {SAFETY_DISTANCE_M:g} m safety distance" if below else ""))
     errs = out.get("mean_error_m") or {}
     if errs:
         worst = max(errs, key=lambda k: errs[k] if errs[k] is not None else -1)
@@ -315,11 +323,14 @@ def _cmd_formation(args) -> int:
 
 
 def _cmd_examples(args) -> int:
-    from hiform.examples import copy_examples, example_files
+    from hiform.examples import copy_examples, example_files, example_summary
 
     if args.copy is None:
-        for p in example_files():
-            print(p)
+        files = example_files()
+        width = max(len(p.name) for p in files)
+        for p in files:
+            print(f"{p.name:<{width}}  {example_summary(p)}")
+        print(f"(in {files[0].parent}; hiform examples --copy DIR copies them)")
         return EXIT_OK
     written = copy_examples(args.copy)
     kept = len(example_files()) - len(written)
@@ -351,6 +362,11 @@ def main(argv: list[str] | None = None) -> int:
     except HiformError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # the reader went away (hiform ... | head): nothing left to say
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except OSError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

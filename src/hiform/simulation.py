@@ -87,6 +87,9 @@ def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
         raise ConfigError(f"duration_s / dt_s = {ratio:.3g} output steps is more than hiform "
                           f"takes ({MAX_OUTPUT_STEPS:.0e}): shorten the run or take a coarser dt_s")
     n_out = int(round(ratio))  # >= 1: dt_s <= duration_s
+    if abs(n_out * dt_s - duration_s) > 1e-9 * duration_s:
+        warnings.warn(f"duration_s = {duration_s:g} s is not a multiple of dt_s = {dt_s:g} s: the run "
+                      f"ends at {n_out * dt_s:g} s", HiformWarning, stacklevel=3)
     if dt_s > COARSE_DT_S:
         warnings.warn(f"dt_s = {dt_s:g} s is coarse for the closed loop (time constants of "
                       f"0.1-2 s): {n_out} output steps over {duration_s:g} s, integrated in steps "

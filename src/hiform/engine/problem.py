@@ -332,7 +332,9 @@ def plant_masses(plant_mass_kg, n: int) -> np.ndarray:
                           f"{np.array2string(masses, threshold=6)[:80]}")
     lo, hi = PLAUSIBLE_MASS_KG
     if np.any(masses < lo) or np.any(masses > hi):
-        warnings.warn(f"plant_mass_kg from {masses.min():g} to {masses.max():g} kg lies outside "
+        span = (f"{masses.min():g} kg" if masses.min() == masses.max()
+                else f"from {masses.min():g} to {masses.max():g} kg")
+        warnings.warn(f"plant_mass_kg {span} lies outside "
                       f"{lo:g}-{hi:g} kg (masses are in kilograms; the paper's drone is 0.8 kg)",
                       HiformWarning, stacklevel=4)
     return masses

@@ -8,7 +8,7 @@ import shutil
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["example_files", "copy_examples"]
+__all__ = ["example_files", "example_summary", "copy_examples"]
 
 
 def example_files() -> list[Path]:
@@ -29,3 +29,21 @@ def copy_examples(directory: str | Path) -> list[Path]:
             shutil.copyfile(src, dst)
             written.append(dst)
     return written
+
+
+def example_summary(path: Path) -> str:
+    """The first line of an example's docstring (``.py``) or its ``description`` or first
+    comment (``.toml``)."""
+    import ast
+
+    text = Path(path).read_text(encoding="utf-8")
+    if Path(path).suffix == ".py":
+        doc = ast.get_docstring(ast.parse(text)) or ""
+        return doc.strip().splitlines()[0] if doc.strip() else ""
+    for line in text.splitlines():
+        line = line.strip()
+        if line.startswith("description"):
+            return line.split("=", 1)[1].strip().strip('"')
+        if line.startswith("#"):
+            return line.lstrip("# ").strip()
+    return ""
