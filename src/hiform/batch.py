@@ -252,16 +252,15 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     refs = _per_sample(reference, b, "reference")
     cases = [get_case(c) for c in _per_sample(case, b, "case")]
     masses = list(plant_mass_kg) if plant_mass_kg is not None else [None] * b
-    if plant_mass_kg is not None:
-        from hiform.formation import Formation, load_formation, paper_formation
+    from hiform.formation import Formation, load_formation, paper_formation
 
-        form = (paper_formation() if formation is None else formation
-                if isinstance(formation, Formation) else load_formation(formation))
-        if plant_mass_kg.shape[1] != form.n_drones:
-            raise ConfigError(f"simulate_batch's plant_mass_kg must be (samples, drones) = "
-                              f"({plant_mass_kg.shape[0]}, {form.n_drones}); got shape "
-                              f"{plant_mass_kg.shape}")
-        formation = form
+    # The formation once for all samples (a file is read and validated once, not per sample).
+    formation = (paper_formation() if formation is None else formation
+                 if isinstance(formation, Formation) else load_formation(formation))
+    if plant_mass_kg is not None and plant_mass_kg.shape[1] != formation.n_drones:
+        raise ConfigError(f"simulate_batch's plant_mass_kg must be (samples, drones) = "
+                          f"({plant_mass_kg.shape[0]}, {formation.n_drones}); got shape "
+                          f"{plant_mass_kg.shape}")
     probs = [closed_loop_problem(formation, c, r, case=k, model=model, plant_mass_kg=m)
              for c, r, k, m in zip(ctrls, refs, cases, masses)]
     prob = _stack(probs)

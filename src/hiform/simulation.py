@@ -59,7 +59,7 @@ MAX_OUTPUT_STEPS = 1e10
 
 COARSE_DT_S = 0.05
 """Output steps above this (5x the paper's 0.01 s) draw a :class:`~hiform.errors.HiformWarning`:
-the closed loops' time constants are 0.1-2 s, and the integration step is ``dt_s / substeps``."""
+the integration step is ``dt_s / substeps``, and the metrics are read from the output samples."""
 
 
 def default_duration_s(reference, case, depth: int) -> float:
@@ -91,10 +91,9 @@ def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
         warnings.warn(f"duration_s = {duration_s:g} s is not a multiple of dt_s = {dt_s:g} s: the run "
                       f"ends at {n_out * dt_s:g} s", HiformWarning, stacklevel=3)
     if dt_s > COARSE_DT_S:
-        warnings.warn(f"dt_s = {dt_s:g} s is coarse for the closed loop (time constants of "
-                      f"0.1-2 s): {n_out} output steps over {duration_s:g} s, integrated in steps "
-                      f"of dt_s / substeps; dt_s is in seconds, the paper's is 0.01",
-                      HiformWarning, stacklevel=3)
+        warnings.warn(f"dt_s = {dt_s:g} s is coarse: more than {COARSE_DT_S / 0.01:g} times the "
+                      f"paper's 0.01 s, {n_out} output steps over {duration_s:g} s, each integrated "
+                      f"in steps of dt_s / substeps (dt_s is in seconds)", HiformWarning, stacklevel=3)
     default_method, default_substeps = DEFAULT_INTEGRATION.get(ctrl.name, ("rk4", 4))
     method = default_method if method is None else method
     substeps = default_substeps if substeps is None else substeps

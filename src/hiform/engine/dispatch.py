@@ -97,7 +97,13 @@ def _rosw_redo(prob: ClosedLoopProblem, kernel, law, h: float) -> Redo:
     np.maximum.at(tree_rate, tree, rates)
     need = np.maximum(1.0, h * tree_rate / ROSW_RK4_STABILITY)
     mtree = (2 ** np.ceil(np.log2(need) - 1e-12)).astype(np.int64)[tree]
-    return Redo(int(mtree.max()), mtree)
+    return _redo(mtree)
+
+
+def _redo(mtree: np.ndarray) -> Redo:
+    """The :data:`~hiform.engine.loop.Redo` bundle of ``mtree``, with its scratch arrays."""
+    n = mtree.shape[0]
+    return Redo(int(mtree.max()), mtree, np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.int64))
 
 
 def integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, method: str,
@@ -116,10 +122,10 @@ def integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, meth
     if len(bounds) > 2 and kind == "cached":
         kind = "threaded"  # threaded stages: compiled in the session
     kernel = kernel_variant(kind)
-    redo = _rosw_redo(prob, kernel, law, h) if code == 2 else Redo(1, np.ones(n, dtype=np.int64))
+    redo = _rosw_redo(prob, kernel, law, h) if code == 2 else _redo(np.ones(n, dtype=np.int64))
     mfb = redo.mfb
     n_rec = n_out // record_every + 1
-    n_refs = len({id(r) for r in prob.references})
+    n_refs = len(prob.distinct_references()[0])
     check_memory(0 if outs is not None else n_rec, n, ns, na, n_steps, n_refs,
                  2 * mfb + (2 if code == 2 else 0))
     if code == 2:

@@ -39,9 +39,10 @@ __all__ = ["run_etd2", "run_rosw", "run_staged", "Redo", "METHOD_CODES"]
 METHOD_CODES = {"etd2": 0, "rk4": 1, "rosw": 2}
 """The integrators by name, and their codes in :func:`run_staged`."""
 
-Redo = namedtuple("Redo", ["mfb", "mtree"])
+Redo = namedtuple("Redo", ["mfb", "mtree", "need", "sel"])
 """ROS34PW2's RK4 redo at mode changes: ``mtree`` (N,) substeps for each drone's tree (a power
-of two), ``mfb`` their maximum (the reference grid has ``2 mfb`` entries a step)."""
+of two), ``mfb`` their maximum (the reference grid has ``2 mfb`` entries a step); ``need`` (N,)
+bool and ``sel`` (N,) int64 the redo's scratch, allocated once per run."""
 
 
 @njit(inline="always")
@@ -86,15 +87,13 @@ def _redo_flagged(law, t, gi, h, z, drones, grid, rw, redo, chunks, rk, s):
     not its leaders. Every other drone takes its ROS34PW2 result ``rw.D``."""
     n = z.shape[0]
     order, leader = drones.tree.order, drones.tree.leader
-    flag, D, mtree = rw.flag, rw.D, redo.mtree
-    need = np.zeros(n, dtype=np.bool_)
+    flag, D, mtree, need, sel = rw.flag, rw.D, redo.mtree, redo.need, redo.sel
     for i in range(n):
         need[i] = flag[i]
     for j in range(n - 1, -1, -1):
         i = order[j]
         if need[i] and leader[i] >= 0:
             need[leader[i]] = True
-    sel = np.zeros(n, dtype=np.int64)
     m = redo.mfb
     while m >= 1:
         nsel = 0
@@ -104,7 +103,7 @@ def _redo_flagged(law, t, gi, h, z, drones, grid, rw, redo, chunks, rk, s):
                 sel[nsel] = i
                 nsel += 1
         if nsel > 0:
-            rk4_steps(law, t, gi, m, redo.mfb // m, h / m, z, sel[:nsel].copy(), chunks, drones,
+            rk4_steps(law, t, gi, m, redo.mfb // m, h / m, z, sel[:nsel], chunks, drones,
                       grid, rk, s)
         m //= 2
     for i in range(n):

@@ -173,6 +173,24 @@ class ClosedLoopProblem:
                       Plant(p.params, p.thrust_gain),
                       Disturbance(p.disturbance_N, p.disturbance_onset_s))
 
+    def distinct_references(self) -> tuple[list, np.ndarray]:
+        """The distinct references (equal objects once, in order of first appearance) and the
+        row of each root's reference among them."""
+        rows: dict = {}
+        distinct = []
+        ref_row = np.empty(len(self.references), dtype=np.int64)
+        for k, ref in enumerate(self.references):
+            try:
+                key = ("eq", ref)
+                hash(key)
+            except TypeError:
+                key = ("id", id(ref))
+            if key not in rows:
+                rows[key] = len(distinct)
+                distinct.append(ref)
+            ref_row[k] = rows[key]
+        return distinct, ref_row
+
     def reference_rows(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The distinct references at times ``t`` and which one each root follows.
 
@@ -181,19 +199,8 @@ class ClosedLoopProblem:
         samples on the same curve stores it once), and ``ref_id`` (N,): the row of each root's
         reference, -1 for followers.
         """
-        rows: dict = {}
-        ref_row = np.empty(len(self.references), dtype=np.int64)
-        evaluated = []
-        for k, ref in enumerate(self.references):
-            try:
-                key = ("eq", ref)
-                hash(key)
-            except TypeError:
-                key = ("id", id(ref))
-            if key not in rows:
-                rows[key] = len(evaluated)
-                evaluated.append(ref.evaluate(t))
-            ref_row[k] = rows[key]
+        distinct, ref_row = self.distinct_references()
+        evaluated = [ref.evaluate(t) for ref in distinct]
         ref_id = np.full(self.z0.shape[0], -1, dtype=np.int64)
         ref_id[self.roots] = ref_row[self.root_id[self.roots]]
         return (np.ascontiguousarray(np.stack([e[0] for e in evaluated])),

@@ -96,16 +96,16 @@ def settling(result: SimResult, *, tol_m: float = SETTLED_TOL_M) -> Settling:
     change, worst = float("nan"), None
     if at_rest:
         err = tracking_error(result)[final]
-        span = err.max(axis=0) - err.min(axis=0)
-        k = int(np.argmax(span))
-        change, worst = float(span[k]), str(result.names[k])
+        change_by_drone = err.max(axis=0) - err.min(axis=0)
+        k = int(np.argmax(change_by_drone))
+        change, worst = float(change_by_drone[k]), str(result.names[k])
     reason = None
     if not pe_ok:
         reason = (f"the potential energy left its 2 % band {inside_s:.3g} s before the end "
                   f"(needs {window:.2f} s inside)" if np.isfinite(t_s)
                   else "the potential energy never entered its 2 % band")
     elif at_rest and not change < tol_m:
-        level = int(np.asarray(result.level)[list(result.names).index(worst)])
+        level = int(np.asarray(result.level)[k])
         reason = (f"drone {worst!r} (level {level}) is still moving: its distance from its "
                   f"setpoint changed by {change:.3f} m over the last {window:.2f} s "
                   f"(settled: < {tol_m:g} m)")
