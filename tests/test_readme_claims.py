@@ -71,3 +71,15 @@ def test_robustness_cases_end_at_their_setpoints(data, controller, case, worst_p
     rob = data["runs"][f"{controller}/step/{case}"]["robustness"]
     assert rob["all_within_2pct"]
     assert max(abs(d["final_error_pct"]) for d in rob["per_drone"].values()) < worst_pct
+
+
+def test_every_reproduced_run_ends_settled(data):
+    # README / report: the paper's runs end settled (metrics.settling).
+    assert all(run["metrics"]["settled"] for run in data["runs"].values()), [
+        (name, run["metrics"]["unsettled_reason"]) for name, run in data["runs"].items()]
+
+
+def test_the_spiral_comes_within_the_safety_distance(data):
+    # README: "the paper's own spiral comes within 3.3 cm with LQR-I" (Table 7 prints 0.0327 m).
+    sep = data["runs"]["lqr-i/spiral"]["metrics"]["min_separation_m"]
+    assert sep["pair"] == "f7-f9" and 0.032 < sep["distance_m"] < 0.034

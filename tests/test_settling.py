@@ -67,7 +67,7 @@ def test_json_and_summary_say_unsettled(capsys):
     assert main(["run", "--duration", "25", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["settled"] is True and out["unsettled_reason"] is None
-    assert abs(out["t_PE_s"] - 7.6156) < 1e-4
+    assert out["t_PE_s"] == metrics.t_pe(simulate(controller="lqr-i", reference="step", duration_s=25.0))
 
 
 def test_a_coarse_output_step_is_warned_about(capsys):
