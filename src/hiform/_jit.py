@@ -8,9 +8,16 @@ the reference for the compiled code.
 
 from __future__ import annotations
 
+import warnings
+
 import numba
+from numba.core.errors import NumbaIRAssumptionWarning
 
 __all__ = ["njit"]
+
+# Numba's "internal pedantic check" (a variable of an inlined overload "is not in scope"), drawn
+# when the sampled-data loop compiles: a note for Numba's developers, not for hiform's users.
+warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 
 
 def njit(fn=None, **options):

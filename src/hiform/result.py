@@ -65,6 +65,17 @@ class SimResult:
         Every setting used (controller, reference, case, duration, steps, method, version, ...).
     aux : dict of str to ndarray
         Controller diagnostics sampled like ``x``, e.g. ``"sliding_surface"`` (T, N, 4) for SMC-PD.
+    events : tuple of dict
+        Sampled-data runs: the re-attachments, ``{"time_s", "drone", "old_leader", "new_leader"}``
+        (a new leader None: the drone became the root and follows the reference).
+    drone_status : tuple of str or None
+        Sampled-data runs: each drone's status at the end, ``ok``, ``silent``, ``motor-off`` or
+        ``crashed``.
+    failed_at_s : ndarray, shape (N,), or None
+        Sampled-data runs: when each drone failed [s] (inf: never). From then on a drone counts as
+        failed: the metrics of :mod:`hiform.metrics` leave it out (:meth:`live_mask`).
+    network : dict
+        Sampled-data runs: the network's statistics (:func:`hiform.simulation.network_statistics`).
     """
 
     t: np.ndarray
@@ -81,6 +92,16 @@ class SimResult:
     message: str
     settings: dict[str, Any] = field(default_factory=dict)
     aux: dict[str, np.ndarray] = field(default_factory=dict)
+    events: tuple = ()
+    drone_status: tuple | None = None
+    failed_at_s: np.ndarray | None = None
+    network: dict = field(default_factory=dict)
+
+    def live_mask(self) -> np.ndarray | None:
+        """(T, N) bool: the drone had not failed at that sample; None when no drone failed."""
+        if self.failed_at_s is None or not np.any(np.isfinite(self.failed_at_s)):
+            return None
+        return self.t[:, None] < np.asarray(self.failed_at_s)[None, :] - 1e-9
 
     @property
     def success(self) -> bool:
@@ -115,9 +136,13 @@ class SimResult:
             "mass_kg": self.mass_kg,
         }
         arrays.update({f"aux__{k}": v for k, v in self.aux.items()})
+        if self.failed_at_s is not None:
+            arrays["failed_at_s"] = np.asarray(self.failed_at_s)
         meta = {
             "names": list(self.names), "g": self.g, "status": self.status.value,
-            "message": self.message, "settings": self.settings,
+            "message": self.message, "settings": self.settings, "events": list(self.events),
+            "drone_status": None if self.drone_status is None else list(self.drone_status),
+            "network": self.network,
         }
         np.savez_compressed(path, __meta__=np.array(json.dumps(meta, default=_json_default)), **arrays)
         return path
@@ -133,7 +158,10 @@ class SimResult:
                 names=tuple(meta["names"]), leader=data["leader"], level=data["level"],
                 offset_m=data["offset_m"], mass_kg=data["mass_kg"], g=float(meta["g"]),
                 status=ExitStatus(meta["status"]), message=meta["message"],
-                settings=meta["settings"], aux=aux,
+                settings=meta["settings"], aux=aux, events=tuple(meta.get("events", ())),
+                drone_status=None if meta.get("drone_status") is None else tuple(meta["drone_status"]),
+                failed_at_s=data["failed_at_s"] if "failed_at_s" in data.files else None,
+                network=meta.get("network", {}),
             )
 
     def to_pandas(self):

@@ -118,7 +118,9 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
              reference: str | Reference = "step", duration_s: float | None = None, *,
              dt_s: float = 0.01, case: str | Case = "nominal", substeps: int | None = None,
              method: str | None = None, record_every: int = 1, model: QuadParams = PAPER_PARAMS,
-             plant_mass_kg: np.ndarray | None = None, threads: int | None = None) -> SimResult:
+             plant_mass_kg: np.ndarray | None = None, threads: int | None = None,
+             control_rate_hz: float | None = None, network=None, faults=None, ground: bool = False,
+             seed: int = 0, clock_phase: bool = False, discrete_design: bool = True) -> SimResult:
     """Fly a formation: the continuous-time closed loop of every drone, sampled every ``dt_s``.
 
     A follower's setpoint is its leader's current position plus its offset, and its setpoint
@@ -157,6 +159,32 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         Threads to split the drones over (default 1; see :func:`hiform.engine.thread_chunks`
         for when more pay). Results do not depend on it. More than one runs a kernel compiled in the session
         (not cached on disk), which costs about half a minute on the first such call.
+    control_rate_hz : float, optional
+        None (default): the continuous loop, the paper's. A rate [Hz]: sampled-data control
+        (:mod:`hiform.engine.sampled`): each drone's law runs at its sample instants with its input
+        held in between (zero-order hold), its memory advanced by its exact zero-order hold, the
+        plant integrated by RK4 in steps of at most 2.5 ms. The period must divide ``dt_s`` or be
+        a whole number of output steps. ``method``, ``substeps`` and ``threads`` are for the
+        continuous loop.
+    network : hiform.network.Network, optional
+        Links (rate, latency, jitter, loss, bursts, hold/extrapolate) and the re-attachment timeout
+        (:mod:`hiform.network.settings`); default: the formation file's ``[network]``, else ideal
+        links at the control rate (each follower reads its leader's sample of the same instant).
+    faults : list of hiform.network.Fault or "NAME@SECONDS[:KIND]" strings, optional
+        Drone failures (``silent``, ``motor-off``).
+    ground : bool
+        A ground plane at z = 0 that stops drones and marks them crashed (off by default: the
+        paper's drones start by sinking below z = 0).
+    seed : int
+        Seed of the keyed random draws (loss, jitter, clock phases): the same seed gives the same
+        run, bit for bit.
+    clock_phase : bool
+        Unsynchronised drones: each drone's clock is offset by a keyed draw, uniform over the
+        period's ticks (at least :data:`~hiform.engine.sampling.PHASE_TICKS` of them).
+    discrete_design : bool
+        With a control rate, run the controller's design for that period
+        (:meth:`~hiform.control.base.Controller.sampled`; LQR-I: ``control.dlqr``); False holds
+        the continuous design (the paper's LQR-I gains diverge when held, even at 2 kHz).
 
     Returns
     -------
@@ -173,6 +201,14 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
     """
     wall0 = time.perf_counter()
     case_obj = get_case(case)
+    if control_rate_hz is not None or network is not None or faults or ground or clock_phase:
+        return _simulate_sampled(formation, controller, reference, duration_s, dt_s=dt_s,
+                                 case=case_obj, substeps=substeps, method=method,
+                                 record_every=record_every, model=model,
+                                 plant_mass_kg=plant_mass_kg, threads=threads,
+                                 control_rate_hz=control_rate_hz, network=network, faults=faults,
+                                 ground=ground, seed=seed, clock_phase=clock_phase,
+                                 discrete_design=discrete_design, wall0=wall0)
     prob = closed_loop_problem(formation, controller, reference, case=case_obj, model=model,
                                plant_mass_kg=plant_mass_kg)
     ctrl = prob.controller
@@ -206,4 +242,128 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         leader=prob.leader, level=prob.level, offset_m=prob.offset, mass_kg=p.mass_kg.copy(),
         g=float(model.g), status=exit_status, message=message, settings=settings,
         aux={name: out_aux[:rec, :, k] for k, name in enumerate(ctrl.aux_names)} if na else {},
+    )
+
+
+def _checked_seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
+        raise ConfigError(f"seed must be an integer in [0, 2**63), got {shown(seed)}")
+    return int(seed)
+
+
+def _checked_faults(faults) -> list:
+    from hiform.network import Fault, parse_fault
+
+    if faults is None:
+        return []
+    if isinstance(faults, (str, Fault)):
+        faults = [faults]
+    return [parse_fault(f) if isinstance(f, str) else f for f in faults]
+
+
+def network_statistics(prob, st, stats, h: float) -> dict:
+    """The network's statistics of a sampled run, JSON-ready: messages sent to followers, lost and
+    delivered, the age of the leader samples used (mean, p99, max [s]), per follower too."""
+    from hiform.engine.sampled import A_MAX, A_SUM, AGE_BINS, N_AGE, N_DELIVERED, N_LOST, N_SENT
+
+    c, age = stats.counts, stats.age
+    followers = np.flatnonzero(prob.leader >= 0)
+    n_used = int(c[:, N_AGE].sum())
+    hist = stats.hist
+    p99 = None
+    if n_used:
+        k = int(np.searchsorted(np.cumsum(hist), 0.99 * hist.sum()))
+        p99 = float(k * h) if k < AGE_BINS - 1 else None
+    per = {prob.names[i]: {"sent": int(c[i, N_SENT]), "lost": int(c[i, N_LOST]),
+                           "delivered": int(c[i, N_DELIVERED]),
+                           "age_mean_s": float(age[i, A_SUM] / c[i, N_AGE]) if c[i, N_AGE] else None,
+                           "age_max_s": float(age[i, A_MAX]) if c[i, N_AGE] else None}
+           for i in followers}
+    return {"sent": int(c[:, N_SENT].sum()), "lost": int(c[:, N_LOST].sum()),
+            "delivered": int(c[:, N_DELIVERED].sum()),
+            "age_mean_s": float(age[:, A_SUM].sum() / n_used) if n_used else None,
+            "age_p99_s": p99, "age_max_s": float(age[:, A_MAX].max()) if n_used else None,
+            "per_follower": per}
+
+
+def event_list(prob, stats) -> list[dict]:
+    """The re-attachments of a sampled run: time, drone, old and new leader (None: the reference)."""
+    k = min(int(stats.n_events[0]), stats.events.shape[0])
+
+    def name(i):
+        return None if i < 0 else prob.names[int(i)]
+
+    return [{"time_s": float(e[0]), "drone": prob.names[int(e[1])], "old_leader": name(e[2]),
+             "new_leader": name(e[3])} for e in stats.events[:k]]
+
+
+def _simulate_sampled(formation, controller, reference, duration_s, *, dt_s, case, substeps,
+                      method, record_every, model, plant_mass_kg, threads, control_rate_hz,
+                      network, faults, ground, seed, clock_phase, discrete_design, wall0):
+    """:func:`simulate` in the sampled-data mode (its parameters)."""
+    from hiform.engine.sampling import STATUS_NAMES, fault_arrays, integrate_sampled, sampled_timing
+    from hiform.formation import Formation, load_formation, paper_formation
+    from hiform.network import Network
+
+    if control_rate_hz is None:
+        raise ConfigError("network, faults, ground and clock_phase need sampled-data control: "
+                          "give control_rate_hz (e.g. 100)")
+    for name, value in (("method", method), ("substeps", substeps), ("threads", threads)):
+        if value is not None and not (name == "threads" and value == 1):
+            raise ConfigError(f"{name} is for the continuous loop; the sampled-data loop integrates "
+                              f"the held plant by RK4 (control_rate_hz = {control_rate_hz:g})")
+    seed = _checked_seed(seed)
+    if not (isinstance(dt_s, (int, float, np.floating)) and np.isfinite(dt_s) and dt_s > 0):
+        raise ConfigError(f"dt_s must be a positive number of seconds, got {shown(dt_s)}")
+    timing = sampled_timing(control_rate_hz, float(dt_s), bool(clock_phase))
+    if formation is None:
+        formation = paper_formation()
+    elif not isinstance(formation, Formation):
+        formation = load_formation(formation)
+    if network is None:
+        network = getattr(formation, "network", None) or Network()
+    if not isinstance(network, Network):
+        raise ConfigError(f"network must be a hiform.network.Network, got {shown(network)}")
+    ctrl = get_controller(controller)
+    if discrete_design:
+        ctrl = ctrl.sampled(timing.period_s) if hasattr(ctrl, "sampled") else ctrl
+    prob = closed_loop_problem(formation, ctrl, reference, case=case, model=model,
+                               plant_mass_kg=plant_mass_kg)
+    ctrl = prob.controller
+    duration_s, n_out, _, _, _ = resolve_timing(
+        ctrl, duration_s if duration_s is not None
+        else default_duration_s(prob.reference, case, int(np.max(prob.level))),
+        dt_s, "rk4", 1, record_every)
+    f_time, f_kind = fault_arrays(prob, _checked_faults(faults))
+    n = prob.z0.shape[0]
+    status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
+        prob, timing, n_out, int(record_every), network, f_time, f_kind, bool(ground),
+        np.full(n, seed, dtype=np.int64), bool(clock_phase))
+    na = len(ctrl.aux_names)
+    if status == STATUS_OK:
+        exit_status, message = ExitStatus.SUCCESS, f"reached t = {n_out * dt_s:g} s"
+    else:
+        exit_status = ExitStatus.DIVERGED
+        message = _divergence_message(prob, status, drone, step, comp, z, dt_s)
+    t = np.arange(rec) * (dt_s * record_every)
+    settings = {
+        "controller": ctrl.name, "controller_settings": ctrl.settings(),
+        "reference": prob.reference.name, "case": case.name, "duration_s": float(duration_s),
+        "dt_s": float(dt_s), "method": "sampled", "control_rate_hz": float(control_rate_hz),
+        "plant_step_s": float(timing.h), "record_every": int(record_every),
+        "network": network.as_dict(), "faults": [f.text() for f in _checked_faults(faults)],
+        "ground": bool(ground), "seed": seed, "clock_phase": bool(clock_phase),
+        "discrete_design": bool(discrete_design), "hiform_version": hiform.__version__,
+        "wall_time_s": time.perf_counter() - wall0, "compiled": prob.kernel != "python",
+    }
+    p = prob.plant
+    return SimResult(
+        t=t, x=out.z[:rec, :, :12], u=out.u[:rec], setpoint=out.sp[:rec], names=prob.names,
+        leader=prob.leader, level=prob.level, offset_m=prob.offset, mass_kg=p.mass_kg.copy(),
+        g=float(model.g), status=exit_status, message=message, settings=settings,
+        aux={name: out.aux[:rec, :, k] for k, name in enumerate(ctrl.aux_names)} if na else {},
+        events=tuple(event_list(prob, stats)),
+        drone_status=tuple(STATUS_NAMES[int(c)] for c in st.status),
+        failed_at_s=np.where(np.isfinite(st.fail_t), st.fail_t, np.inf),
+        network=network_statistics(prob, st, stats, timing.h),
     )

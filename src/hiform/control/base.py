@@ -43,6 +43,16 @@ mode_parameters(cp_row, mode) -> ndarray, shape (n_params,)
     The parameter row whose Jacobian at hover is the closed loop in ``mode`` (0 <= mode <
     n_modes); default: ``cp_row`` unchanged.
 
+memory_matrix(cp_row) -> ndarray, shape (n_ctrl_states, n_ctrl_states), or None
+    For the sampled-data mode: the Jacobian of ``cdot`` with respect to ``c`` when the memory is
+    linear in itself with the law's inputs held (integrators, LTI filters); the loop then advances
+    the memory over a period by its exact zero-order hold, ``c += (int_0^T exp(A s) ds) cdot``.
+    Default None: the memory is integrated over the period from ``cdot`` by RK4, with the state,
+    setpoint and time of the sample held.
+sampled(period_s) -> controller
+    For the sampled-data mode: the controller to run at sample period ``period_s`` (LQR-I: gains
+    from ``control.dlqr``); default: the controller itself.
+
 The mode slot: when ``n_modes > 1`` the law writes its current mode, as a float, into
 ``aux[len(aux_names)]``, the slot after its diagnostics. The simulator allocates
 ``len(aux_names) + (1 if n_modes > 1 else 0)`` slots (:func:`aux_size`) and does not record the
@@ -132,6 +142,14 @@ class Controller:
     def mode_parameters(self, cp_row: np.ndarray, mode: int) -> np.ndarray:
         """The parameter row of ``mode``: ``cp_row`` unchanged (one mode, the law's own)."""
         return cp_row
+
+    def memory_matrix(self, cp_row: np.ndarray) -> np.ndarray | None:
+        """The memory's own Jacobian for the sampled-data mode; None: integrate it by RK4."""
+        return None
+
+    def sampled(self, period_s: float):
+        """The controller to run at sample period ``period_s``: this one."""
+        return self
 
 
 @dataclass(frozen=True, eq=False)

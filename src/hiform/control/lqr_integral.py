@@ -31,7 +31,8 @@ from hiform.errors import ConfigError
 from hiform.params import QuadParams, PAPER_PARAMS
 
 __all__ = ["APPENDIX_B_Q_DIAG", "APPENDIX_B_R_DIAG", "PREFILTER_TAU_S", "LqrGains",
-           "design_lqr_integral", "LqrIntegral", "lqr_integral_law"]
+           "design_lqr_integral", "design_lqr_integral_discrete", "discrete_loop_matrices",
+           "LqrIntegral", "lqr_integral_law"]
 
 # Appendix B, read as in docs/paper-notes.md (LQR-I, first choice): [x in Eq. 7 order (12),
 # integrals of e_x, e_y, e_z (3)].
@@ -107,6 +108,50 @@ def design_lqr_integral(A: np.ndarray, B: np.ndarray, C_int: np.ndarray, Q: np.n
     return LqrGains(Kp=K[:, :n].copy(), Ki=K[:, n:].copy(), poles=np.asarray(poles))
 
 
+def design_lqr_integral_discrete(A: np.ndarray, B: np.ndarray, C_int: np.ndarray, Q: np.ndarray,
+                                 R: np.ndarray, period_s: float) -> LqrGains:
+    r"""Discrete-time LQR gains with integral action, for the law sampled every ``period_s``.
+
+    The plant is discretised with a zero-order hold (:func:`scipy.signal.cont2discrete`),
+    :math:`x_{k+1} = A_d x_k + B_d u_k`, and the integrator is the law's memory advanced by its
+    own zero-order hold, :math:`z_{k+1} = z_k + h\,C_{int} x_k` (what a sampled controller can
+    compute from its samples); :func:`control.dlqr` minimises
+    :math:`\sum_k x_{a,k}^T (Q h) x_{a,k} + u_k^T (R h) u_k` (the continuous cost's weights per
+    unit time). ``poles`` are the closed loop's eigenvalues in the z-plane, exactly those of the
+    implemented loop on the linear model. Gains as in :func:`design_lqr_integral`.
+    """
+    import control
+    from scipy.signal import cont2discrete
+
+    n, m = B.shape
+    k = C_int.shape[0]
+    if Q.shape != (n + k, n + k):
+        raise ConfigError(f"Q must be {(n + k, n + k)} for the augmented system, got {Q.shape}")
+    h = float(period_s)
+    Ad, Bd, *_ = cont2discrete((A, B, np.eye(n), np.zeros((n, m))), h, method="zoh")
+    Phi = np.block([[Ad, np.zeros((n, k))], [h * C_int, np.eye(k)]])
+    Gam = np.vstack([Bd, np.zeros((k, m))])
+    K, _, poles = control.dlqr(Phi, Gam, Q * h, R * h)
+    K = np.asarray(K)
+    return LqrGains(Kp=K[:, :n].copy(), Ki=K[:, n:].copy(), poles=np.asarray(poles))
+
+
+def discrete_loop_matrices(A: np.ndarray, B: np.ndarray, C_int: np.ndarray, gains: LqrGains,
+                           period_s: float) -> np.ndarray:
+    r"""The sampled closed loop's matrix :math:`\Phi - \Gamma K` on the augmented state
+    :math:`[x; z]` (the model of :func:`design_lqr_integral_discrete`), whatever the gains'
+    design: its eigenvalues say whether a set of gains held at ``period_s`` is stable."""
+    from scipy.signal import cont2discrete
+
+    n, m = B.shape
+    k = C_int.shape[0]
+    h = float(period_s)
+    Ad, Bd, *_ = cont2discrete((A, B, np.eye(n), np.zeros((n, m))), h, method="zoh")
+    Phi = np.block([[Ad, np.zeros((n, k))], [h * C_int, np.eye(k)]])
+    Gam = np.vstack([Bd, np.zeros((k, m))])
+    return Phi - Gam @ np.hstack([gains.Kp, gains.Ki])
+
+
 def _design_cached(A, B, C_int, Q, R) -> LqrGains:
     """:func:`design_lqr_integral`, remembered on disk for processes that have not imported
     python-control (see :mod:`hiform._cache`)."""
@@ -117,6 +162,19 @@ def _design_cached(A, B, C_int, Q, R) -> LqrGains:
         return {"Kp": g.Kp, "Ki": g.Ki, "poles": g.poles}
 
     out = memo_arrays("lqr-integral", (A, B, C_int, Q, R), compute, library="control")
+    return LqrGains(Kp=out["Kp"], Ki=out["Ki"], poles=out["poles"])
+
+
+def _design_discrete_cached(A, B, C_int, Q, R, period_s) -> LqrGains:
+    """:func:`design_lqr_integral_discrete`, remembered on disk like :func:`_design_cached`."""
+    from hiform._cache import memo_arrays
+
+    def compute():
+        g = design_lqr_integral_discrete(A, B, C_int, Q, R, period_s)
+        return {"Kp": g.Kp, "Ki": g.Ki, "poles": g.poles}
+
+    out = memo_arrays("lqr-integral-discrete", (A, B, C_int, Q, R, np.array([period_s])), compute,
+                      library="control")
     return LqrGains(Kp=out["Kp"], Ki=out["Ki"], poles=out["poles"])
 
 
@@ -174,6 +232,11 @@ class LqrIntegral(Controller):
         Diagonal of R (Appendix B: ones).
     prefilter_tau_s : float or None
         Time constant of the root's z prefilter [s]; None switches it off.
+    sample_period_s : float or None
+        None: the paper's continuous design (:func:`control.lqr`). A period [s]: the discrete
+        design for the law sampled at that period (:func:`design_lqr_integral_discrete`,
+        :func:`control.dlqr`); :meth:`sampled` makes it, and :func:`hiform.simulate` uses it
+        when given a control rate.
     model : QuadParams
         Design model (the nominal drone; robustness cases change the plant only).
 
@@ -188,6 +251,7 @@ class LqrIntegral(Controller):
     q_diag: np.ndarray = field(default_factory=lambda: APPENDIX_B_Q_DIAG.copy())
     r_diag: np.ndarray = field(default_factory=lambda: APPENDIX_B_R_DIAG.copy())
     prefilter_tau_s: float | None = PREFILTER_TAU_S
+    sample_period_s: float | None = None
     model: QuadParams = PAPER_PARAMS
     name: str = "lqr-i"
     n_ctrl_states: int = 4
@@ -207,7 +271,11 @@ class LqrIntegral(Controller):
         A, B = linearize(self.model)
         C = np.zeros((_N_INT, N_STATES))
         C[0, X], C[1, Y], C[2, Z] = 1.0, 1.0, 1.0
-        object.__setattr__(self, "_gains", _design_cached(A, B, C, np.diag(q), np.diag(r)))
+        h = self.sample_period_s
+        if h is not None and not (isinstance(h, (int, float)) and np.isfinite(h) and h > 0):
+            raise ConfigError(f"LQR-I sample_period_s must be a positive number of seconds or None, got {h!r}")
+        object.__setattr__(self, "_gains", _design_cached(A, B, C, np.diag(q), np.diag(r)) if h is None
+                           else _design_discrete_cached(A, B, C, np.diag(q), np.diag(r), float(h)))
         object.__setattr__(self, "_prefilter", None if self.prefilter_tau_s is None
                            else prefilter(self.prefilter_tau_s))
 
@@ -215,8 +283,46 @@ class LqrIntegral(Controller):
 
     @property
     def gains(self) -> LqrGains:
-        """The designed gains (computed once, at construction)."""
+        """The designed gains (computed once, at construction); ``poles`` in the s-plane for the
+        continuous design, in the z-plane for a discrete one."""
         return self._gains  # type: ignore[attr-defined]
+
+    def sampled(self, period_s: float) -> "LqrIntegral":
+        """This controller designed for the law sampled every ``period_s`` (``control.dlqr``).
+
+        Examples
+        --------
+        >>> g = LqrIntegral().sampled(0.01).gains
+        >>> bool(np.all(np.abs(g.poles) < 1))  # stable in the z-plane
+        True
+        """
+        from dataclasses import replace
+
+        return replace(self, sample_period_s=float(period_s))
+
+    def memory_matrix(self, cp_row: np.ndarray) -> np.ndarray:
+        """The memory's own Jacobian (4, 4): the integrators' inputs do not depend on the memory
+        but through the root's prefilter (``xi_z' = C q + D r_z - z``, ``q' = A q + B r_z``)."""
+        row = np.asarray(cp_row, dtype=float)
+        M = np.zeros((4, 4))
+        if row[_PF_ON] > 0.5:
+            M[2, 3] = row[_PF + 2]
+            M[3, 3] = row[_PF]
+        return M
+
+    def closed_loop_poles(self, period_s: float | None = None) -> np.ndarray:
+        """Eigenvalues of the linear closed loop with these gains: in the s-plane (continuous
+        loop) when ``period_s`` is None, else in the z-plane with the law sampled every
+        ``period_s`` (whatever the gains' design: the paper's continuous gains held at 100 Hz
+        have poles outside the unit circle)."""
+        A, B = linearize(self.model)
+        C = np.zeros((_N_INT, N_STATES))
+        C[0, X], C[1, Y], C[2, Z] = 1.0, 1.0, 1.0
+        g = self.gains
+        if period_s is None:
+            Aa = np.block([[A - B @ g.Kp, -B @ g.Ki], [C, np.zeros((_N_INT, _N_INT))]])
+            return np.linalg.eigvals(Aa)
+        return np.linalg.eigvals(discrete_loop_matrices(A, B, C, g, period_s))
 
     def parameters(self, formation, model=None):
         g = self.gains
@@ -240,4 +346,6 @@ class LqrIntegral(Controller):
 
     def settings(self):
         return {"name": self.name, "q_diag": self.q_diag.tolist(), "r_diag": self.r_diag.tolist(),
-                "prefilter_tau_s": self.prefilter_tau_s}
+                "prefilter_tau_s": self.prefilter_tau_s,
+                "design": "lqr" if self.sample_period_s is None else "dlqr",
+                "sample_period_s": self.sample_period_s}

@@ -431,6 +431,13 @@ class SmcPd(Controller):
                 row[_K + k] = 0.0
         return row
 
+    def memory_matrix(self, cp_row: np.ndarray) -> np.ndarray:
+        """The memory's own Jacobian (2, 2): each lead compensator ``q' = A q + B w`` with ``w``
+        the PD terms, which do not depend on ``q`` (zero for a loop without compensator); the
+        sampled-data loop advances the memory by its exact zero-order hold."""
+        row = np.asarray(cp_row, dtype=float)
+        return np.diag([row[_LA] if row[_LX] > 0.5 else 0.0, row[_LA] if row[_LY] > 0.5 else 0.0])
+
     def gains_for_level(self, level: int) -> dict:
         """PD gains of a hierarchy level: Table 9's row, or the deepest row for deeper levels."""
         levels = sorted(self.level_gains)

@@ -22,7 +22,7 @@ import types
 __all__ = ["kernel_variant", "ENGINE_MODULES"]
 
 ENGINE_MODULES = ("hiform.engine.rhs", "hiform.engine.etd2", "hiform.engine.rk4",
-                  "hiform.engine.rosw", "hiform.engine.loop")
+                  "hiform.engine.rosw", "hiform.engine.loop", "hiform.engine.sampled")
 """The modules of the time loop, in import order (:mod:`hiform.engine.bundles` is shared)."""
 
 _VARIANTS: dict[str, types.SimpleNamespace] = {}
@@ -80,14 +80,14 @@ def _build(kind: str) -> types.SimpleNamespace:
 
 
 def kernel_variant(kind: str) -> types.SimpleNamespace:
-    """The engine's modules as ``.rhs``, ``.etd2``, ``.rk4``, ``.rosw``, ``.loop``: ``"cached"``
+    """The engine's modules as ``.rhs``, ``.etd2``, ``.rk4``, ``.rosw``, ``.loop``, ``.sampled``: ``"cached"``
     (the modules themselves), ``"threaded"`` or ``"python"`` (see the module docstring); built
     once per process."""
     if kind not in _VARIANTS:
         if kind == "cached":
-            from hiform.engine import etd2, loop, rhs, rk4, rosw
+            from hiform.engine import etd2, loop, rhs, rk4, rosw, sampled
             _VARIANTS[kind] = types.SimpleNamespace(rhs=rhs, etd2=etd2, rk4=rk4, rosw=rosw,
-                                                    loop=loop, kind=kind)
+                                                    loop=loop, sampled=sampled, kind=kind)
         else:
             _VARIANTS[kind] = _build(kind)
     return _VARIANTS[kind]

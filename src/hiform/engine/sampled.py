@@ -1,0 +1,461 @@
+"""The sampled-data loop: laws at their sample instants, inputs held, links, faults.
+
+Time advances in ticks of ``h = period / ticks``. At every tick, drones are visited leaders first:
+
+1. a drone whose fault time has come fails (:mod:`hiform.network.settings`);
+2. a drone whose sample instant this is (``tick = phase + k * ticks``) advances its controller
+   memory over the period it just held (exact zero-order hold ``c += P cdot`` for laws whose memory
+   is linear in itself, else RK4 on ``cdot`` with the inputs held), reads its links (delivers the
+   messages that have arrived, re-attaches on a timeout or when its own leader is heard again),
+   forms its setpoint, runs its law once, holds the input, and publishes its state (each link
+   carries every ``every``-th publication of its leader);
+3. output ticks record the states, the held inputs and setpoints;
+4. every live drone's plant advances one RK4 step with its input held (the plant alone is not
+   stiff: the stiffness of the closed loop came from the feedback).
+
+Every random number is a keyed draw (:func:`hiform.network.keyed.keyed_uniform`).
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+
+from hiform._jit import njit
+from hiform._laws import call_law
+from hiform.dynamics import X, Z, derivatives_into, world_velocity_into
+from hiform.engine.rhs import STATUS_OK, check
+from hiform.network.keyed import BURST, JITTER, LOSS, keyed_uniform
+
+__all__ = ["Sampling", "Links", "Faults", "NetState", "Stats", "run_sampled", "net_state", "new_stats",
+           "ALIVE", "SILENT", "MOTOR_OFF", "CRASHED", "AGE_BINS"]
+
+ALIVE, SILENT, MOTOR_OFF, CRASHED = 0, 1, 2, 3
+"""Per-drone status codes."""
+
+AGE_BINS = 4096
+"""Bins (one tick wide) of the histogram of the age of the leader samples used; older ages fall
+into the last bin."""
+
+# Columns of the per-follower link settings ``Links.cfg`` (N, 10).
+C_EVERY, C_LAT, C_JIT, C_LOSS, C_GB, C_BG, C_BAD, C_GE, C_EXTRAP, C_TIMEOUT = range(10)
+# Columns of each link's integer state ``NetState.qi`` (N, 2, 5) and float state ``qf`` (N, 2, 3).
+Q_NXT, Q_BAD, Q_HEAD, Q_TAIL, Q_HAS = range(5)
+F_LAST, F_HEARD, F_STAMP = range(3)
+# Columns of ``Stats.counts`` (N, 4) and ``Stats.age`` (N, 2).
+N_SENT, N_LOST, N_DELIVERED, N_AGE = range(4)
+A_SUM, A_MAX = range(2)
+
+Sampling = namedtuple("Sampling", ["h", "ticks", "phase", "P", "exact", "tpo", "n_ticks",
+                                   "record_every"])
+"""The time grid: tick ``h`` [s], ``ticks`` per control period, each drone's clock ``phase``
+(N,) in ticks, the memory update ``P`` (N, nc, nc) (``exact``: ``c += P cdot``; else RK4 with
+the inputs held), ``tpo`` ticks per output step, ``n_ticks`` in the run, every
+``record_every``-th output recorded."""
+
+Links = namedtuple("Links", ["cfg", "keys", "pc", "root_of", "succ", "succ_lo", "ref_of", "cap"])
+"""Each follower's incoming link settings ``cfg`` (N, 10; columns ``C_*``: a message every
+``C_EVERY`` of the leader's samples, latency, jitter [s], loss, the Gilbert-Elliott chain, the
+extrapolate policy, the timeout [s]); ``keys`` (N, 2): each drone's index in its own formation
+and its seed, for the keyed draws; formation coordinates ``pc`` (N, 3) (the sum of the offsets
+from the root); ``root_of`` (N,); ``succ`` the drones by (root, level, name), ``succ_lo`` (N,)
+where each root's block starts; ``ref_of`` (N,) each drone's tree's reference row; ``cap`` the
+ring size of messages."""
+
+Faults = namedtuple("Faults", ["time", "kind", "ground"])
+"""Fault ``time`` (N,) [s] (inf: never) and ``kind`` (N,) (SILENT, MOTOR_OFF); ``ground``: a
+ground plane at z = 0."""
+
+NetState = namedtuple("NetState", ["pub_t", "pub_k", "pub_d", "npub", "qi", "qf", "held_d", "if_j",
+                                   "if_a", "cur", "status", "fail_t", "frozen", "sp", "spd", "u",
+                                   "aux", "cdot", "xs", "ts", "ks"])
+"""The loop's state (:func:`net_state`): each drone's publications (rings of ``cap``: time,
+sample index, position and world velocity; count); each follower's two links (0: to its own
+leader, 1: to the one it re-attached to): integer state ``qi`` (``Q_*``), float state ``qf``
+(``F_*``), newest sample ``held_d`` (N, 2, 6), in-flight ring (publication, arrival time); its
+current leader ``cur`` (-1: following the reference), status, failure time, frozen flag; held
+setpoint, input, diagnostics, memory derivative; the state and time of its last sample (RK4
+memory) and its sample count ``ks``."""
+
+Stats = namedtuple("Stats", ["counts", "age", "hist", "events", "n_events"])
+"""Per follower ``counts`` (N, 4; ``N_*``: messages sent to it, lost, delivered, samples used)
+and ``age`` (N, 2; sum and max of the age of the leader samples used [s]); the ages' histogram
+``hist`` (AGE_BINS ticks); re-attachment ``events`` (E, 4) = (t, drone, old, new leader) and
+their count ``n_events`` (1,)."""
+
+
+def net_state(n: int, nc: int, na: int, cap: int, leader: np.ndarray) -> NetState:
+    """A fresh :data:`NetState` for ``n`` drones."""
+    qf = np.zeros((n, 2, 3))
+    qf[:, :, F_LAST] = -np.inf
+    return NetState(
+        np.zeros((n, cap)), np.zeros((n, cap), dtype=np.int64), np.zeros((n, cap, 6)),
+        np.zeros(n, dtype=np.int64), np.zeros((n, 2, 5), dtype=np.int64), qf, np.zeros((n, 2, 6)),
+        np.zeros((n, 2, cap), dtype=np.int64), np.zeros((n, 2, cap)),
+        np.array(leader, dtype=np.int64), np.zeros(n, dtype=np.int64), np.full(n, np.inf),
+        np.zeros(n, dtype=np.bool_), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 4)),
+        np.zeros((n, max(na, 1))), np.zeros((n, nc)), np.zeros((n, 12)), np.zeros(n),
+        np.zeros(n, dtype=np.int64))
+
+
+def new_stats(n: int) -> Stats:
+    """Zeroed :data:`Stats` for ``n`` drones."""
+    return Stats(np.zeros((n, 4), dtype=np.int64), np.zeros((n, 2)), np.zeros(AGE_BINS, dtype=np.int64),
+                 np.zeros((4 * n + 64, 4)), np.zeros(1, dtype=np.int64))
+
+
+# The helpers below take plain arrays, not the bundles: a named tuple of more than four arrays
+# handed to a function in the per-drone loop cost up to 250 ns a call (every member's reference
+# count is updated), more than the plant's RK4 step.
+
+@njit(inline="always")
+def _event(events, n_events, t, i, old, new):
+    k = n_events[0]
+    if k < events.shape[0]:
+        events[k, 0] = t
+        events[k, 1] = i
+        events[k, 2] = old
+        events[k, 3] = new
+    n_events[0] = k + 1
+
+
+@njit
+def _reset_link(i, a, t, cap, worst, npub, pub_t, qi, qf):
+    """Link 1 of follower ``i`` starts listening to ``a`` at ``t``: as if subscribed all along, it
+    takes the publications of ``a`` sent within the link's worst delay before ``t``."""
+    lo = max(npub[a] - cap + 1, 0)
+    j = npub[a]
+    while j > lo and pub_t[a, (j - 1) % cap] >= t - worst - 1e-12:
+        j -= 1
+    qi[i, 1, Q_NXT] = j
+    qi[i, 1, Q_BAD] = 0
+    qi[i, 1, Q_HEAD] = 0
+    qi[i, 1, Q_TAIL] = 0
+    qi[i, 1, Q_HAS] = 0
+    qf[i, 1, F_LAST] = -np.inf
+    qf[i, 1, F_HEARD] = t
+
+
+@njit(inline="always")
+def _read_link(i, l, a, t, h, cap, cfg, keys, pub_t, pub_k, pub_d, npub, qi, qf, held_d, if_j, if_a,
+               counts):
+    """Follower ``i`` reads its link ``l`` from ``a`` at ``t``: every new publication of ``a`` is
+    drawn lost or given its arrival time (first in, first out); those arrived by ``t`` are
+    delivered. Returns True when something was delivered."""
+    seed, ki, ka = keys[i, 1], keys[i, 0], keys[a, 0]
+    every = int(cfg[i, C_EVERY])
+    ge_on = cfg[i, C_GE] > 0.5
+    for j in range(qi[i, l, Q_NXT], npub[a]):
+        slot = j % cap
+        k = pub_k[a, slot]
+        if k % every != 0:
+            continue
+        p = cfg[i, C_LOSS]
+        if ge_on:
+            v = keyed_uniform(seed, BURST, ka, ki, k)
+            if qi[i, l, Q_BAD] == 0:
+                if v < cfg[i, C_GB]:
+                    qi[i, l, Q_BAD] = 1
+            elif v < cfg[i, C_BG]:
+                qi[i, l, Q_BAD] = 0
+            if qi[i, l, Q_BAD] == 1:
+                p = cfg[i, C_BAD]
+        if l == 0:
+            counts[i, N_SENT] += 1
+        if p > 0.0 and keyed_uniform(seed, LOSS, ka, ki, k) < p:
+            if l == 0:
+                counts[i, N_LOST] += 1
+            continue
+        arr = pub_t[a, slot] + cfg[i, C_LAT]
+        if cfg[i, C_JIT] > 0.0:
+            arr += cfg[i, C_JIT] * keyed_uniform(seed, JITTER, ka, ki, k)
+        if arr < qf[i, l, F_LAST]:
+            arr = qf[i, l, F_LAST]  # first in, first out
+        qf[i, l, F_LAST] = arr
+        q = qi[i, l, Q_TAIL] % cap
+        if_j[i, l, q] = j
+        if_a[i, l, q] = arr
+        qi[i, l, Q_TAIL] += 1
+    qi[i, l, Q_NXT] = npub[a]
+    got = False
+    while qi[i, l, Q_HEAD] < qi[i, l, Q_TAIL]:
+        q = qi[i, l, Q_HEAD] % cap
+        if if_a[i, l, q] > t + 0.5 * h:
+            break
+        slot = if_j[i, l, q] % cap
+        qf[i, l, F_STAMP] = pub_t[a, slot]
+        for k in range(6):
+            held_d[i, l, k] = pub_d[a, slot, k]
+        qi[i, l, Q_HEAD] += 1
+        got = True
+    if got:
+        qi[i, l, Q_HAS] = 1
+        qf[i, l, F_HEARD] = t
+        if l == 0:
+            counts[i, N_DELIVERED] += 1
+    return got
+
+
+@njit
+def _new_leader(i, start, leader, status, cur, root_of, succ, succ_lo):
+    """The drone follower ``i`` re-attaches to when ``start`` is unheard: the nearest ancestor of
+    ``start`` that has not failed; with none, the successor root (the first live drone of its
+    tree by level and name), or -1 when that is ``i`` itself (it then follows the reference)."""
+    a = leader[start] if start >= 0 else -1
+    while a >= 0:
+        if status[a] == ALIVE:
+            return a
+        a = leader[a]
+    r = root_of[i]
+    k = succ_lo[i]
+    while k < succ.shape[0] and root_of[succ[k]] == r:
+        d = succ[k]
+        if status[d] == ALIVE:
+            return -1 if d == i else d
+        k += 1
+    return -1
+
+
+@njit
+def _memory_rk4(law, i, m, period, xs, ts, sp, spd, x0, cp, dc, c, scr, xb, x0b, spb, spdb, ub, ab):
+    """The increment ``dc`` of drone ``i``'s memory ``c`` over one period: RK4 in ``m`` steps on
+    the law's ``cdot`` with the state ``xs[i]``, setpoint and time ``ts[i]`` of its last sample
+    held (laws without :meth:`~hiform.control.base.Controller.memory_matrix`)."""
+    nc = c.shape[0]
+    hs = period / m
+    c0, k1, k2, k3, k4, ct = scr[0], scr[1], scr[2], scr[3], scr[4], scr[5]
+    for k in range(12):
+        xb[k] = xs[i, k]
+    for k in range(3):
+        x0b[k] = x0[i, k]
+        spb[k] = sp[i, k]
+        spdb[k] = spd[i, k]
+    for k in range(nc):
+        c0[k] = c[k]
+    for _ in range(m):
+        call_law(law, ts[i], xb, c0, spb, spdb, x0b, cp, ub, k1, ab)
+        for k in range(nc):
+            ct[k] = c0[k] + 0.5 * hs * k1[k]
+        call_law(law, ts[i], xb, ct, spb, spdb, x0b, cp, ub, k2, ab)
+        for k in range(nc):
+            ct[k] = c0[k] + 0.5 * hs * k2[k]
+        call_law(law, ts[i], xb, ct, spb, spdb, x0b, cp, ub, k3, ab)
+        for k in range(nc):
+            ct[k] = c0[k] + hs * k3[k]
+        call_law(law, ts[i], xb, ct, spb, spdb, x0b, cp, ub, k4, ab)
+        for k in range(nc):
+            c0[k] += hs / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+    for k in range(nc):
+        dc[k] = c0[k] - c[k]
+
+
+@njit(inline="always")
+def _applied(u, i, gain, amp, onset, t, ub):
+    """The input drone ``i``'s plant receives at ``t``: thrust ``K T + S(t)``, moments as held."""
+    ub[0] = u[i, 0] * gain[i]
+    if t >= onset[i] - 1e-9:
+        ub[0] += amp[i]
+    ub[1] = u[i, 1]
+    ub[2] = u[i, 2]
+    ub[3] = u[i, 3]
+
+
+@njit
+def _plant_step(z, i, u, p, gain, amp, onset, t, h, x, k1, k2, k3, k4, ub):
+    """One RK4 step of drone ``i``'s plant (``z[i, :12]``) with its input ``u[i]`` held."""
+    pi = p[i]
+    for k in range(12):
+        x[k] = z[i, k]
+    _applied(u, i, gain, amp, onset, t, ub)
+    derivatives_into(x, ub, pi, k1)
+    for k in range(12):
+        x[k] = z[i, k] + 0.5 * h * k1[k]
+    _applied(u, i, gain, amp, onset, t + 0.5 * h, ub)
+    derivatives_into(x, ub, pi, k2)
+    for k in range(12):
+        x[k] = z[i, k] + 0.5 * h * k2[k]
+    derivatives_into(x, ub, pi, k3)
+    for k in range(12):
+        x[k] = z[i, k] + h * k3[k]
+    _applied(u, i, gain, amp, onset, t + h, ub)
+    derivatives_into(x, ub, pi, k4)
+    for k in range(12):
+        z[i, k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+
+
+@njit(nogil=True)
+def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
+    """The sampled-data loop (module docstring) over ``smp.n_ticks`` ticks; ``z`` (N, ns) advances
+    in place. Returns ``(status, n_recorded, drone, output_step, component)``."""
+    n, ns = z.shape
+    nc = ns - 12
+    # Every bundle taken apart once (see the note above the helpers).
+    h, ticks, phase, P, exact, tpo, n_ticks, record_every = smp
+    order, leader, _, _, x0 = drones.tree
+    cp = drones.cp
+    params, gain = drones.plant
+    amp, onset = drones.dist
+    ref_r, ref_rd = refs
+    cfg, keys, pc, root_of, succ, succ_lo, ref_of, cap = lk
+    f_time, f_kind, ground = flt
+    pub_t, pub_k, pub_d, npub, qi, qf, held_d, if_j, if_a = st[:9]
+    cur, status, fail_t, frozen, sp, spd, u, aux, cdot, xs, ts, ks = st[9:]
+    counts, age_acc, hist, events, n_events = stats
+    out_z, out_u, out_sp, out_aux = out
+    na = out_aux.shape[2]
+    xb, cb, fc, spb, spdb, x0b, ub, ab = s.x, s.c, s.fc, s.sp, s.spd, s.x0, s.u, s.aux
+    ubuf = s.ubuf
+    dc = np.zeros(max(nc, 1))
+    scr = np.zeros((6, max(nc, 1)))
+    px, k1, k2, k3, k4 = np.zeros(12), np.zeros(12), np.zeros(12), np.zeros(12), np.zeros(12)
+    wv = np.zeros(3)
+    worst = np.zeros(n)
+    for i in range(n):
+        worst[i] = cfg[i, C_LAT] + cfg[i, C_JIT]
+    period = h * ticks
+    rec = 0
+    for tick in range(n_ticks + 1):
+        t = tick * h
+        for jj in range(n):
+            i = order[jj]
+            if frozen[i]:
+                continue
+            if status[i] == ALIVE and t >= f_time[i] - 1e-9:
+                status[i] = f_kind[i]
+                fail_t[i] = t
+                if f_kind[i] == MOTOR_OFF:
+                    for k in range(4):
+                        u[i, k] = 0.0
+                    if not ground:
+                        frozen[i] = True
+                        continue
+            if status[i] >= MOTOR_OFF:
+                continue
+            ph = phase[i]
+            if tick < ph or (tick - ph) % ticks != 0:
+                continue
+            kk = ks[i]
+            # 1. The memory over the period just held (exact zero-order hold, or RK4).
+            if kk > 0 and nc > 0:
+                if exact:
+                    for r in range(nc):
+                        acc = 0.0
+                        for c in range(nc):
+                            acc += P[i, r, c] * cdot[i, c]
+                        dc[r] = acc
+                else:
+                    for r in range(nc):
+                        cb[r] = z[i, 12 + r]
+                    _memory_rk4(law, i, ticks, period, xs, ts, sp, spd, x0, cp[i], dc, cb, scr,
+                                xb, x0b, spb, spdb, ub, ab)
+                for r in range(nc):
+                    z[i, 12 + r] += dc[r]
+            # 2. The links and the setpoint.
+            home = leader[i]
+            if home >= 0:
+                got0 = _read_link(i, 0, home, t, h, cap, cfg, keys, pub_t, pub_k, pub_d, npub, qi, qf,
+                                  held_d, if_j, if_a, counts)
+                if cur[i] != home:
+                    if got0:  # its own leader is heard again: back to it
+                        _event(events, n_events, t, i, cur[i], home)
+                        cur[i] = home
+                    elif cur[i] >= 0:
+                        _read_link(i, 1, cur[i], t, h, cap, cfg, keys, pub_t, pub_k, pub_d, npub, qi,
+                                   qf, held_d, if_j, if_a, counts)
+                l = 0 if cur[i] == home else 1
+                if cur[i] >= 0 and t - qf[i, l, F_HEARD] > cfg[i, C_TIMEOUT] + 1e-9:
+                    new = _new_leader(i, cur[i], leader, status, cur, root_of, succ, succ_lo)
+                    if new != cur[i]:
+                        _event(events, n_events, t, i, cur[i], new)
+                        cur[i] = new
+                        if new >= 0:
+                            _reset_link(i, new, t, cap, worst[i], npub, pub_t, qi, qf)
+                            _read_link(i, 1, new, t, h, cap, cfg, keys, pub_t, pub_k, pub_d, npub,
+                                       qi, qf, held_d, if_j, if_a, counts)
+            a = cur[i]
+            if a < 0:  # the root, or a drone that became the root
+                row = ref_of[i]
+                for k in range(3):
+                    sp[i, k] = ref_r[row, tick, k] + pc[i, k]
+                    spd[i, k] = ref_rd[row, tick, k]
+            else:
+                l = 0 if a == home else 1
+                if qi[i, l, Q_HAS] == 1:
+                    age = t - qf[i, l, F_STAMP]
+                    ahead = age if cfg[i, C_EXTRAP] > 0.5 else 0.0
+                    for k in range(3):
+                        sp[i, k] = held_d[i, l, k] + held_d[i, l, 3 + k] * ahead + pc[i, k] - pc[a, k]
+                        spd[i, k] = held_d[i, l, 3 + k]
+                    counts[i, N_AGE] += 1
+                    age_acc[i, A_SUM] += age
+                    if age > age_acc[i, A_MAX]:
+                        age_acc[i, A_MAX] = age
+                    b = int(age / h + 0.5)
+                    hist[min(b, AGE_BINS - 1)] += 1
+                elif l == 0:  # nothing heard yet: the leader's initial position, at rest
+                    for k in range(3):
+                        sp[i, k] = x0[a, k] + pc[i, k] - pc[a, k]
+                        spd[i, k] = 0.0
+                # else: re-attached, nothing from the new leader yet: the setpoint is held
+            # 3. The law, once; its input held until the next sample.
+            for r in range(12):
+                xb[r] = z[i, r]
+            for r in range(nc):
+                cb[r] = z[i, 12 + r]
+            for r in range(3):
+                spb[r] = sp[i, r]
+                spdb[r] = spd[i, r]
+                x0b[r] = x0[i, r]
+            call_law(law, t, xb, cb, spb, spdb, x0b, cp[i], ub, fc, ab)
+            for r in range(4):
+                u[i, r] = ub[r]
+            for r in range(nc):
+                cdot[i, r] = fc[r]
+            for r in range(na):
+                aux[i, r] = ab[r]
+            if not exact:
+                for r in range(12):
+                    xs[i, r] = xb[r]
+                ts[i] = t
+            ks[i] = kk + 1
+            # 4. Publish the sample.
+            if status[i] == ALIVE:
+                q = npub[i] % cap
+                pub_t[i, q] = t
+                pub_k[i, q] = kk
+                world_velocity_into(xb, wv)
+                for r in range(3):
+                    pub_d[i, q, r] = xb[X + r]
+                    pub_d[i, q, 3 + r] = wv[r]
+                npub[i] += 1
+        if tick % tpo == 0:
+            k_out = tick // tpo
+            if k_out % record_every == 0:
+                for i in range(n):
+                    for r in range(ns):
+                        out_z[rec, i, r] = z[i, r]
+                    for r in range(4):
+                        out_u[rec, i, r] = u[i, r]
+                    for r in range(3):
+                        out_sp[rec, i, r] = sp[i, r]
+                    for r in range(na):
+                        out_aux[rec, i, r] = aux[i, r]
+                rec += 1
+            code, drone, comp = check(z)
+            if code != STATUS_OK:
+                return code, rec, drone, k_out, comp
+        if tick == n_ticks:
+            break
+        for i in range(n):
+            if frozen[i]:
+                continue
+            _plant_step(z, i, u, params, gain, amp, onset, t, h, px, k1, k2, k3, k4, ubuf)
+            if ground and z[i, Z] < 0.0:  # on the ground: stopped, crashed
+                z[i, Z] = 0.0
+                for r in range(6):
+                    z[i, r] = 0.0
+                status[i] = CRASHED
+                fail_t[i] = min(fail_t[i], t + h)
+                frozen[i] = True
+    return STATUS_OK, rec, -1, n_ticks // tpo, -1

@@ -1,0 +1,234 @@
+"""The sampled-data mode at the engine's edge: time grid, links and faults as arrays.
+
+:func:`sampled_timing` checks a control rate against the output step and picks the tick;
+:func:`integrate_sampled` turns a :class:`~hiform.engine.problem.ClosedLoopProblem`, a
+:class:`~hiform.network.Network` and faults into the bundles of :mod:`hiform.engine.sampled` and
+runs its loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hiform._laws import law_argument
+from hiform.control.base import aux_size
+from hiform.engine.bundles import Record, make_scratch
+from hiform.engine.dispatch import check_memory
+from hiform.engine.problem import ClosedLoopProblem, row_classes
+from hiform.errors import ConfigError, shown
+from hiform.network.keyed import PHASE, keyed_uniform
+from hiform.network.settings import Fault, Network
+
+__all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "MAX_PLANT_STEP_S",
+           "PHASE_TICKS", "STATUS_NAMES", "memory_update"]
+
+MAX_PLANT_STEP_S = 0.01
+"""Longest RK4 step of a plant with its input held [s]: the held plant is not stiff, and at
+2.5 ms RK4's error on the paper's runs is below 1e-9 m (checked against Radau in the tests)."""
+
+PHASE_TICKS = 8
+"""With clock phases, a control period has at least this many ticks: the phases are drawn
+uniformly from the period's ticks."""
+
+STATUS_NAMES = ("ok", "silent", "motor-off", "crashed")
+"""Per-drone status names, by the codes of :mod:`hiform.engine.sampled`."""
+
+
+def _whole(ratio: float) -> int | None:
+    m = int(round(ratio))
+    return m if m >= 1 and abs(ratio - m) <= 1e-9 * max(1.0, ratio) else None
+
+
+@dataclass(frozen=True)
+class SampledTiming:
+    """The tick grid of a sampled-data run: ``period_s`` of the control law, ``ticks`` per
+    period, ``h`` = period / ticks, ``tpo`` ticks per output step."""
+
+    period_s: float
+    ticks: int
+    h: float
+    tpo: int
+
+
+def sampled_timing(control_rate_hz, dt_s: float, clock_phase: bool = False) -> SampledTiming:
+    """The tick grid for ``control_rate_hz`` and the output step ``dt_s``: the control period must
+    divide the output step, or be a whole number of output steps."""
+    if isinstance(control_rate_hz, bool) or not isinstance(control_rate_hz, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(control_rate_hz) or control_rate_hz <= 0:
+        raise ConfigError(f"control_rate_hz must be a positive number, got {shown(control_rate_hz)}")
+    period = 1.0 / float(control_rate_hz)
+    per_out = _whole(dt_s / period)
+    outs_per = _whole(period / dt_s)
+    if per_out is None and outs_per is None:
+        raise ConfigError(f"control_rate_hz = {control_rate_hz:g}: its period ({period * 1e3:g} ms) must divide "
+                          f"the output step dt_s = {dt_s * 1e3:g} ms or be a whole number of them")
+    if per_out is not None:  # periods within an output step
+        ticks = max(math.ceil(period / MAX_PLANT_STEP_S - 1e-9), PHASE_TICKS if clock_phase else 1)
+        return SampledTiming(period, ticks, period / ticks, per_out * ticks)
+    sub = max(math.ceil(dt_s / MAX_PLANT_STEP_S - 1e-9), 1)  # ticks per output step
+    ticks = outs_per * sub
+    if clock_phase and ticks < PHASE_TICKS:
+        sub = math.ceil(PHASE_TICKS / outs_per)
+        ticks = outs_per * sub
+    return SampledTiming(period, ticks, period / ticks, sub)
+
+
+def memory_update(ctrl, cp: np.ndarray, period_s: float) -> tuple[np.ndarray, bool]:
+    """``(P, exact)``: the per-drone matrices (N, nc, nc) of the exact zero-order-hold memory update
+    ``c += P cdot`` (``P = int_0^T exp(A s) ds`` for the memory's own Jacobian ``A``), when the
+    controller gives :meth:`~hiform.control.base.Controller.memory_matrix`; else zeros and False
+    (RK4 on the memory)."""
+    from scipy.linalg import expm
+
+    n = cp.shape[0]
+    nc = int(ctrl.n_ctrl_states)
+    get = getattr(ctrl, "memory_matrix", None)
+    if nc == 0:
+        return np.zeros((n, 0, 0)), True
+    first = None if get is None else get(cp[0])
+    if first is None:
+        return np.zeros((n, nc, nc)), False
+    rows, cls = row_classes(cp)
+    mats = np.empty((len(rows), nc, nc))
+    for k, row in enumerate(rows):
+        A = np.asarray(get(row), dtype=float)
+        if A.shape != (nc, nc):
+            raise ConfigError(f"controller {shown(ctrl.name)}: memory_matrix gave shape {A.shape}, "
+                              f"expected {(nc, nc)}")
+        block = np.zeros((2 * nc, 2 * nc))
+        block[:nc, :nc] = A * period_s
+        block[:nc, nc:] = np.eye(nc) * period_s
+        mats[k] = expm(block)[:nc, nc:]
+    return np.ascontiguousarray(mats[cls]), True
+
+
+def _link_arrays(prob: ClosedLoopProblem, network: Network, control_rate_hz: float) -> np.ndarray:
+    """Each follower's incoming link settings as the rows of ``Links.cfg`` (N, 10)."""
+    from hiform.engine import sampled as S
+
+    n = prob.z0.shape[0]
+    cfg = np.zeros((n, 10))
+    unknown = sorted(set(network.links) - set(prob.names))
+    if unknown:
+        raise ConfigError(f"network links: no drone named {shown(unknown[0])} in the formation")
+    for i, name in enumerate(prob.names):
+        s = network.for_drone(name)
+        every = 1
+        if s.rate_hz is not None:
+            every = _whole(control_rate_hz / s.rate_hz)
+            if every is None:
+                raise ConfigError(f"link of {shown(name)}: rate_hz = {s.rate_hz:g} must divide the control "
+                                  f"rate {control_rate_hz:g} Hz a whole number of times")
+        row = cfg[i]
+        row[S.C_EVERY], row[S.C_LAT], row[S.C_JIT], row[S.C_LOSS] = every, s.latency_s, s.jitter_s, s.loss
+        if s.burst is not None:
+            row[S.C_GB], row[S.C_BG], row[S.C_BAD] = (s.burst.p_good_to_bad, s.burst.p_bad_to_good,
+                                                      s.burst.loss_in_bad)
+            row[S.C_GE] = 1.0
+        row[S.C_EXTRAP] = float(s.policy == "extrapolate")
+        row[S.C_TIMEOUT] = float(network.timeout_s)
+    return cfg
+
+
+def _tree_arrays(prob: ClosedLoopProblem, ref_id: np.ndarray):
+    """Formation coordinates, each drone's root, the successor order and each tree's reference row."""
+    n = prob.z0.shape[0]
+    pc = np.zeros((n, 3))
+    root_of = np.empty(n, dtype=np.int64)
+    for i in prob.order:
+        ld = prob.leader[i]
+        if ld < 0:
+            root_of[i] = i
+        else:
+            pc[i] = pc[ld] + prob.offset[i]
+            root_of[i] = root_of[ld]
+    names = np.array(prob.names, dtype=object)
+    succ = np.array(sorted(range(n), key=lambda i: (root_of[i], int(prob.level[i]), names[i], i)),
+                    dtype=np.int64)
+    first = {}
+    for k, i in enumerate(succ):
+        first.setdefault(root_of[i], k)
+    succ_lo = np.array([first[root_of[i]] for i in range(n)], dtype=np.int64)
+    ref_of = np.ascontiguousarray(ref_id[root_of])
+    return pc, root_of, succ, succ_lo, ref_of
+
+
+def fault_arrays(prob: ClosedLoopProblem, faults, n_local: int | None = None):
+    """``(time, kind)`` per drone from :class:`~hiform.network.Fault` s (names of the formation;
+    in a batch, ``faults`` is per sample)."""
+    from hiform.engine.sampled import MOTOR_OFF, SILENT
+
+    n = prob.z0.shape[0]
+    time = np.full(n, np.inf)
+    kind = np.zeros(n, dtype=np.int64)
+    n_local = n if n_local is None else n_local
+    names = list(prob.names[:n_local])
+    per_sample = faults if (faults and isinstance(faults[0], (list, tuple))) else [faults or []] * (n // n_local)
+    for b, sample_faults in enumerate(per_sample):
+        for f in sample_faults:
+            if not isinstance(f, Fault):
+                raise ConfigError(f"faults must be Fault objects (or NAME@SECONDS[:KIND] strings), got {shown(f)}")
+            if f.drone not in names:
+                raise ConfigError(f"fault {f.text()}: no drone named {shown(f.drone)} in the formation")
+            i = b * n_local + names.index(f.drone)
+            if f.time_s < time[i]:
+                time[i] = f.time_s
+                kind[i] = SILENT if f.kind == "silent" else MOTOR_OFF
+    return time, kind
+
+
+def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
+                      network: Network, fault_time: np.ndarray, fault_kind: np.ndarray, ground: bool,
+                      seeds: np.ndarray, clock_phase: bool, n_local: int | None = None):
+    """Run the sampled-data loop on ``prob``; returns ``(status, n_recorded, drone, step,
+    component)``, the final state, the :data:`~hiform.engine.bundles.Record`, the final
+    :data:`~hiform.engine.sampled.NetState` and the :data:`~hiform.engine.sampled.Stats`.
+
+    ``seeds`` (N,) is each drone's seed (its sample's, in a batch); ``n_local`` the size of one
+    formation in a batch (keys are drone indices within their own formation)."""
+    from hiform.engine.sampled import C_JIT, C_LAT, Faults, Links, Sampling, net_state, new_stats
+    from hiform.engine.threads import kernel_variant
+
+    n, ns = prob.z0.shape
+    nc = ns - 12
+    n_local = n if n_local is None else n_local
+    ctrl = prob.controller
+    na = len(ctrl.aux_names)
+    law = law_argument(ctrl.law)
+    n_ticks = n_out * timing.tpo
+    n_rec = n_out // record_every + 1
+    check_memory(n_rec, n, ns, na, 0, 1, 0)
+    keys = np.ascontiguousarray(np.arange(n, dtype=np.int64) % n_local)
+    seeds = np.ascontiguousarray(np.asarray(seeds, dtype=np.int64))
+    rate = 1.0 / timing.period_s
+    cfg = _link_arrays(prob, network, rate)
+    worst = float(np.max(cfg[:, C_LAT] + cfg[:, C_JIT])) if n else 0.0
+    cap = int(math.ceil(worst / timing.period_s + 1e-9)) + 3
+    t = np.arange(n_ticks + 1) * timing.h
+    ref_r, ref_rd, ref_id = prob.reference_rows(t)
+    pc, root_of, succ, succ_lo, ref_of = _tree_arrays(prob, ref_id)
+    links = Links(cfg, np.ascontiguousarray(np.stack([keys, seeds], axis=1)), pc, root_of, succ,
+                  succ_lo, ref_of, cap)
+    phase = np.zeros(n, dtype=np.int64)
+    if clock_phase:
+        for i in range(n):
+            phase[i] = min(int(keyed_uniform(seeds[i], PHASE, keys[i], keys[i], 0) * timing.ticks),
+                           timing.ticks - 1)
+    P, exact = memory_update(ctrl, prob.cp, timing.period_s)
+    smp = Sampling(float(timing.h), int(timing.ticks), phase, P, bool(exact), int(timing.tpo),
+                   int(n_ticks), int(record_every))
+    flt = Faults(np.ascontiguousarray(fault_time, dtype=float), np.ascontiguousarray(fault_kind, dtype=np.int64),
+                 bool(ground))
+    st = net_state(n, nc, max(aux_size(ctrl), 1), cap, prob.leader)
+    stats = new_stats(n)
+    out = Record(np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),
+                 np.zeros((n_rec, n, na)))
+    z = prob.z0.copy()
+    drones = prob.drones(ref_id)
+    s = make_scratch(ns, max(aux_size(ctrl), 1))
+    kernel = kernel_variant(prob.kernel)
+    result = kernel.sampled.run_sampled(law, smp, z, drones, (ref_r, ref_rd), links, flt, st, stats, out, s)
+    return (*result, z, out, st, stats)
