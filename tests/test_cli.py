@@ -178,3 +178,50 @@ def test_threads_do_not_change_the_cli_figures(tmp_path, capsys):
         out.pop("wall_time_s")
         outs.append(out)
     assert outs[0] == outs[1]
+
+
+def _run_cli(args):
+    """``main(args)`` with its stdout and stderr captured: (status, out, err)."""
+    import contextlib
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(args)
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_run_sampled_with_links_is_reproducible_and_shows_re_attachment():
+    import json as _json
+
+    args = ["run", "--controller", "lqr-i", "--reference", "step", "--rate-hz", "100",
+            "--latency-ms", "20", "--loss", "0.1", "--seed", "1", "--json"]
+    outs = []
+    for _ in range(2):
+        code, out, err = _run_cli(args)
+        assert code == 0, err
+        d = _json.loads(out)
+        d.pop("wall_time_s")
+        outs.append(d)
+    assert outs[0] == outs[1]
+    assert outs[0]["network_stats"]["lost"] > 0 and outs[0]["sampled"]["control_rate_hz"] == 100
+    code, out, err = _run_cli(args + ["--fault", "f4@8"])
+    d = _json.loads(out)
+    assert code == 0, err
+    assert any(e["drone"] == "f8" and e["old_leader"] == "f4" and e["new_leader"] == "f1" for e in d["events"])
+    assert d["drone_status"]["f4"] == "silent"
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--loss", "0.1"], "--rate-hz"),
+    (["--rate-hz", "100", "--latency-ms", "-1"], "latency"),
+    (["--rate-hz", "100", "--loss", "1.5"], "loss"),
+    (["--rate-hz", "100", "--burst", "0.2"], "burst"),
+    (["--rate-hz", "100", "--fault", "f99@3"], "f99"),
+    (["--rate-hz", "70"], "divide"),
+])
+def test_run_bad_network_settings_exit_2(extra, needle):
+    code, out, err = _run_cli(["run", "--duration", "1"] + extra)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0]

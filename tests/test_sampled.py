@@ -297,3 +297,67 @@ def test_user_law_memory_by_rk4_matches_the_exact_hold():
     # ~ 1.4e-11 relative, accumulated over 500 steps into the positions
     np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-7)
     assert np.abs(b.x - a.x).max() > 0   # the two ways do differ: the RK4 path did run
+
+
+def test_batch_with_network_settings_per_sample_equals_single_runs():
+    from hiform.batch import monte_carlo, simulate_batch
+
+    nets = [Network(link=LinkSettings(loss=p, latency_s=0.02)) for p in (0.0, 0.3)]
+    faults = [[], ["f4@2"]]
+    batch = simulate_batch(None, "lqr-i", "step", 4.0, n_samples=2, control_rate_hz=100, network=nets,
+                           seed=[5, 6], faults=faults)
+    for j in range(2):
+        one = simulate(None, "lqr-i", "step", 4.0, control_rate_hz=100, network=nets[j], seed=5 + j,
+                       faults=faults[j])
+        res = batch.result(j)
+        np.testing.assert_array_equal(res.x, one.x)
+        assert res.events == one.events and res.drone_status == one.drone_status
+        assert res.network["lost"] == one.network["lost"]
+    assert batch.network[0]["lost"] == 0 and batch.network[1]["lost"] > 0
+    # a Monte Carlo over loss rates is one call; its metrics come out per sample
+    df = monte_carlo(None, "lqr-i", "step", 3, seed=1, mass_rel=0.0, duration_s=3.0, chunk=2,
+                     control_rate_hz=100,
+                     network=[Network(link=LinkSettings(loss=p)) for p in (0.0, 0.25, 0.5)])
+    assert list(df["status"]) == ["success"] * 3
+
+
+def test_formation_file_network_tables(tmp_path):
+    from hiform.errors import FormationError
+    from hiform.formation import load_formation, save_formation
+
+    text = paper_formation().to_dict()
+    text["network"] = {"latency_ms": 20.0, "loss": 0.1, "timeout_s": "inf"}
+    text["drone"][8]["link"] = {"latency_ms": 50.0}
+    f = paper_formation().from_dict(text)
+    assert f.network.link.latency_s == 0.02 and f.network.timeout_s == math.inf
+    assert f.network.for_drone("f8").latency_s == 0.05 and f.network.for_drone("f8").loss == 0.1
+    save_formation(f, tmp_path / "net.toml")
+    assert load_formation(tmp_path / "net.toml").network == f.network
+    r = simulate(f, "lqr-i", "step", 2.0, control_rate_hz=100)
+    assert r.settings["network"]["links"]["f8"]["latency_s"] == 0.05
+    for bad, needle in (({"loss": 2.0}, "loss"), ({"latency": 3}, "unknown key"),
+                        ({"burst": "0.1"}, "burst")):
+        d = paper_formation().to_dict()
+        d["network"] = bad
+        with pytest.raises(FormationError) as exc:
+            paper_formation().from_dict(d)
+        assert needle in str(exc.value)
+    d = paper_formation().to_dict()
+    d["drone"][0]["link"] = {"loss": 0.1}
+    with pytest.raises(FormationError, match="root"):
+        paper_formation().from_dict(d)
+
+
+def test_failed_drones_leave_the_metrics():
+    from hiform.metrics import kinetic_energy, mean_tracking_error, min_separation, string_stability
+
+    r = simulate(None, "lqr-i", "step", 10.0, control_rate_hz=100, faults=["f9@5:motor-off"])
+    i9 = r.names.index("f9")
+    live = r.live_mask()
+    assert live is not None and live[:, i9].sum() == 500
+    ke = kinetic_energy(r, per_drone=True)
+    assert np.all(ke[r.t >= 5.0, i9] == 0.0) and np.any(ke[r.t < 5.0, i9] > 0)
+    assert np.isfinite(mean_tracking_error(r)[i9])
+    assert np.isfinite(min_separation(r).distance_m)
+    ss = string_stability(r)
+    assert set(ss.peak_m) == {2, 3, 4} and all(np.isfinite(v) for v in ss.peak_m.values())

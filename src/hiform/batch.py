@@ -43,6 +43,9 @@ class BatchResult:
     names, leader, level, offset_m, g, status, message, settings
         As in :class:`hiform.result.SimResult`; ``status`` is the batch's (a divergence in any
         sample stops the batch; ``message`` names the sample).
+    events, drone_status, failed_at_s, network
+        Sampled-data batches: per sample, as in :class:`hiform.result.SimResult`
+        (``failed_at_s`` (B, N)).
     """
 
     t: np.ndarray
@@ -59,6 +62,16 @@ class BatchResult:
     message: str
     settings: dict[str, Any] = field(default_factory=dict)
     aux: dict[str, np.ndarray] = field(default_factory=dict)
+    events: tuple = ()
+    drone_status: tuple | None = None
+    failed_at_s: np.ndarray | None = None
+    network: tuple = ()
+
+    def live_mask(self) -> np.ndarray | None:
+        """(B, T, N) bool: the drone had not failed at that sample; None when none failed."""
+        if self.failed_at_s is None or not np.any(np.isfinite(self.failed_at_s)):
+            return None
+        return self.t[None, :, None] < np.asarray(self.failed_at_s)[:, None, :] - 1e-9
 
     @property
     def n_samples(self) -> int:
@@ -76,7 +89,11 @@ class BatchResult:
                          offset_m=self.offset_m, mass_kg=self.mass_kg[b], g=self.g,
                          status=self.status, message=self.message,
                          settings=dict(self.settings, sample=b),
-                         aux={k: v[b] for k, v in self.aux.items()})
+                         aux={k: v[b] for k, v in self.aux.items()},
+                         events=tuple(self.events[b]) if self.events else (),
+                         drone_status=None if self.drone_status is None else tuple(self.drone_status[b]),
+                         failed_at_s=None if self.failed_at_s is None else self.failed_at_s[b],
+                         network=self.network[b] if self.network else {})
 
 
 def _per_sample(value, n: int, label: str) -> list:
@@ -197,7 +214,9 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
                    case="nominal", plant_mass_kg: np.ndarray | None = None, dt_s: float = 0.01,
                    substeps: int | None = None, method: str | None = None, record_every: int = 1,
                    model: QuadParams = PAPER_PARAMS, threads: int | None = None,
-                   _buffers: dict | None = None) -> BatchResult:
+                   control_rate_hz: float | None = None, network=None, faults=None,
+                   ground: bool = False, seed=0, clock_phase: bool = False,
+                   discrete_design: bool = True, _buffers: dict | None = None) -> BatchResult:
     """Fly B independent samples of a formation in one compiled call.
 
     Parameters
@@ -218,6 +237,14 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     threads : int, optional
         Threads to split the *samples* over (default: Numba's thread count when the batch has at
         least :data:`PARALLEL_MIN_DRONES` drones in all). Results do not depend on it.
+    control_rate_hz, ground, clock_phase, discrete_design
+        Sampled-data control, as in :func:`hiform.simulate` (shared by all samples; one thread).
+    network : Network or list of Network, optional
+        The links, shared or one per sample (a Monte Carlo over loss rates is one call).
+    faults : list of faults, or a list of such lists (one per sample), optional
+    seed : int or list of int
+        Seed of the keyed draws, shared or one per sample: ``simulate_batch(...).result(b)``
+        equals :func:`hiform.simulate` with sample b's settings.
 
     Returns
     -------
@@ -233,7 +260,18 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     (3, 101, 10, 12)
     """
     wall0 = time.perf_counter()
+    sampled = control_rate_hz is not None
+    if not sampled and (network is not None or faults or ground or clock_phase):
+        raise ConfigError("network, faults, ground and clock_phase need sampled-data control: "
+                          "give control_rate_hz (e.g. 100)")
     lists = [len(v) for v in (controller, reference, case) if isinstance(v, (list, tuple))]
+    if isinstance(network, (list, tuple)):
+        lists.append(len(network))
+    if isinstance(seed, (list, tuple, np.ndarray)):
+        lists.append(len(seed))
+    per_sample_faults = bool(faults) and isinstance(faults[0], (list, tuple))
+    if per_sample_faults:
+        lists.append(len(faults))
     if plant_mass_kg is not None:
         plant_mass_kg = np.asarray(plant_mass_kg, dtype=float)
         if plant_mass_kg.ndim != 2:
@@ -261,6 +299,13 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
         raise ConfigError(f"simulate_batch's plant_mass_kg must be (samples, drones) = "
                           f"({plant_mass_kg.shape[0]}, {formation.n_drones}); got shape "
                           f"{plant_mass_kg.shape}")
+    if sampled:
+        return _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, dt_s=dt_s,
+                              method=method, substeps=substeps, record_every=record_every, model=model,
+                              threads=threads, control_rate_hz=control_rate_hz, network=network,
+                              faults=faults if per_sample_faults else [faults or []] * b, ground=ground,
+                              seed=seed, clock_phase=clock_phase, discrete_design=discrete_design,
+                              wall0=wall0)
     probs = [closed_loop_problem(formation, c, r, case=k, model=model, plant_mass_kg=m)
              for c, r, k, m in zip(ctrls, refs, cases, masses)]
     prob = _stack(probs)
@@ -298,6 +343,81 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
         aux={name: split(out_aux[..., k]) for k, name in enumerate(ctrl.aux_names)})
 
 
+def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s, method, substeps,
+                   record_every, model, threads, control_rate_hz, network, faults, ground, seed,
+                   clock_phase, discrete_design, wall0) -> BatchResult:
+    """:func:`simulate_batch` in the sampled-data mode: one forest, one sampled loop."""
+    from hiform.engine.problem import get_controller
+    from hiform.engine.sampling import STATUS_NAMES, fault_arrays, integrate_sampled, sampled_timing
+    from hiform.network import Network
+    from hiform.simulation import _checked_faults, _checked_seed, event_list, network_statistics
+
+    for name, value in (("method", method), ("substeps", substeps), ("threads", threads)):
+        if value is not None and not (name == "threads" and value == 1):
+            raise ConfigError(f"{name} is for the continuous loop; the sampled-data loop integrates "
+                              f"the held plant by RK4 (control_rate_hz = {control_rate_hz:g})")
+    timing = sampled_timing(control_rate_hz, float(dt_s), bool(clock_phase))
+    ctrls = [get_controller(c) for c in ctrls]
+    if discrete_design:
+        ctrls = [c.sampled(timing.period_s) if hasattr(c, "sampled") else c for c in ctrls]
+    probs = [closed_loop_problem(formation, c, r, case=k, model=model, plant_mass_kg=m)
+             for c, r, k, m in zip(ctrls, refs, cases, masses)]
+    prob = _stack(probs)
+    n = probs[0].z0.shape[0]
+    if duration_s is None:
+        duration_s = default_duration_s(probs[0].reference, cases[0], int(np.max(probs[0].level)))
+    duration_s, n_out, _, _, _ = resolve_timing(prob.controller, duration_s, dt_s, "rk4", 1, record_every)
+    default_net = getattr(formation, "network", None) or Network()
+    nets = _per_sample(default_net if network is None else network, b, "network")
+    seeds = [_checked_seed(s) for s in _per_sample(list(seed) if isinstance(seed, np.ndarray) else seed,
+                                                   b, "seed")]
+    per_faults = [_checked_faults(f) for f in faults]
+    f_time, f_kind = fault_arrays(prob, per_faults, n)
+    status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
+        prob, timing, n_out, int(record_every), nets, f_time, f_kind, bool(ground),
+        np.repeat(np.array(seeds, dtype=np.int64), n), bool(clock_phase), n)
+    if status == STATUS_OK:
+        exit_status, message = ExitStatus.SUCCESS, f"reached t = {n_out * dt_s:g} s"
+    else:
+        exit_status = ExitStatus.DIVERGED
+        message = f"sample {drone // n}: " + _divergence_message(prob, status, drone, step, comp, z, dt_s)
+
+    def split(a):
+        return np.moveaxis(a[:rec].reshape(rec, b, n, *a.shape[2:]), 1, 0)
+
+    ctrl = prob.controller
+    events, net_stats = [], []
+    all_events = event_list(prob, stats)
+    drone_of = stats.events[:len(all_events), 1].astype(int)
+    for j in range(b):
+        sub = _subproblem(prob, j * n, (j + 1) * n)
+        rows = slice(j * n, (j + 1) * n)
+        # per sample, but the age histogram (its p99) is the whole batch's
+        sub_stats = stats._replace(counts=stats.counts[rows], age=stats.age[rows])
+        events.append(tuple(e for e, d in zip(all_events, drone_of) if j * n <= d < (j + 1) * n))
+        net_stats.append(network_statistics(sub, None, sub_stats, timing.h))
+    settings = {"controller": ctrl.name, "reference": [r.name for r in prob.references],
+                "case": [c.name for c in cases], "duration_s": duration_s, "dt_s": float(dt_s),
+                "method": "sampled", "control_rate_hz": float(control_rate_hz),
+                "plant_step_s": float(timing.h), "record_every": int(record_every),
+                "network": [net.as_dict() for net in nets], "seed": seeds,
+                "faults": [[f.text() for f in fs] for fs in per_faults], "ground": bool(ground),
+                "clock_phase": bool(clock_phase), "discrete_design": bool(discrete_design),
+                "hiform_version": hiform.__version__, "n_samples": b,
+                "wall_time_s": time.perf_counter() - wall0}
+    fail = np.where(np.isfinite(st.fail_t), st.fail_t, np.inf).reshape(b, n)
+    return BatchResult(
+        t=np.arange(rec) * (dt_s * record_every), x=split(out.z)[..., :12], u=split(out.u),
+        setpoint=split(out.sp), mass_kg=prob.plant.mass_kg.reshape(b, n).copy(),
+        names=probs[0].names, leader=probs[0].leader, level=probs[0].level,
+        offset_m=probs[0].offset, g=float(model.g), status=exit_status, message=message,
+        settings=settings,
+        aux={name: split(out.aux[..., k]) for k, name in enumerate(ctrl.aux_names)},
+        events=tuple(events),
+        drone_status=tuple(tuple(STATUS_NAMES[int(c)] for c in st.status[j * n:(j + 1) * n]) for j in range(b)),
+        failed_at_s=fail, network=tuple(net_stats))
+
+
 def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples: int = 1000, *,
                 seed: int, mass_range_kg: tuple[float, float] | None = None,
                 mass_rel: float | None = None, duration_s: float | None = None, chunk: int = 100,
@@ -318,6 +438,11 @@ def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples:
     mass_range_kg : (float, float), optional
         Absolute range [kg] instead (default, when neither is given: (0.8, 1.2) kg, that is
         1.0-1.5 times the nominal 0.8 kg; the fast-engine benchmark's reading).
+    **kwargs
+        :func:`simulate_batch`'s; with ``control_rate_hz``, ``network`` and ``faults`` may be lists
+        of one entry per sample (a Monte Carlo over loss rates is one call), and each sample's
+        keyed draws take their seed from ``SeedSequence(seed).spawn`` by sample index unless
+        ``seed`` is given.
 
     Returns
     -------
@@ -348,12 +473,23 @@ def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples:
                           f"{mass_range_kg}, n_samples={n_samples}, chunk={chunk}")
     rng = np.random.default_rng(seed)
     masses = rng.uniform(lo, hi, size=(n_samples, formation.n_drones))
+    per_sample = {}
+    for key in ("network", "faults"):
+        value = kwargs.get(key)
+        if isinstance(value, (list, tuple)) and len(value) == n_samples and (
+                key == "network" or (value and isinstance(value[0], (list, tuple)))):
+            per_sample[key] = list(kwargs.pop(key))
+    if kwargs.get("control_rate_hz") is not None and "seed" not in kwargs:
+        # each sample's keyed draws from its own child of the seed, by sample index
+        children = np.random.SeedSequence(seed).spawn(n_samples)
+        per_sample["seed"] = [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
     rows = []
     buffers: dict = {}  # the record, reused by every chunk (its metrics are taken before the next)
     for start in tqdm(range(0, n_samples, chunk), disable=not progress, desc="monte carlo"):
         m = masses[start:start + chunk]
+        sliced = {k: v[start:start + chunk] for k, v in per_sample.items()}
         batch = simulate_batch(formation, controller, reference, duration_s, plant_mass_kg=m,
-                               _buffers=buffers, **kwargs)
+                               _buffers=buffers, **kwargs, **sliced)
         ok = batch.status == ExitStatus.SUCCESS and len(batch.t) >= 2
         # The metrics of a whole chunk at once, with the same functions as for one flight.
         ke_max = metrics.kinetic_energy(batch).max(axis=1)

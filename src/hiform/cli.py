@@ -97,6 +97,9 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None,
                      help="directory for the result file (result.npz), summary.json and a 3-D figure")
     run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    from hiform.network.cli_args import add_network_arguments
+
+    add_network_arguments(run)
 
     rep = sub.add_parser("reproduce", help="run the paper's whole study and write the report")
     rep.add_argument("--out", type=Path, default=Path("hiform-report"),
@@ -195,9 +198,12 @@ def _cmd_run(args) -> int:
     record_every = args.record_every
     if record_every is None:
         record_every = auto_record_every(formation.n_drones, n_out, doubles)
+    from hiform.network.cli_args import network_kwargs, network_summary_lines
+
+    net = network_kwargs(args, formation)
     result = simulate(formation, controller, args.reference, args.duration, dt_s=args.dt,
                       case=args.case, substeps=args.substeps, method=args.method,
-                      record_every=record_every, threads=args.threads)
+                      record_every=record_every, threads=args.threads, **net)
     out = {
         "controller": args.controller, "reference": args.reference, "case": args.case,
         "duration_s": result.settings["duration_s"], "formation": str(args.formation or "paper"),
@@ -209,6 +215,13 @@ def _cmd_run(args) -> int:
     }
     out.update(to_json_metrics(result))
     out["level_error_m"] = {str(k): v for k, v in level_error_stats(result).items()}
+    if net:
+        out["sampled"] = {k: result.settings[k] for k in ("control_rate_hz", "plant_step_s", "network",
+                                                           "faults", "ground", "seed", "clock_phase",
+                                                           "discrete_design")}
+        out["network_stats"] = result.network
+        out["events"] = list(result.events)
+        out["drone_status"] = dict(zip(result.names, result.drone_status))
     out["wall_time_s"] = result.settings["wall_time_s"]
     if args.out is not None:
         from hiform.report.figures import plot_trajectories_3d, save, use_agg
@@ -222,7 +235,11 @@ def _cmd_run(args) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(_summary(out, formation.n_drones, automatic=args.record_every is None))
+        text = _summary(out, formation.n_drones, automatic=args.record_every is None)
+        if net:
+            head, _, tail = text.rpartition("\n")
+            text = "\n".join([head, *network_summary_lines(result), tail])
+        print(text)
     if not result.success:
         print(f"hiform: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED

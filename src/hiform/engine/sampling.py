@@ -22,7 +22,7 @@ from hiform.errors import ConfigError, shown
 from hiform.network.keyed import PHASE, keyed_uniform
 from hiform.network.settings import Fault, Network
 
-__all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "MAX_PLANT_STEP_S",
+__all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "link_rows", "fault_arrays", "MAX_PLANT_STEP_S",
            "PHASE_TICKS", "STATUS_NAMES", "memory_update"]
 
 MAX_PLANT_STEP_S = 0.01
@@ -105,16 +105,18 @@ def memory_update(ctrl, cp: np.ndarray, period_s: float) -> tuple[np.ndarray, bo
     return np.ascontiguousarray(mats[cls]), True
 
 
-def _link_arrays(prob: ClosedLoopProblem, network: Network, control_rate_hz: float) -> np.ndarray:
+def link_rows(names, network: Network, control_rate_hz: float) -> np.ndarray:
     """Each follower's incoming link settings as the rows of ``Links.cfg`` (N, 10)."""
     from hiform.engine import sampled as S
 
-    n = prob.z0.shape[0]
+    n = len(names)
     cfg = np.zeros((n, 10))
-    unknown = sorted(set(network.links) - set(prob.names))
+    if not isinstance(network, Network):
+        raise ConfigError(f"network must be a hiform.network.Network, got {shown(network)}")
+    unknown = sorted(set(network.links) - set(names))
     if unknown:
         raise ConfigError(f"network links: no drone named {shown(unknown[0])} in the formation")
-    for i, name in enumerate(prob.names):
+    for i, name in enumerate(names):
         s = network.for_drone(name)
         every = 1
         if s.rate_hz is not None:
@@ -181,14 +183,15 @@ def fault_arrays(prob: ClosedLoopProblem, faults, n_local: int | None = None):
 
 
 def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
-                      network: Network, fault_time: np.ndarray, fault_kind: np.ndarray, ground: bool,
+                      network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground: bool,
                       seeds: np.ndarray, clock_phase: bool, n_local: int | None = None):
     """Run the sampled-data loop on ``prob``; returns ``(status, n_recorded, drone, step,
     component)``, the final state, the :data:`~hiform.engine.bundles.Record`, the final
     :data:`~hiform.engine.sampled.NetState` and the :data:`~hiform.engine.sampled.Stats`.
 
     ``seeds`` (N,) is each drone's seed (its sample's, in a batch); ``n_local`` the size of one
-    formation in a batch (keys are drone indices within their own formation)."""
+    formation in a batch (keys are drone indices within their own formation), ``network`` one
+    :class:`~hiform.network.Network` or one per sample."""
     from hiform.engine.sampled import C_JIT, C_LAT, Faults, Links, Sampling, net_state, new_stats
     from hiform.engine.threads import kernel_variant
 
@@ -204,7 +207,9 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
     keys = np.ascontiguousarray(np.arange(n, dtype=np.int64) % n_local)
     seeds = np.ascontiguousarray(np.asarray(seeds, dtype=np.int64))
     rate = 1.0 / timing.period_s
-    cfg = _link_arrays(prob, network, rate)
+    nets = network if isinstance(network, (list, tuple)) else [network] * (n // n_local)
+    cfg = np.ascontiguousarray(np.concatenate(
+        [link_rows(prob.names[b * n_local:(b + 1) * n_local], net, rate) for b, net in enumerate(nets)]))
     worst = float(np.max(cfg[:, C_LAT] + cfg[:, C_JIT])) if n else 0.0
     cap = int(math.ceil(worst / timing.period_s + 1e-9)) + 3
     t = np.arange(n_ticks + 1) * timing.h

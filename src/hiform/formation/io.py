@@ -19,6 +19,13 @@ File format (TOML)::
     [levels.3]             # optional gain overrides for every drone of level 3
     x_lead = true
 
+    [network]              # optional: every link of a sampled-data flight (hiform.network)
+    latency_ms = 20.0      # also rate_hz, jitter_ms, loss, burst = "0.05:0.5", policy, timeout_s
+    loss = 0.1
+
+    [drone.link]           # optional, after a [[drone]]: that follower's incoming link
+    latency_ms = 50.0
+
 Exactly the drones without ``leader`` are roots, and there must be exactly one. A drone's gains are the
 table of its level updated by its own ``[drone.gains]`` table; keys in neither keep the controller's
 defaults. The gains are SMC-PD's (:mod:`hiform.control.smc_pd`): its defaults are Table 9's row of the
@@ -48,8 +55,8 @@ else:  # pragma: no cover - Python 3.10
 
 __all__ = ["formation_toml", "load_formation", "save_formation"]
 
-_TOP_KEYS = ("description", "drone", "levels")
-_DRONE_KEYS = ("name", "leader", "offset_m", "initial_position_m", "gains")
+_TOP_KEYS = ("description", "drone", "levels", "network")
+_DRONE_KEYS = ("name", "leader", "offset_m", "initial_position_m", "gains", "link")
 
 
 def _to_dict(formation: Formation) -> dict[str, Any]:
@@ -63,12 +70,36 @@ def _to_dict(formation: Formation) -> dict[str, Any]:
         entry["initial_position_m"] = [float(v) for v in formation.initial_position_m[i]]
         if formation.gains[i] is not None:
             entry["gains"] = dict(formation.gains[i])
+        net = formation.network
+        if net is not None and name in net.links:
+            entry["link"] = _link_table(net.links[name])
         drones.append(entry)
     out: dict[str, Any] = {}
     if formation.description:
         out["description"] = formation.description
+    if formation.network is not None:
+        table = _link_table(formation.network.link)
+        if formation.network.timeout_s != float("inf"):
+            table["timeout_s"] = float(formation.network.timeout_s)
+        else:
+            table["timeout_s"] = "inf"
+        out["network"] = table
     out["drone"] = drones
     return out
+
+
+def _link_table(s) -> dict[str, Any]:
+    """A :class:`~hiform.network.LinkSettings` as a file's table (times in ms)."""
+    table: dict[str, Any] = {}
+    if s.rate_hz is not None:
+        table["rate_hz"] = float(s.rate_hz)
+    table["latency_ms"] = s.latency_s * 1e3
+    table["jitter_ms"] = s.jitter_s * 1e3
+    table["loss"] = s.loss
+    if s.burst is not None:
+        table["burst"] = s.burst.text()
+    table["policy"] = s.policy
+    return table
 
 
 def _vector(value: Any, where: str) -> list[float]:
@@ -109,6 +140,7 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
     offsets: list[list[float]] = []
     initial: list[list[float]] = []
     own_gains: list[dict | None] = []
+    links: dict[str, Any] = {}
     seen: dict[str, int] = {}
     for k, entry in enumerate(drones):
         label = f"drone #{k + 1}"
@@ -145,6 +177,10 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
         leader_names.append(lead)
         g = entry.get("gains")
         own_gains.append(None if g is None else _check_gains(g, f"{label}: gains"))
+        if "link" in entry:
+            if lead is None:
+                raise FormationError(f"{label}: link: given for the root (a link is a follower's incoming one)")
+            links[name] = entry["link"]
         names.append(name)
 
     leader = []
@@ -156,8 +192,15 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
         else:
             leader.append(seen[lead])
 
+    from hiform.errors import ConfigError
+    from hiform.network import network_from_table
+
+    try:
+        network = network_from_table(d.get("network"), links)
+    except ConfigError as exc:
+        raise FormationError(str(exc)) from None
     tree = cls(names=tuple(names), leader=leader, offset_m=offsets, initial_position_m=initial,
-               gains=tuple(own_gains), description=description)
+               gains=tuple(own_gains), description=description, network=network)
 
     levels = d.get("levels")
     if levels is None:
@@ -187,7 +230,8 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
         else:
             merged.append({**(lv or {}), **(own_gains[i] or {})})
     return cls(names=tree.names, leader=tree.leader, offset_m=tree.offset_m,
-               initial_position_m=tree.initial_position_m, gains=tuple(merged), description=description)
+               initial_position_m=tree.initial_position_m, gains=tuple(merged), description=description,
+               network=network)
 
 
 def load_formation(path: str | Path) -> Formation:

@@ -82,6 +82,9 @@ class Formation:
         :data:`hiform.control.smc_pd.GAIN_SCHEMA`); None means the controller's defaults.
     description : str
         Free text (the file's ``description``).
+    network : hiform.network.Network or None
+        The links of a sampled-data flight (the file's ``[network]`` and ``[drone.link]`` tables),
+        used by :func:`hiform.simulate` when it is given a control rate and no network.
 
     Raises
     ------
@@ -104,6 +107,7 @@ class Formation:
     initial_position_m: np.ndarray
     gains: tuple[dict | None, ...] = ()
     description: str = ""
+    network: Any = None
     _level: np.ndarray = field(init=False, repr=False)
     _order: np.ndarray = field(init=False, repr=False)
     _children: tuple[tuple[int, ...], ...] = field(init=False, repr=False)
@@ -226,6 +230,14 @@ class Formation:
                 )
             first[key] = i
 
+        if self.network is not None:
+            from hiform.network import Network
+
+            if not isinstance(self.network, Network):
+                raise FormationError(f"network: expected a hiform.network.Network, got {shown(self.network)}")
+            unknown = sorted(set(self.network.links) - set(names))
+            if unknown:
+                raise FormationError(f"drone {shown(unknown[0])}: link settings for a drone not in the formation")
         object.__setattr__(self, "_level", _readonly(level))
         object.__setattr__(self, "_order", _readonly(np.array(order, dtype=np.int64)))
         object.__setattr__(self, "_children", tuple(tuple(c) for c in children))
@@ -233,7 +245,7 @@ class Formation:
     def __reduce__(self) -> tuple[Any, ...]:
         # Pickle through the constructor, so that an unpickled copy is validated and read-only too.
         return (Formation, (self.names, self.leader, self.offset_m, self.initial_position_m, self.gains,
-                            self.description))
+                            self.description, self.network))
 
     # ------------------------------------------------------------------ derived
     @property
@@ -369,6 +381,7 @@ class Formation:
             initial_position_m=self.initial_position_m + s,
             gains=self.gains,
             description=self.description,
+            network=self.network,
         )
 
     # ------------------------------------------------------------------ dict / TOML form

@@ -15,6 +15,9 @@ brackets; every name below is importable from ``hiform.metrics`` itself):
   [``tracking``];
 * the quadratic cost of Table 8: :func:`control_cost` [``cost``];
 * whether a run ended settled, and why not (:func:`settling`) [``settling``];
+* beyond the paper, what a network does: spacing errors, string stability, time below the safety
+  distance (:func:`spacing_error`, :func:`string_stability`, :func:`time_below_safety`)
+  [``spacing``];
 * the headline metrics of a run as JSON-ready types: :func:`to_json_metrics` [``summary``].
 
 Axis order follows :mod:`hiform.result`: ``(time, drone, component)``. Nothing here prints or
@@ -44,6 +47,7 @@ from hiform.metrics.energy import (
 )
 from hiform.metrics.settling import SETTLED_TOL_M, Settling, settling
 from hiform.metrics.stepinfo import SETTLING_BANDS, StepInfo, stepinfo
+from hiform.metrics.spacing import StringStability, spacing_error, string_stability, time_below_safety
 from hiform.metrics.summary import to_json_metrics
 from hiform.metrics.tracking import level_error_stats, mean_tracking_error, tracking_error
 
@@ -58,4 +62,5 @@ __all__ = [
     "close_pairs", "neighbour_pairs", "MinSeparation", "min_separation", "SAFETY_DISTANCE_M",
     "tracking_error", "mean_tracking_error", "level_error_stats",
     "CostBreakdown", "control_cost", "Settling", "settling", "SETTLED_TOL_M", "to_json_metrics",
+    "spacing_error", "StringStability", "string_stability", "time_below_safety",
 ]

@@ -118,13 +118,15 @@ def nominal_distances(
 def _pair_minima(
     result: SimResult, pairs: list[tuple[int, int]]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Minimum distance over time of each pair and the sample index where it occurs."""
-    p = result.pos_w
+    """Minimum distance over time of each pair and the sample index where it occurs (failed
+    drones left out: inf when a pair never had both drones live)."""
+    p = live_positions(result)
     d_min = np.empty(len(pairs))
     k_min = np.empty(len(pairs), dtype=int)
     for start in range(0, len(pairs), _PAIR_CHUNK):
         chunk = np.asarray(pairs[start:start + _PAIR_CHUNK], dtype=int).reshape(-1, 2)
         d = np.linalg.norm(p[:, chunk[:, 0]] - p[:, chunk[:, 1]], axis=-1)  # (T, chunk)
+        d = np.where(np.isnan(d), np.inf, d)
         k = np.argmin(d, axis=0)
         d_min[start:start + len(chunk)] = d[k, np.arange(len(chunk))]
         k_min[start:start + len(chunk)] = k
@@ -247,6 +249,14 @@ def _closest_pairs(p, dist, pair):
         pair[s, 1] = bj
 
 
+def live_positions(result: SimResult) -> np.ndarray:
+    """World positions (T, N, 3), NaN where a drone had failed (:meth:`SimResult.live_mask`):
+    separations count the live drones only."""
+    live = result.live_mask() if hasattr(result, "live_mask") else None
+    p = result.pos_w
+    return p if live is None else np.where(live[..., None], p, np.nan)
+
+
 def min_separation(result: SimResult, *, every: int = 1) -> MinSeparation:
     """Minimum distance between any two drones, with a k-d tree per sample.
 
@@ -276,21 +286,30 @@ def min_separation(result: SimResult, *, every: int = 1) -> MinSeparation:
     per_sample = np.empty(samples.size)
     pair_at = np.empty((samples.size, 2), dtype=int)
     self_idx = np.arange(n)
+    live = result.live_mask() if hasattr(result, "live_mask") else None
     if n <= _BRUTE_FORCE_MAX_DRONES:
-        # Small formations: all pairs of all samples at once is cheaper than a tree per sample.
-        _closest_pairs(result.pos_w[::every], per_sample, pair_at)
+        # Small formations: all pairs of all samples at once is cheaper than a tree per sample;
+        # failed drones are NaN, which no comparison takes.
+        _closest_pairs(live_positions(result)[::every], per_sample, pair_at)
     else:
         from scipy.spatial import cKDTree  # lazy: keeps `hiform run` start-up short
 
         for s, k in enumerate(samples):
             p = result.pos_w[k]
+            ids = self_idx if live is None else np.flatnonzero(live[k])
+            if live is not None:
+                if ids.size < 2:
+                    per_sample[s], pair_at[s] = np.inf, (0, 1)
+                    continue
+                p = p[ids]
             dist, nbr = cKDTree(p).query(p, k=2)
+            self_idx_k = np.arange(len(ids))
             # With coincident points the query may list the other point first: take the other one.
-            other = np.where(nbr[:, 0] != self_idx, nbr[:, 0], nbr[:, 1])
-            d_other = np.where(nbr[:, 0] != self_idx, dist[:, 0], dist[:, 1])
+            other = np.where(nbr[:, 0] != self_idx_k, nbr[:, 0], nbr[:, 1])
+            d_other = np.where(nbr[:, 0] != self_idx_k, dist[:, 0], dist[:, 1])
             i = int(np.argmin(d_other))
             per_sample[s] = d_other[i]
-            pair_at[s] = sorted((i, int(other[i])))
+            pair_at[s] = sorted((int(ids[i]), int(ids[other[i]])))
     s_min = int(np.argmin(per_sample))
     i, j = pair_at[s_min]
     return MinSeparation(distance_m=float(per_sample[s_min]),

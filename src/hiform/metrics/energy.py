@@ -30,11 +30,13 @@ def kinetic_energy(result: SimResult, *, per_drone: bool = False) -> np.ndarray:
     Returns
     -------
     ndarray, shape (T,) or (T, N) (batch: (B, T) or (B, T, N))
-        Translational kinetic energy [J]. The body velocity ``[vx vy vz]`` is the world velocity
+        Translational kinetic energy [J] of the live drones (a drone that failed in a sampled
+        run counts from its failure on as 0). The body velocity ``[vx vy vz]`` is the world velocity
         rotated into the body frame, so its norm is the speed.
     """
     v_b = result.x[..., VX:VZ + 1]
     ke = 0.5 * np.asarray(result.mass_kg)[..., np.newaxis, :] * np.einsum("...k,...k->...", v_b, v_b)
+    ke = _live_only(result, ke)
     return ke if per_drone else ke.sum(axis=-1)
 
 
@@ -51,10 +53,19 @@ def potential_energy(result: SimResult, *, per_drone: bool = False) -> np.ndarra
     Returns
     -------
     ndarray, shape (T,) or (T, N) (batch: (B, T) or (B, T, N))
-        Gravitational potential energy [J].
+        Gravitational potential energy [J] of the live drones.
     """
     pe = np.asarray(result.mass_kg)[..., np.newaxis, :] * result.g * result.pos_w[..., 2]
+    pe = _live_only(result, pe)
     return pe if per_drone else pe.sum(axis=-1)
+
+
+def _live_only(result, e: np.ndarray) -> np.ndarray:
+    """``e`` (T, N) with the drones that had failed (:meth:`SimResult.live_mask`) counted as 0:
+    a run's energies count its live drones only."""
+    mask = getattr(result, "live_mask", None)
+    live = mask() if callable(mask) else None
+    return e if live is None else np.where(live, e, 0.0)
 
 
 def ke_max(result: SimResult) -> float:

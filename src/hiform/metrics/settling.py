@@ -95,8 +95,11 @@ def settling(result: SimResult, *, tol_m: float = SETTLED_TOL_M) -> Settling:
     at_rest = bool(np.ptp(sp, axis=0).max() < 1e-3) if sp.size else False
     change, worst = float("nan"), None
     if at_rest:
-        err = tracking_error(result)[final]
-        change_by_drone = err.max(axis=0) - err.min(axis=0)
+        err = tracking_error(result)[final]  # NaN where a drone had failed: left out
+        live = ~np.any(np.isnan(err), axis=0)
+        change_by_drone = np.full(err.shape[1], -np.inf)
+        if live.any():
+            change_by_drone[live] = err[:, live].max(axis=0) - err[:, live].min(axis=0)
         k = int(np.argmax(change_by_drone))
         change, worst = float(change_by_drone[k]), str(result.names[k])
     reason = None

@@ -6,7 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from hiform.metrics.distances import min_distances, min_separation, neighbour_pairs
+from hiform.metrics.distances import SAFETY_DISTANCE_M, min_distances, min_separation, neighbour_pairs
+from hiform.metrics.spacing import string_stability
 from hiform.metrics.energy import ke_max, t_pe
 from hiform.metrics.settling import settling
 from hiform.metrics.tracking import mean_tracking_error
@@ -38,6 +39,8 @@ def to_json_metrics(result: SimResult, *, max_all_pairs: int = 50) -> dict[str, 
         energy stayed settled over the final window), ``settled`` and ``unsettled_reason``
         (:func:`hiform.metrics.settling`), ``d_min_m`` (``"A-B"`` ->
         m), ``min_separation_m`` (``{"distance_m", "pair", "time_s"}``, absent with one drone),
+        ``time_below_safety_s`` and ``string_stability`` (:mod:`hiform.metrics.spacing`; with two
+        drones or more),
         ``final_position_m`` (name -> ``[x, y, z]`` at the last sample) and ``mean_error_m``
         (name -> m). Non-finite values (a PE that never settles) become ``None``.
     """
@@ -56,6 +59,12 @@ def to_json_metrics(result: SimResult, *, max_all_pairs: int = 50) -> dict[str, 
         sep = min_separation(result)
         out["min_separation_m"] = {"distance_m": _json_float(sep.distance_m), "pair": sep.pair,
                                    "time_s": _json_float(sep.time_s)}
+        dt = float(result.t[1] - result.t[0]) if result.t.size >= 2 else 0.0
+        out["time_below_safety_s"] = float(np.count_nonzero(sep.per_sample < SAFETY_DISTANCE_M) * dt)
+        ss = string_stability(result)
+        out["string_stability"] = {"peak_spacing_error_m": {str(k): _json_float(v) for k, v in ss.peak_m.items()},
+                                   "ratio": {str(k): _json_float(v) for k, v in ss.ratio.items()},
+                                   "stable": ss.stable}
     out["final_position_m"] = {n: [float(c) for c in result.pos_w[-1, i]]
                                for i, n in enumerate(names)}
     out["mean_error_m"] = {n: float(e) for n, e in zip(names, mean_tracking_error(result))}

@@ -243,14 +243,16 @@ class Network:
 _LINK_KEYS = ("rate_hz", "latency_ms", "jitter_ms", "loss", "burst", "policy")
 
 
-def link_from_table(table: Mapping[str, Any], where: str, base: LinkSettings | None = None) -> LinkSettings:
+def link_from_table(table: Mapping[str, Any], where: str, base: LinkSettings | None = None,
+                    *, timeout: bool = False) -> LinkSettings:
     """A :class:`LinkSettings` from a formation file's table (times in ms there, as on the command
     line), over ``base``."""
     if not isinstance(table, Mapping):
         raise ConfigError(f"{where} must be a table, got {shown(table)}")
-    unknown = sorted(set(table) - set(_LINK_KEYS) - {"timeout_s"})
+    valid = _LINK_KEYS + (("timeout_s",) if timeout else ())
+    unknown = sorted(set(table) - set(valid))
     if unknown:
-        raise ConfigError(f"{where}: unknown key {shown(unknown[0])}; valid: {', '.join(_LINK_KEYS)}")
+        raise ConfigError(f"{where}: unknown key {shown(unknown[0])}; valid: {', '.join(valid)}")
     base = base or LinkSettings()
     changes: dict[str, Any] = {}
     try:
@@ -278,11 +280,13 @@ def network_from_table(table: Mapping[str, Any] | None, drone_links: Mapping[str
     ``timeout_s``) and the ``[drone.link]`` tables by drone name; None when the file has neither."""
     if table is None and not drone_links:
         return None
-    table = dict(table or {})
-    timeout = table.pop("timeout_s", DEFAULT_TIMEOUT_S)
+    table = dict(table) if isinstance(table, Mapping) else ({} if table is None else table)
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where} must be a table")
+    link = link_from_table(table, where, timeout=True)
+    timeout = table.get("timeout_s", DEFAULT_TIMEOUT_S)
     if isinstance(timeout, str) and timeout.strip().lower() == "inf":
         timeout = math.inf
-    link = link_from_table(table, where)
     links = {name: link_from_table(t, f"drone {name!r} [drone.link]", link)
              for name, t in drone_links.items()}
     try:

@@ -1,0 +1,115 @@
+"""The command line's networked-control options (``hiform run``; ``hiform fly`` takes the same)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import replace
+from typing import Any
+
+from hiform.errors import ConfigError
+from hiform.network.settings import POLICIES, Network, parse_burst, parse_fault
+
+__all__ = ["add_network_arguments", "network_kwargs", "network_summary_lines"]
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def add_network_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--rate-hz``, the link options, ``--fault``, ``--ground``, ``--seed`` and friends."""
+    g = parser.add_argument_group("sampled-data control and links (hiform.network)")
+    g.add_argument("--rate-hz", type=_number, default=None, metavar="HZ",
+                   help="control rate: each drone's law runs at its samples, inputs held (default: the "
+                        "continuous loop, the paper's)")
+    g.add_argument("--link-rate-hz", type=_number, default=None, metavar="HZ",
+                   help="messages per second on every link (default: the control rate)")
+    g.add_argument("--latency-ms", type=_number, default=None, metavar="MS", help="link latency [ms]")
+    g.add_argument("--jitter-ms", type=_number, default=None, metavar="MS",
+                   help="extra latency, uniform in [0, jitter] [ms]")
+    g.add_argument("--loss", type=_number, default=None, help="message loss probability (Bernoulli)")
+    g.add_argument("--burst", default=None, metavar="GB:BG[:LOSS]",
+                   help="Gilbert-Elliott burst loss: p_good_to_bad:p_bad_to_good[:loss_in_bad]")
+    g.add_argument("--policy", choices=POLICIES, default=None,
+                   help="between messages: hold the newest sample or extrapolate it (default hold)")
+    g.add_argument("--timeout-s", default=None, metavar="S",
+                   help="seconds unheard before a follower re-attaches (default 0.5; inf: never)")
+    g.add_argument("--fault", action="append", default=[], metavar="NAME@SECONDS[:KIND]",
+                   help="a drone fails: kind silent (default) or motor-off; repeatable")
+    g.add_argument("--ground", action="store_true", help="a ground plane at z = 0 (crashes)")
+    g.add_argument("--seed", type=int, default=0, help="seed of the keyed random draws (default 0)")
+    g.add_argument("--clock-phase", action="store_true",
+                   help="unsynchronised drones: a seeded clock phase per drone")
+    g.add_argument("--continuous-gains", action="store_true",
+                   help="hold the continuous design at the control rate (LQR-I: the paper's gains, "
+                        "which diverge when held) instead of the discrete one")
+
+
+def network_kwargs(args, formation) -> dict[str, Any]:
+    """:func:`hiform.simulate`'s keyword arguments from the parsed options, over the formation
+    file's ``[network]`` table; empty for the continuous loop."""
+    link_given = any(getattr(args, k) is not None for k in
+                     ("link_rate_hz", "latency_ms", "jitter_ms", "loss", "burst", "policy", "timeout_s"))
+    if args.rate_hz is None:
+        if link_given or args.fault or args.ground or args.clock_phase or args.continuous_gains:
+            raise ConfigError("--latency-ms, --loss, --fault and the other link options need "
+                              "sampled-data control: give --rate-hz (e.g. 100)")
+        return {}
+    net = getattr(formation, "network", None) or Network()
+    changes: dict[str, Any] = {}
+    if args.link_rate_hz is not None:
+        changes["rate_hz"] = args.link_rate_hz
+    if args.latency_ms is not None:
+        changes["latency_s"] = args.latency_ms / 1e3
+    if args.jitter_ms is not None:
+        changes["jitter_s"] = args.jitter_ms / 1e3
+    if args.loss is not None:
+        changes["loss"] = args.loss
+    if args.burst is not None:
+        changes["burst"] = parse_burst(args.burst)
+    if args.policy is not None:
+        changes["policy"] = args.policy
+    if changes:  # the command line's settings apply to every link, over the file's
+        link = replace(net.link, **changes)
+        net = Network(link=link, links={k: replace(v, **changes) for k, v in net.links.items()},
+                      timeout_s=net.timeout_s)
+    if args.timeout_s is not None:
+        text = str(args.timeout_s).strip().lower()
+        try:
+            timeout = math.inf if text == "inf" else float(text)
+        except ValueError:
+            raise ConfigError(f"--timeout-s {args.timeout_s!r} must be seconds or inf") from None
+        net = Network(link=net.link, links=net.links, timeout_s=timeout)
+    return {"control_rate_hz": args.rate_hz, "network": net,
+            "faults": [parse_fault(f) for f in args.fault], "ground": args.ground, "seed": args.seed,
+            "clock_phase": args.clock_phase, "discrete_design": not args.continuous_gains}
+
+
+def network_summary_lines(result) -> list[str]:
+    """The summary lines of a sampled run: rate and links, messages, re-attachments, failures."""
+    s = result.settings
+    link = s["network"]["link"]
+    net = result.network
+    parts = [f"  sampled at {s['control_rate_hz']:g} Hz ({s['controller_settings'].get('design', 'law as given')}"
+             f"{'' if s['discrete_design'] else ', continuous gains held'}); links: "
+             f"{(link['rate_hz'] or s['control_rate_hz']):g} Hz, latency {link['latency_s'] * 1e3:g} ms"
+             f" + jitter {link['jitter_s'] * 1e3:g} ms, loss {link['loss']:g}"
+             + (f", burst {link['burst']}" if link["burst"] else "") + f", {link['policy']}"]
+    if net.get("sent"):
+        age = net.get("age_mean_s")
+        parts.append(f"  messages to followers: {net['sent']} sent, {net['lost']} lost "
+                     f"({net['lost'] / net['sent']:.1%}); age of the leader sample used: mean "
+                     + ("n/a" if age is None else f"{age * 1e3:.1f} ms") + ", p99 "
+                     + ("n/a" if net.get("age_p99_s") is None else f"{net['age_p99_s'] * 1e3:.1f} ms")
+                     + ", max " + ("n/a" if net.get("age_max_s") is None else f"{net['age_max_s'] * 1e3:.1f} ms"))
+    for e in result.events:
+        new = e["new_leader"] or "the reference (new root)"
+        parts.append(f"  t = {e['time_s']:.2f} s: {e['drone']} re-attached from {e['old_leader']} to {new}")
+    failed = [f"{n} {st}" for n, st in zip(result.names, result.drone_status or ()) if st != "ok"]
+    if failed:
+        parts.append(f"  failed drones: {', '.join(failed)}")
+    return parts
