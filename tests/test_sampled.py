@@ -361,3 +361,12 @@ def test_failed_drones_leave_the_metrics():
     assert np.isfinite(min_separation(r).distance_m)
     ss = string_stability(r)
     assert set(ss.peak_m) == {2, 3, 4} and all(np.isfinite(v) for v in ss.peak_m.values())
+
+
+def test_lowest_smc_pd_rate_within_a_centimetre_is_1_1_khz():
+    """The README's and docs' claim: sampled SMC-PD stays within 1 cm of its continuous run on the
+    paper's step from 1.1 kHz on, not at 1 kHz."""
+    cont = simulate(None, "smc-pd", "step")
+    dev = {rate: np.abs(simulate(None, "smc-pd", "step", control_rate_hz=rate).pos_w - cont.pos_w).max()
+           for rate in (1000, 1100)}
+    assert dev[1000] > 0.01 > dev[1100], dev
