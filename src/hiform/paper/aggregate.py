@@ -157,33 +157,42 @@ def _metrics_of(runs: Mapping[str, dict], controller: str, reference: str) -> di
     return r["metrics"] if r and r["status"] == "success" else None
 
 
-def _distance_tables(runs: Mapping[str, dict]) -> tuple[dict, dict]:
+def _distance_tables(runs: Mapping[str, dict], controllers=CONTROLLERS,
+                     references=tuple(DISTANCE_TABLE_NUMBER), published_values: bool = True
+                     ) -> tuple[dict, dict]:
     from hiform.report import tables as tb
 
     tables, summary = {}, {}
-    for ref, number in DISTANCE_TABLE_NUMBER.items():
-        mets = {c: _metrics_of(runs, c, ref) for c in CONTROLLERS}
+    for ref in references:
+        mets = {c: _metrics_of(runs, c, ref) for c in controllers}
         any_m = next((m for m in mets.values() if m), None)
         table = tb.distance_comparison(ref, any_m["d_nom_m"] if any_m else None,
-                                       {c: (m or {}).get("d_min_m") for c, m in mets.items()})
-        tables[f"table{number}"] = table
-        summary[ref] = {c: tb.distance_summary(table, c) for c in CONTROLLERS}
+                                       {c: (m or {}).get("d_min_m") for c, m in mets.items()},
+                                       controllers=controllers, published_values=published_values)
+        tables[f"table{DISTANCE_TABLE_NUMBER[ref]}"] = table
+        summary[ref] = {c: tb.distance_summary(table, c) for c in controllers}
     return tables, summary
 
 
-def _cost_tables(runs: Mapping[str, dict]) -> tuple[dict, dict]:
+def _cost_tables(runs: Mapping[str, dict], controllers=CONTROLLERS, references=None,
+                 levels=None, published_values: bool = True) -> tuple[dict, dict]:
     from hiform.report import tables as tb
+
+    references = tb.PAPER_REFERENCES if references is None else references
 
     def per_level(ctrl, ref):
         mm = _metrics_of(runs, ctrl, ref)
         return {int(k): v for k, v in mm["cost"]["per_level"].items()} if mm else None
 
-    table8 = tb.cost_comparison({ref: {c: per_level(c, ref) for c in CONTROLLERS}
-                                 for ref in tb.PAPER_REFERENCES})
+    table8 = tb.cost_comparison({ref: {c: per_level(c, ref) for c in controllers}
+                                 for ref in references}, controllers=controllers,
+                                references=references, levels=levels,
+                                published_values=published_values)
     totals = tb.cost_totals_comparison(
         {ref: {c: (_metrics_of(runs, c, ref) or {}).get("cost", {}).get("swarm_total")
-               for c in CONTROLLERS}
-         for ref in tb.PAPER_REFERENCES})
+               for c in controllers}
+         for ref in references}, controllers=controllers, references=references,
+        published_values=published_values)
     return table8, totals
 
 
@@ -211,24 +220,39 @@ def _table3_readings(runs: Mapping[str, dict]) -> dict[str, dict]:
     return readings
 
 
-def compare_with_paper(runs: Mapping[str, dict]) -> dict[str, Any]:
+def compare_with_paper(runs: Mapping[str, dict], *, controllers=CONTROLLERS, references=None,
+                       published_values: bool = True, levels: dict[int, str] | None = None,
+                       readings: bool = True) -> dict[str, Any]:
     """The ``comparison`` entry: Tables 4-8 and the two readings of Table 3, from our runs' metrics.
 
     Parameters
     ----------
     runs : mapping
         The ``runs`` entry of the document (:func:`run_record` by run name).
+    controllers : sequence of str
+        The tables' columns (default the paper's two; ``hiform compare``: its controllers).
+    references : sequence of str, optional
+        Paper references to tabulate (default all three).
+    published_values : bool
+        The paper's values beside the paper's controllers (False: another formation).
+    levels : dict, optional
+        Table 8's column group of each level (:func:`hiform.report.tables.level_labels`).
+    readings : bool
+        Whether to compare the two readings of Table 3 (the reproduction's; else ``{}``).
     """
     from hiform.report import tables as tb
 
-    t4_in = {ref: {c: _metrics_of(runs, c, ref) for c in CONTROLLERS if _metrics_of(runs, c, ref)}
-             for ref in tb.PAPER_REFERENCES}
-    out: dict[str, Any] = {"table4": tb.table4_comparison(t4_in)}
-    distances, summary = _distance_tables(runs)
+    references = tb.PAPER_REFERENCES if references is None else tuple(references)
+    t4_in = {ref: {c: _metrics_of(runs, c, ref) for c in controllers if _metrics_of(runs, c, ref)}
+             for ref in references}
+    out: dict[str, Any] = {"table4": tb.table4_comparison(
+        t4_in, controllers=controllers, references=references, published_values=published_values)}
+    distances, summary = _distance_tables(runs, controllers, references, published_values)
     out.update(distances)
     out["distance_summary"] = summary
-    out["table8"], out["table8_totals"] = _cost_tables(runs)
-    out["readings"] = _table3_readings(runs)
+    out["table8"], out["table8_totals"] = _cost_tables(runs, controllers, references, levels,
+                                                       published_values)
+    out["readings"] = _table3_readings(runs) if readings else {}
     return out
 
 
@@ -250,8 +274,9 @@ def _table4_checks(t4: dict) -> list[dict]:
 
     checks = []
     for ref in PAPER_REFERENCES:
-        ke, tp = t4[ref][table4_key("lqr-i", "KE_max_J")], t4[ref][table4_key("lqr-i", "t_PE_s")]
-        if ke["dev"] is None or tp["dev"] is None:
+        row = t4.get(ref) or {}
+        ke, tp = row.get(table4_key("lqr-i", "KE_max_J")), row.get(table4_key("lqr-i", "t_PE_s"))
+        if ke is None or tp is None or ke["dev"] is None or tp["dev"] is None:
             continue
         checks.append({"name": f"Table 4 LQR-I {ref}: KE_max within {TABLE4_TOL_J:g} J and t_PE "
                                f"within {TABLE4_TOL_S:g} s",

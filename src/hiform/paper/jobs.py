@@ -23,9 +23,9 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from hiform.paper.convergence import halved_step_substeps
-from hiform.paper.plan import RUNS, Job, JobKind, RunSpec
+from hiform.paper.plan import Job, JobKind, RunSpec
 
-__all__ = ["JobOutcome", "run_metrics", "run_job", "run_jobs", "worker_count"]
+__all__ = ["JobOutcome", "run_metrics", "run_job", "run_jobs", "worker_count", "resolved_inputs"]
 
 _MAX_DEFAULT_WORKERS = 2
 
@@ -72,10 +72,40 @@ def _default_substeps(controller: str) -> int:
     return int(DEFAULT_INTEGRATION[controller][1])
 
 
+# Controllers by reference and formation files, made once per process: a user law compiles its
+# kernel in the session once per law object, so every run of a worker must reuse the same one.
+_RESOLVED: dict[tuple[str, str], Any] = {}
+
+
+def resolved_inputs(spec: RunSpec) -> tuple[Any, Any]:
+    """The ``(formation, controller)`` arguments of ``simulate`` for a run: the paper's
+    formation (None) or the file's, and the built-in name or the controller its reference makes
+    (each made once per process)."""
+    formation = controller = None
+    if spec.formation is not None:
+        key = ("formation", spec.formation)
+        if key not in _RESOLVED:
+            from hiform.formation import load_formation
+
+            _RESOLVED[key] = load_formation(spec.formation)
+        formation = _RESOLVED[key]
+    if spec.source is None:
+        controller = spec.controller
+    else:
+        key = ("controller", spec.source)
+        if key not in _RESOLVED:
+            from hiform.simulation import get_controller
+
+            _RESOLVED[key] = get_controller(spec.source)
+        controller = _RESOLVED[key]
+    return formation, controller
+
+
 def _fly_run(spec: RunSpec) -> tuple[Any, dict[str, Any]]:
     from hiform.simulation import simulate
 
-    res = simulate(controller=spec.controller, reference=spec.reference, case=spec.case)
+    formation, controller = resolved_inputs(spec)
+    res = simulate(formation, controller=controller, reference=spec.reference, case=spec.case)
     return res, run_metrics(res)
 
 
@@ -83,8 +113,9 @@ def _fly_with_step_halved(spec: RunSpec) -> dict[str, Any]:
     from hiform import metrics
     from hiform.simulation import simulate
 
+    formation, controller = resolved_inputs(spec)
     substeps = halved_step_substeps(_default_substeps(spec.controller))
-    res = simulate(controller=spec.controller, reference=spec.reference, case=spec.case,
+    res = simulate(formation, controller=controller, reference=spec.reference, case=spec.case,
                    substeps=substeps)
     ok = res.success and len(res.t) >= 2
     return {"substeps": substeps, "status": res.status.value,
@@ -103,9 +134,9 @@ def run_job(job: Job) -> JobOutcome:
     """Do one job (in a worker process or inline) and time it."""
     t0 = time.perf_counter()
     if job.kind is JobKind.RUN:
-        payload = _fly_run(RUNS[job.key])
+        payload = _fly_run(job.run)
     elif job.kind is JobKind.STEP_HALVING:
-        payload = _fly_with_step_halved(RUNS[job.key])
+        payload = _fly_with_step_halved(job.run)
     else:
         payload = _evaluate_study_reading(job.key)
     return JobOutcome(job, payload, time.perf_counter() - t0)

@@ -23,8 +23,8 @@ from hiform.control import CONTROLLERS
 from hiform.errors import ConfigError
 
 __all__ = ["NOMINAL_CASE", "NOMINAL_REFERENCES", "ROBUSTNESS_REFERENCE", "ROBUSTNESS_CASES",
-           "STEP_HALVING_CONTROLLERS", "STUDY_NAME", "RunSpec", "run_name", "RUNS", "run_names",
-           "resolve_only", "JobKind", "Job", "plan_jobs", "estimated_wall_s"]
+           "STEP_HALVING_CONTROLLERS", "STUDY_NAME", "RunSpec", "run_name", "study_runs", "RUNS",
+           "run_names", "resolve_only", "JobKind", "Job", "plan_jobs", "estimated_wall_s"]
 
 NOMINAL_CASE = "nominal"
 """The case of the plant without a robustness change (:data:`hiform.cases.CASES`)."""
@@ -55,23 +55,33 @@ class RunSpec:
     name : str
         ``controller/reference[/case]`` (:func:`run_name`).
     controller : str
-        A key of :data:`hiform.control.CONTROLLERS`.
+        The controller's key in the study: a key of :data:`hiform.control.CONTROLLERS`, or the
+        key ``hiform compare`` gives a controller by reference (``source``).
     reference : str
         A key of :data:`hiform.references.REFERENCES`.
     case : str
         A key of :data:`hiform.cases.CASES`.
+    source : str, optional
+        The controller by reference, ``MODULE:FACTORY`` or ``/abs/path/file.py:FACTORY``
+        (:func:`hiform.simulation.get_controller`), resolved again in each worker process;
+        None: ``controller`` is a built-in name.
+    formation : str, optional
+        Path of the formation file flown (None: the paper's formation).
     """
 
     name: str
     controller: str
     reference: str
     case: str = NOMINAL_CASE
+    source: str | None = None
+    formation: str | None = None
 
     @property
     def checks_step_halving(self) -> bool:
         """Whether the run is repeated with the step halved (nominal runs of
-        :data:`STEP_HALVING_CONTROLLERS`)."""
-        return self.controller in STEP_HALVING_CONTROLLERS and self.case == NOMINAL_CASE
+        :data:`STEP_HALVING_CONTROLLERS`, by their built-in name)."""
+        return (self.controller in STEP_HALVING_CONTROLLERS and self.source is None
+                and self.case == NOMINAL_CASE)
 
 
 def run_name(controller: str, reference: str, case: str = NOMINAL_CASE) -> str:
@@ -85,14 +95,47 @@ def run_name(controller: str, reference: str, case: str = NOMINAL_CASE) -> str:
     return f"{controller}/{reference}" if case == NOMINAL_CASE else f"{controller}/{reference}/{case}"
 
 
-def _paper_runs() -> dict[str, RunSpec]:
-    specs = [RunSpec(run_name(c, ref), c, ref) for c in CONTROLLERS for ref in NOMINAL_REFERENCES]
-    specs += [RunSpec(run_name(c, ROBUSTNESS_REFERENCE, case), c, ROBUSTNESS_REFERENCE, case)
-              for c in CONTROLLERS for case in ROBUSTNESS_CASES]
-    return {spec.name: spec for spec in specs}
+def study_runs(controllers: Sequence[str], references: Sequence[str],
+               cases: Sequence[str] = (NOMINAL_CASE, *ROBUSTNESS_CASES), *,
+               sources: dict[str, str] | None = None, formation: str | None = None
+               ) -> dict[str, RunSpec]:
+    """The runs of the paper's study for some controllers, by name (:func:`run_name`).
+
+    Every controller on every reference in the nominal case (when ``cases`` has it), then every
+    controller on :data:`ROBUSTNESS_REFERENCE` in each robustness case of ``cases``, as the
+    paper flies them (Sec. VI: the robustness cases on the step).
+
+    Parameters
+    ----------
+    controllers : sequence of str
+        The controllers' keys, in the order of the report's columns.
+    references : sequence of str
+        References of the nominal runs.
+    cases : sequence of str
+        Cases (:data:`hiform.cases.CASES`); the robustness ones are flown on the step.
+    sources : dict, optional
+        ``key -> MODULE:FACTORY | file.py:FACTORY`` of the controllers given by reference.
+    formation : str, optional
+        Formation file (None: the paper's).
+
+    Examples
+    --------
+    >>> list(study_runs(["lqr-i"], ["step", "eight"], ["nominal", "disturbance"]))
+    ['lqr-i/step', 'lqr-i/eight', 'lqr-i/step/disturbance']
+    """
+    sources = sources or {}
+
+    def spec(c, ref, case=NOMINAL_CASE):
+        return RunSpec(run_name(c, ref, case), c, ref, case, sources.get(c), formation)
+
+    specs = ([spec(c, ref) for c in controllers for ref in references]
+             if NOMINAL_CASE in cases else [])
+    specs += [spec(c, ROBUSTNESS_REFERENCE, case) for c in controllers for case in cases
+              if case != NOMINAL_CASE]
+    return {s.name: s for s in specs}
 
 
-RUNS: dict[str, RunSpec] = _paper_runs()
+RUNS: dict[str, RunSpec] = study_runs(list(CONTROLLERS), NOMINAL_REFERENCES)
 """Every run by its name ``controller/reference[/case]`` (the names ``--only`` takes)."""
 
 
@@ -148,10 +191,17 @@ class JobKind(enum.Enum):
 
 @dataclass(frozen=True)
 class Job:
-    """One unit of work for a worker: ``kind`` on ``key`` (a run name or a study reading label)."""
+    """One unit of work for a worker: ``kind`` on ``key`` (a run name or a study reading label);
+    ``spec`` is the run of a run or step-halving job (None: ``RUNS[key]``)."""
 
     kind: JobKind
     key: str
+    spec: RunSpec | None = None
+
+    @property
+    def run(self) -> RunSpec:
+        """The run this job flies (a run or step-halving job)."""
+        return self.spec if self.spec is not None else RUNS[self.key]
 
     @property
     def label(self) -> str:
@@ -171,22 +221,27 @@ def estimated_wall_s(job: Job) -> float:
     from hiform.cases import get_case
     from hiform.references import get_reference
 
-    spec = RUNS[job.key]
+    spec = job.run
     duration = get_case(spec.case).default_duration_s or get_reference(spec.reference).default_duration_s
     per_s = _WALL_S_PER_SIMULATED_S.get(spec.controller, _WALL_S_PER_SIMULATED_S["lqr-i"])
     return duration * per_s * (2.0 if job.kind is JobKind.STEP_HALVING else 1.0)
 
 
-def plan_jobs(names: Sequence[str], study_labels: Sequence[str] = ()) -> list[Job]:
-    """Every job of a reproduction, the longest first.
+def plan_jobs(names: Sequence[str], study_labels: Sequence[str] = (), *,
+              runs: dict[str, RunSpec] | None = None, step_halving: bool = True) -> list[Job]:
+    """Every job of a reproduction (or of a comparison), the longest first.
 
     Parameters
     ----------
     names : sequence of str
-        Runs to do (names of :data:`RUNS`); each that :attr:`RunSpec.checks_step_halving` gets its
-        step-halving rerun too.
+        Runs to do (names of ``runs``); with ``step_halving``, each that
+        :attr:`RunSpec.checks_step_halving` gets its step-halving rerun too.
     study_labels : sequence of str
         Labels of the SMC-PD study readings to evaluate (none: no study).
+    runs : dict, optional
+        The runs by name (default :data:`RUNS`, the paper's); given, each job carries its spec.
+    step_halving : bool
+        Whether to plan the step-halving reruns.
 
     Returns
     -------
@@ -194,7 +249,11 @@ def plan_jobs(names: Sequence[str], study_labels: Sequence[str] = ()) -> list[Jo
         Sorted by :func:`estimated_wall_s`, longest first (stable: ties keep the order runs,
         reruns, readings).
     """
-    jobs = [Job(JobKind.RUN, n) for n in names]
-    jobs += [Job(JobKind.STEP_HALVING, n) for n in names if RUNS[n].checks_step_halving]
+    table = RUNS if runs is None else runs
+    spec = (lambda n: None) if runs is None else table.get  # noqa: E731
+    jobs = [Job(JobKind.RUN, n, spec(n)) for n in names]
+    if step_halving:
+        jobs += [Job(JobKind.STEP_HALVING, n, spec(n)) for n in names
+                 if table[n].checks_step_halving]
     jobs += [Job(JobKind.STUDY, label) for label in study_labels]
     return sorted(jobs, key=estimated_wall_s, reverse=True)

@@ -315,9 +315,13 @@ def fig_energies(results: dict, *, t_max_s: float | None = 30.0):
     fig, axes = plt.subplots(2, len(refs), figsize=(5.5 * len(refs), 7), squeeze=False,
                              sharex="col")
     styles = {"lqr-i": "tab:blue", "smc-pd": "tab:red"}
+    others = ("tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive")
+    extra = [k for r in refs for k, _ in _ordered(results[r]) if k not in styles]
+    for k in dict.fromkeys(extra):
+        styles[k] = others[(len(styles) - 2) % len(others)]
     for col, ref in enumerate(refs):
         for ctrl, res in _ordered(results[ref]):
-            c = styles.get(ctrl, "tab:green")
+            c = styles[ctrl]
             ke = metrics.kinetic_energy(res)
             pe = metrics.potential_energy(res)
             k = int(ke.argmax())
