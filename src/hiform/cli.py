@@ -4,6 +4,7 @@ Subcommands each call one library function:
 
 * ``hiform run``: fly one formation with one controller and reference (:func:`hiform.simulate`);
 * ``hiform reproduce``: the paper's whole study and its report (:func:`hiform.paper.reproduce`);
+* ``hiform compare``: that study for any controllers, side by side (:func:`hiform.paper.compare.compare`);
 * ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
 * ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`).
 
@@ -103,6 +104,10 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="report directory (default hiform-report)")
     rep.add_argument("--only", default=None,
                      help="comma-separated run names to do (see the report's list), default all")
+
+    from hiform.paper import compare_cli
+
+    compare_cli.add_parser(sub, _positive_int)
 
     form = sub.add_parser("formation", help="generate or inspect formation files")
     fsub = form.add_subparsers(dest="formation_command", required=True, parser_class=_Parser)
@@ -356,6 +361,10 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_run(args)
         if args.command == "reproduce":
             return _cmd_reproduce(args)
+        if args.command == "compare":
+            from hiform.paper.compare_cli import command
+
+            return command(args)
         if args.command == "examples":
             return _cmd_examples(args)
         return _cmd_formation(args)

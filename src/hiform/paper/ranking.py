@@ -1,0 +1,235 @@
+"""Which controller is better where: rankings per metric and verdicts per pair (``hiform compare``).
+
+Pure functions of the ``runs`` of a metrics.json document (:func:`hiform.paper.aggregate.run_record`
+by run name). Each :class:`Criterion` reads one number from a run and says whether lower or
+higher is better; differences within its ``tie_within`` count as a tie:
+
+========================  ==================================================  =======  ==========
+criterion                 number (runs)                                       better   tie within
+========================  ==================================================  =======  ==========
+``settling``              t_PE, 2 % settling of the potential energy [s]      lower    0.01 s
+                          (Table 4; nominal runs per reference)
+``peak_energy``           KE_max, peak kinetic energy of the swarm [J]        lower    0.001 J
+                          (Table 4; nominal runs)
+``separation``            closest pair of the whole flight [m] (every pair,   higher   0.0005 m
+                          every sample; nominal runs)
+``cost``                  swarm total of Table 8's quadratic cost (nominal    lower    0.1 %
+                          runs)
+``robustness``            worst final altitude error of a drone [% of its     lower    0.001 %
+                          setpoint] (Sec. VI; robustness runs per case)
+========================  ==================================================  =======  ==========
+
+A run that diverged, or whose potential energy did not settle (t_PE not reported), has no
+number for the criterion and ranks last. The tie tolerances are the resolutions the rest of hiform
+reads these numbers at: t_PE's step-halving tolerance (:data:`hiform.paper.convergence.CONVERGENCE_TOL_S`),
+Table 4's KE_max and Tables 5-7's distance tolerances (:mod:`hiform.paper.aggregate`,
+:data:`hiform.report.tables.DISTANCE_MATCH_TOL_M`).
+
+For each pair the energy indices of Eqs. 32-33 are computed with the first controller in the
+place of LQR-I and the second in that of SMC-PD (:func:`hiform.metrics.energy_indices`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+from typing import Any, Callable, Mapping, Sequence
+
+from hiform.paper.aggregate import TABLE4_TOL_J
+from hiform.paper.convergence import CONVERGENCE_TOL_S
+from hiform.paper.plan import NOMINAL_CASE, ROBUSTNESS_REFERENCE, run_name
+from hiform.report.tables import DISTANCE_MATCH_TOL_M
+
+__all__ = ["Criterion", "CRITERIA", "rank_controllers", "compare_pairs"]
+
+
+def _metric(key: str) -> Callable[[dict], float | None]:
+    return lambda run: run["metrics"].get(key)
+
+
+def _separation(run: dict) -> float | None:
+    return (run["metrics"].get("min_separation_m") or {}).get("distance_m")
+
+
+def _cost(run: dict) -> float | None:
+    return (run["metrics"].get("cost") or {}).get("swarm_total")
+
+
+def _altitude_error(run: dict) -> float | None:
+    rob = run.get("robustness")
+    if not rob or not rob["per_drone"]:
+        return None
+    return max(abs(r["final_error_pct"]) for r in rob["per_drone"].values())
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """One way of being better.
+
+    Attributes
+    ----------
+    key : str
+        Its key in metrics.json's ``ranking`` and ``pairwise``.
+    title : str
+        What it measures, with the unit, for the report.
+    higher_is_better : bool
+        False: the lower number wins.
+    robustness : bool
+        Read from the robustness runs (one per case, on the step) instead of the nominal runs
+        (one per reference).
+    tie_within : float
+        Differences up to this (in the number's unit, or relative when ``relative``) are ties.
+    relative : bool
+        ``tie_within`` is a fraction of the better number.
+    value : callable
+        ``value(run_record) -> float | None``.
+    """
+
+    key: str
+    title: str
+    higher_is_better: bool
+    robustness: bool
+    tie_within: float
+    relative: bool
+    value: Callable[[dict], float | None]
+
+    def better(self, a: float | None, b: float | None) -> int:
+        """1 if ``a`` is better, -1 if ``b`` is, 0 for a tie (or neither has a number)."""
+        if a is None and b is None:
+            return 0
+        if a is None or b is None:
+            return 1 if b is None else -1
+        best = max(a, b) if self.higher_is_better else min(a, b)
+        tol = self.tie_within * abs(best) if self.relative else self.tie_within
+        if abs(a - b) <= tol:
+            return 0
+        return 1 if (a > b) == self.higher_is_better else -1
+
+
+CRITERIA = (
+    Criterion("settling", "settling: t_PE [s]", False, False, CONVERGENCE_TOL_S, False,
+              _metric("t_PE_s")),
+    Criterion("peak_energy", "peak energy: KE_max [J]", False, False, TABLE4_TOL_J, False,
+              _metric("KE_max_J")),
+    Criterion("separation", "separation: closest pair [m]", True, False, DISTANCE_MATCH_TOL_M,
+              False, _separation),
+    Criterion("cost", "cost: swarm total of Table 8", False, False, 1e-3, True, _cost),
+    Criterion("robustness", "robustness: worst final altitude error [%]", False, True, 1e-3,
+              False, _altitude_error),
+)
+"""The criteria of the ranking and of the pairwise verdicts, in the report's order."""
+
+
+def _where(criterion: Criterion, references: Sequence[str], cases: Sequence[str]
+           ) -> list[tuple[str, str, str]]:
+    """(label, reference, case) of every place a criterion is read."""
+    if criterion.robustness:
+        return [(case, ROBUSTNESS_REFERENCE, case) for case in cases if case != NOMINAL_CASE]
+    if NOMINAL_CASE not in cases:
+        return []
+    return [(ref, ref, NOMINAL_CASE) for ref in references]
+
+
+def _value(criterion: Criterion, runs: Mapping[str, dict], ctrl: str, ref: str, case: str
+           ) -> tuple[bool, float | None]:
+    """(flown, number): a diverged run is flown without a number."""
+    run = runs.get(run_name(ctrl, ref, case))
+    if run is None:
+        return False, None
+    if run["status"] != "success":
+        return True, None
+    v = criterion.value(run)
+    return True, None if v is None else float(v)
+
+
+def rank_controllers(runs: Mapping[str, dict], controllers: Sequence[str],
+                     references: Sequence[str], cases: Sequence[str]) -> dict[str, Any]:
+    """The ranking of the controllers on every criterion, where each was flown.
+
+    Parameters
+    ----------
+    runs : mapping
+        The document's ``runs``.
+    controllers : sequence of str
+        The controllers' keys.
+    references, cases : sequence of str
+        What was flown (the robustness cases on the step).
+
+    Returns
+    -------
+    dict
+        ``criterion key -> {"title", "higher_is_better", "tie_within", "relative",
+        "by_where": {where: [{"controller", "value", "rank"}, ...] (best first)},
+        "mean_rank": {controller: float}}``. Ranks are competition ranks (ties share the
+        better rank, the next rank skips: 1, 1, 3); runs without a number rank last; a place
+        where no controller was flown is left out.
+    """
+    out: dict[str, Any] = {}
+    for crit in CRITERIA:
+        by_where: dict[str, list[dict]] = {}
+        for label, ref, case in _where(crit, references, cases):
+            vals = {c: _value(crit, runs, c, ref, case) for c in controllers}
+            if not any(flown for flown, _ in vals.values()):
+                continue
+            numbers = {c: v for c, (_, v) in vals.items()}
+            ranks = {c: 1 + sum(1 for o in controllers if crit.better(numbers[o], numbers[c]) > 0)
+                     for c in controllers}
+            order = sorted(controllers, key=lambda c: ranks[c])
+            by_where[label] = [{"controller": c, "value": numbers[c], "rank": ranks[c]}
+                               for c in order]
+        if not by_where:
+            continue
+        mean_rank = {c: sum(next(r["rank"] for r in rows if r["controller"] == c)
+                            for rows in by_where.values()) / len(by_where) for c in controllers}
+        out[crit.key] = {"title": crit.title, "higher_is_better": crit.higher_is_better,
+                         "tie_within": crit.tie_within, "relative": crit.relative,
+                         "by_where": by_where, "mean_rank": mean_rank}
+    return out
+
+
+def compare_pairs(runs: Mapping[str, dict], controllers: Sequence[str],
+                  references: Sequence[str], cases: Sequence[str]) -> list[dict[str, Any]]:
+    """For every pair of controllers, which is better where.
+
+    Returns
+    -------
+    list of dict
+        One per pair ``(a, b)`` in the order of ``controllers``: ``{"a", "b", "rows": [{"criterion",
+        "where", "a", "b", "better": a | b | None (a tie), "difference"}], "a_better", "b_better", "ties"
+        (counts), "indices": {reference: {"E_KE_pct", "E_PE_pct"}}}``; ``difference`` is
+        ``a - b`` (None without both numbers); the indices are Eqs. 32-33 with ``a`` in LQR-I's
+        place, where both have KE_max and t_PE.
+    """
+    from hiform.metrics import energy_indices
+
+    crit_of = {c.key: c for c in CRITERIA}
+    out = []
+    for a, b in combinations(controllers, 2):
+        rows = []
+        for crit in CRITERIA:
+            for label, ref, case in _where(crit, references, cases):
+                (fa, va), (fb, vb) = (_value(crit, runs, c, ref, case) for c in (a, b))
+                if not (fa and fb):
+                    continue
+                verdict = crit.better(va, vb)
+                rows.append({"criterion": crit.key, "where": label, "a": va, "b": vb,
+                             "better": a if verdict > 0 else b if verdict < 0 else None,
+                             "difference": None if va is None or vb is None else va - vb})
+        indices = {}
+        if NOMINAL_CASE in cases:
+            for ref in references:
+                ra, rb = (runs.get(run_name(c, ref)) for c in (a, b))
+                ma, mb = ((r or {}).get("metrics") or {} for r in (ra, rb))
+                nums = [ma.get("KE_max_J"), mb.get("KE_max_J"), ma.get("t_PE_s"), mb.get("t_PE_s")]
+                if None in nums or ra["status"] != "success" or rb["status"] != "success":
+                    continue
+                idx = energy_indices(*nums)
+                indices[ref] = {"E_KE_pct": idx.e_ke_pct, "E_PE_pct": idx.e_pe_pct}
+        out.append({"a": a, "b": b, "rows": rows,
+                    "a_better": sum(r["better"] == a for r in rows),
+                    "b_better": sum(r["better"] == b for r in rows),
+                    "ties": sum(r["better"] is None for r in rows),
+                    "titles": {k: crit_of[k].title for k in dict.fromkeys(r["criterion"]
+                                                                          for r in rows)},
+                    "indices": indices})
+    return out
