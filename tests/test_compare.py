@@ -146,8 +146,10 @@ def test_keys_are_unique_and_never_a_built_in_name(factory_file):
 
 def test_a_user_controller_named_like_a_built_in_is_renamed(tmp_path):
     f = tmp_path / "named.py"
-    f.write_text("from hiform.examples.custom_pd import make_controller\n"
-                 "def lqr():\n    c = make_controller()\n    c.name = 'lqr-i'\n    return c\n")
+    f.write_text("from hiform.control.base import FunctionController\n"
+                 "from hiform.examples.custom_pd import PD_PARAMS, pd_law_compiled\n"
+                 "def lqr():\n"
+                 "    return FunctionController(law=pd_law_compiled, params=PD_PARAMS, name='lqr-i')\n")
     assert [c.key for c in resolve_controllers(["lqr-i", f"{f}:lqr"])] == ["lqr-i", "lqr-i-user"]
 
 
