@@ -7,6 +7,8 @@ the index names of :mod:`hiform.dynamics` (``x[X]``, ``x[VX]``, ... in Eq. 7 ord
 pure-Python path with identical results.
 
 Run it:  hiform examples --copy examples && python examples/custom_pd.py
+Or put it through the paper's study beside SMC-PD and LQR-I (README, "Compare your controller"):
+         hiform compare --controller lqr-i --controller smc-pd --controller examples/custom_pd.py:make_controller
 """
 
 import math
