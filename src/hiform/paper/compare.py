@@ -11,6 +11,7 @@ formation or a formation file, and writes into ``DIR``
 * ``report.md``: the tables with the paper's published values beside LQR-I and SMC-PD when the
   formation is the paper's, a ranking table per criterion, which controller of each pair is better
   where, the robustness cases, the figures and the runs (:mod:`hiform.report.md_compare`);
+* ``report.html``: the same document as one self-contained page, its figures embedded;
 * ``figures/*.png``: Figs. 7-13 with one panel or curve per controller.
 
 It shares its plan, jobs, tables and figures with :func:`hiform.paper.reproduce.reproduce`,
@@ -155,8 +156,8 @@ def compare(controllers: Iterable[str], *, formation: str | Path | None = None,
             references: Iterable[str] | str | None = None, cases: Iterable[str] | str | None = None,
             out_dir: str | Path = "hiform-compare", progress: bool = False,
             jobs: int | None = None) -> Path:
-    """Fly the paper's study with every controller and write ``report.md``, ``metrics.json``
-    and ``figures/`` into ``out_dir``.
+    """Fly the paper's study with every controller and write ``report.md``, ``report.html``,
+    ``metrics.json`` and ``figures/`` into ``out_dir``.
 
     Parameters
     ----------
@@ -198,7 +199,7 @@ def compare(controllers: Iterable[str], *, formation: str | Path | None = None,
     PosixPath('/tmp/cmp/report.md')
     """
     from hiform.formation import load_formation
-    from hiform.report.md_compare import render_compare_report
+    from hiform.report.md_compare import render_compare_html, render_compare_report
     from hiform.report.paper_figures import draw_paper_figures
     from hiform.report.tables import PAPER_CONTROLLERS, level_labels
 
@@ -246,7 +247,7 @@ def compare(controllers: Iterable[str], *, formation: str | Path | None = None,
                                          cases=[c for c in case_list if c != NOMINAL_CASE])
     data["total_wall_time_s"] = time.perf_counter() - wall0
     data: dict[str, Any] = to_strict_json(data)
-    report = write_outputs(out_dir, data, render_compare_report)
+    report = write_outputs(out_dir, data, render_compare_report, render_compare_html)
     if progress:
         print(f"hiform compare: {len(keys)} controllers, {len(data['runs'])} runs on {workers} "
               f"process(es), total time {data['total_wall_time_s']:.1f} s", file=sys.stderr)

@@ -11,6 +11,8 @@ of :data:`CONVERGENCE_TOL_S`), and runs the SMC-PD calibration study of
   and the checks (schema in the README, section "The paper reproduction");
 * ``DIR/report.md``: Tables 4-8 side by side with the paper, the two readings of Table 3, the
   robustness cases, the SMC-PD studies, the interpretation choices and errata, the figures;
+* ``DIR/report.html``: the same document (:mod:`hiform.report.document`) as one self-contained
+  page, its figures embedded;
 * ``DIR/figures/*.png``: our Figs. 7-13.
 
 This module only orchestrates: the plan (:mod:`hiform.paper.plan`) -> the jobs on a pool
@@ -54,7 +56,8 @@ def _document(collected: Collected, names: list[str], do_study: bool, only, out_
 
 def reproduce(out_dir: str | Path = "hiform-report", *, only: Iterable[str] | str | None = None,
               progress: bool = False, jobs: int | None = None) -> Path:
-    """Run the paper's study and write ``report.md``, ``metrics.json`` and ``figures/``.
+    """Run the paper's study and write ``report.md``, ``report.html``, ``metrics.json`` and
+    ``figures/``.
 
     The study of :func:`hiform.paper.compare.compare` for the paper's two controllers on the
     paper's formation (same plan, jobs, tables and figures), plus the paper-specific studies:
@@ -83,7 +86,7 @@ def reproduce(out_dir: str | Path = "hiform-report", *, only: Iterable[str] | st
     ConfigError
         For unknown names in ``only``.
     """
-    from hiform.report.markdown import render_report
+    from hiform.report.markdown import render_report, render_report_html
     from hiform.report.paper_figures import draw_paper_figures
 
     wall0 = time.perf_counter()
@@ -108,7 +111,9 @@ def reproduce(out_dir: str | Path = "hiform-report", *, only: Iterable[str] | st
     data["figures"] = draw_paper_figures(collected.results, fig_dir, data)
     data["total_wall_time_s"] = time.perf_counter() - wall0
     data = to_strict_json(data)
-    report = write_outputs(out_dir, data, render_report)
+    # The hook for a GIF of the step run (issue 16: hiform.report.animate, not in hiform yet):
+    # pass it as Animation blocks, render_report(data, animations=[...]) and likewise the HTML.
+    report = write_outputs(out_dir, data, render_report, render_report_html)
     if progress:
         n_pass = sum(c["passed"] for c in data["checks"])
         print(f"hiform reproduce: {len(data['runs'])} runs, {len(job_list)} jobs on {workers} "

@@ -3,7 +3,7 @@
 Both run a plan of jobs (:func:`hiform.paper.plan.plan_jobs`) on a pool (:func:`execute`),
 collect the outcomes by kind (:class:`Collected`), attach the step-halving and robustness
 analyses to their runs (:func:`attach_checks`), build the metrics.json document up to its
-comparison (:func:`base_document`) and write ``metrics.json`` and ``report.md``
+comparison (:func:`base_document`) and write ``metrics.json``, ``report.md`` and ``report.html``
 (:func:`write_outputs`). :mod:`hiform.paper.reproduce` adds the paper-specific studies (Table 3
 read two ways, the SMC-PD calibration study and convergence check); :mod:`hiform.paper.compare`
 the ranking and the pairwise verdicts of any number of controllers.
@@ -98,9 +98,13 @@ def base_document(collected: Collected, names: Sequence[str], command: dict[str,
     }
 
 
-def write_outputs(out_dir: Path, data: dict, render: Callable[[dict], str]) -> Path:
-    """Write metrics.json and ``render(data)`` as report.md; returns the report's path."""
+def write_outputs(out_dir: Path, data: dict, render: Callable[[dict], str],
+                  render_html: Callable[[dict, Path], str] | None = None) -> Path:
+    """Write metrics.json, ``render(data)`` as report.md and, given, ``render_html(data, out_dir)``
+    as report.html; returns the path of report.md."""
     (out_dir / "metrics.json").write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
     report = out_dir / "report.md"
     report.write_text(render(data))
+    if render_html is not None:
+        (out_dir / "report.html").write_text(render_html(data, out_dir), encoding="utf-8")
     return report

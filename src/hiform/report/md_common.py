@@ -4,9 +4,8 @@ Markdown tables and lookups in the ``metrics.json`` document (:mod:`hiform.repor
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Sequence
-
 from hiform.control import CONTROLLER_LABELS, CONTROLLERS
+from hiform.report.document import md_table
 from hiform.report.tables import LEVEL_LABELS, TABLE4_INDEX_OF, table4_key, TABLE8_TERMS
 
 
@@ -51,14 +50,6 @@ def fmt(v, spec: str = ".4f", *, sign: bool = False) -> str:
     if isinstance(v, bool):
         return "yes" if v else "no"
     return format(v, ("+" if sign else "") + spec)
-
-
-def md_table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
-    """A GitHub-flavoured Markdown table."""
-    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
-    for r in rows:
-        lines.append("| " + " | ".join(str(c) for c in r) + " |")
-    return "\n".join(lines)
 
 
 def _cells(rec: dict, spec: str = ".4f", pct_spec: str = ".2f", dev_spec: str | None = None

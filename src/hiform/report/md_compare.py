@@ -16,12 +16,13 @@ from hiform.metrics.distances import SAFETY_DISTANCE_M
 from hiform.paper.aggregate import ROBUSTNESS_TOL_PCT
 from hiform.paper.plan import ROBUSTNESS_REFERENCE, run_name
 from hiform.paper.published import DISTANCE_TABLE_NUMBER
+from hiform.report.document import Bullets, Heading, Paragraph, Table, to_html, to_markdown
 from hiform.report.markdown import _figures, _runs
-from hiform.report.md_common import _REF_TITLE, _cells, fmt, md_table
+from hiform.report.md_common import _REF_TITLE, _cells, fmt
 from hiform.report.md_prose import _level_summary
 from hiform.report.tables import TABLE4_INDEX_OF, TABLE8_TERMS, table4_key
 
-__all__ = ["render_compare_report", "MAX_DISTANCE_ROWS"]
+__all__ = ["compare_blocks", "render_compare_report", "render_compare_html", "MAX_DISTANCE_ROWS"]
 
 MAX_DISTANCE_ROWS = 60
 """Distance tables with more pairs show the :data:`CLOSEST_ROWS` closest ones (every pair is in
@@ -45,7 +46,7 @@ def _number(v, crit: str) -> str:
     return fmt(v, spec)
 
 
-def _header(data) -> str:
+def _header(data) -> list:
     cmd = data["command"]
     labels = [_label(data, k) + (f" (`{c['given']}`)" if not c["built_in"] else "")
               for k, c in data["controllers"].items()]
@@ -63,40 +64,40 @@ def _header(data) -> str:
                  f"{' and '.join(with_paper)} (deviations *ours - paper*, *%* relative to the "
                  "paper's value; entries the paper gets wrong are marked *(unreliable)*). Published "
                  "values are compared with, never used.")
-    return "\n".join([
-        "# Controllers compared in the paper's study", "",
+    return [
+        Heading(1, "Controllers compared in the paper's study"), Paragraph(
         f"Written by `hiform compare` (hiform {data['hiform_version']}, Python {data['python']}) on "
         f"{data['created_utc']}: {', '.join(labels)} on {formation}; references "
         f"{', '.join(cmd['references'])}; cases {', '.join(cmd['cases'])} (robustness cases on the "
         f"step); {len(data['runs'])} simulation runs, {cmd['jobs']} process(es), total time "
-        f"**{data['total_wall_time_s']:.1f} s**. Every number below is also in `metrics.json`.", "",
-        paper])
+        f"**{data['total_wall_time_s']:.1f} s**. Every number below is also in `metrics.json`."),
+        Paragraph(paper)]
 
 
-def _controllers(data) -> str:
+def _controllers(data) -> list:
     rows = []
     for key, c in data["controllers"].items():
         runs = [r for r in data["runs"].values() if r["controller"] == key]
         ok = sum(r["status"] == "success" for r in runs)
         rows.append([key, f"`{c['given']}`", "built-in" if c["built_in"] else "by reference",
                      f"{ok}/{len(runs)}", "yes" if c["paper_values"] else "no"])
-    return "\n".join(["## Controllers", "", md_table(
-        ["key", "given as", "kind", "runs ended successfully", "paper's values beside"], rows)])
+    return [Heading(2, "Controllers"), Table(
+        ["key", "given as", "kind", "runs ended successfully", "paper's values beside"], rows)]
 
 
-def _checks(data) -> str:
+def _checks(data) -> list:
     if not data["checks"]:
-        return ""
-    return "\n".join(["## Checks against the paper", "", md_table(
+        return []
+    return [Heading(2, "Checks against the paper"), Table(
         ["check", "result", "detail"],
-        [[c["name"], "PASS" if c["passed"] else "**FAIL**", c["detail"]] for c in data["checks"]])])
+        [[c["name"], "PASS" if c["passed"] else "**FAIL**", c["detail"]] for c in data["checks"]])]
 
 
-def _ranking(data) -> str:
-    out = ["## Ranking per criterion", "",
+def _ranking(data) -> list:
+    out: list = [Heading(2, "Ranking per criterion"), Paragraph(
            "Rank 1 is best; ties (differences within the tolerance given) share a rank; a run that "
            "diverged or did not settle has no number and ranks last. Controllers are listed by "
-           "their mean rank."]
+           "their mean rank.")]
     for crit, r in data["ranking"].items():
         wheres = list(r["by_where"])
         rank = {w: {e["controller"]: e for e in rows} for w, rows in r["by_where"].items()}
@@ -106,18 +107,18 @@ def _ranking(data) -> str:
         rows = [[_label(data, k), f"{r['mean_rank'][k]:.2f}"]
                 + [f"{_number(rank[w][k]['value'], crit)} ({rank[w][k]['rank']})" for w in wheres]
                 for k in order]
-        out += ["", f"### {r['title']}: {'higher' if r['higher_is_better'] else 'lower'} is better "
-                f"(ties within {tie})", "",
-                md_table(["controller", "mean rank"] + [f"{w} (rank)" for w in wheres], rows)]
+        out += [Heading(3, f"{r['title']}: {'higher' if r['higher_is_better'] else 'lower'} is "
+                           f"better (ties within {tie})"),
+                Table(["controller", "mean rank"] + [f"{w} (rank)" for w in wheres], rows)]
     if not data["ranking"]:
-        out += ["", "(Nothing to rank.)"]
-    return "\n".join(out)
+        out.append(Paragraph("(Nothing to rank.)"))
+    return out
 
 
-def _pairwise(data) -> str:
-    out = ["## Which is better where, pair by pair", ""]
+def _pairwise(data) -> list:
+    out: list = [Heading(2, "Which is better where, pair by pair")]
     if not data["pairwise"]:
-        return "\n".join(out + ["(One controller: no pair.)"])
+        return out + [Paragraph("(One controller: no pair.)")]
     for p in data["pairwise"]:
         a, b = p["a"], p["b"]
         la, lb = _label(data, a), _label(data, b)
@@ -131,29 +132,28 @@ def _pairwise(data) -> str:
                              for k, w in by_crit.items()) or "nowhere"
 
         n = len(p["rows"])
-        out += [f"### {la} vs {lb}", "",
+        out += [Heading(3, f"{la} vs {lb}"), Paragraph(
                 f"**{la}** is better in {p['a_better']} of {n} comparisons ({where(a)}); "
-                f"**{lb}** in {p['b_better']} ({where(b)}); {p['ties']} tie(s).", ""]
+                f"**{lb}** in {p['b_better']} ({where(b)}); {p['ties']} tie(s).")]
         rows = [[p["titles"][r["criterion"]], r["where"], _number(r["a"], r["criterion"]),
                  _number(r["b"], r["criterion"]),
                  _label(data, r["better"]) if r["better"] else "tie",
                  fmt(r["difference"], ".4g", sign=True)] for r in p["rows"]]
-        out.append(md_table(["criterion", "where", la, lb, "better", f"{la} - {lb}"], rows))
+        out.append(Table(["criterion", "where", la, lb, "better", f"{la} - {lb}"], rows))
         if p["indices"]:
-            out += ["", f"Energy indices of Eqs. 32-33 with {la} in LQR-I's place and {lb} in "
+            out.append(Paragraph(f"Energy indices of Eqs. 32-33 with {la} in LQR-I's place and {lb} in "
                     f"SMC-PD's (E_KE < 0: {lb}'s peak kinetic energy is the larger; E_PE > 0: {lb} "
                     "settles sooner): "
                     + "; ".join(f"{ref}: E_KE = {v['E_KE_pct']:+.2f} %, E_PE = {v['E_PE_pct']:+.2f} %"
-                                for ref, v in p["indices"].items()) + "."]
-        out.append("")
-    return "\n".join(out).rstrip()
+                                for ref, v in p["indices"].items()) + "."))
+    return out
 
 
 def _paper_cols(data, key: str) -> bool:
     return bool(data["controllers"][key]["paper_values"])
 
 
-def _table4(data) -> str:
+def _table4(data) -> list:
     t4 = data["comparison"]["table4"]
     rows = []
     for ref, row in t4.items():
@@ -164,29 +164,30 @@ def _table4(data) -> str:
                 cells += _cells(rec, dev_spec=".5f")[:3] if _paper_cols(data, key) else \
                     [fmt(rec["paper"]), fmt(rec["ours"]), fmt(None)]
             rows.append(cells)
-    out = ["## Table 4: peak kinetic energy and settling time", "",
-           md_table(["reference", "controller", "KE_max paper [J]", "KE_max ours [J]", "deviation [J]",
-                     "t_PE paper [s]", "t_PE ours [s]", "deviation [s]"], rows)]
+    out: list = [Heading(2, "Table 4: peak kinetic energy and settling time"),
+                 Table(["reference", "controller", "KE_max paper [J]", "KE_max ours [J]",
+                        "deviation [J]", "t_PE paper [s]", "t_PE ours [s]", "deviation [s]"], rows)]
     idx_rows = [[_REF_TITLE.get(ref, ref)] + _cells(row[index], ".2f")[:3]
                 for index in TABLE4_INDEX_OF.values() for ref, row in t4.items() if index in row]
     if idx_rows:
-        out += ["", "E_KE and E_PE of Eqs. 32-33 (LQR-I vs SMC-PD, as the paper; E_KE first, then "
-                "E_PE, per reference; every pair's indices are under \"Which is better where\"):", "",
-                md_table(["reference", "index paper [%]", "ours [%]", "deviation"], idx_rows)]
-    return "\n".join(out)
+        out += [Paragraph("E_KE and E_PE of Eqs. 32-33 (LQR-I vs SMC-PD, as the paper; E_KE first, "
+                          "then E_PE, per reference; every pair's indices are under \"Which is "
+                          "better where\"):"),
+                Table(["reference", "index paper [%]", "ours [%]", "deviation"], idx_rows)]
+    return out
 
 
-def _distances(data) -> str:
-    out = ["## Tables 5-7: nominal and minimum distances (Eq. 34)", "",
+def _distances(data) -> list:
+    out: list = [Heading(2, "Tables 5-7: nominal and minimum distances (Eq. 34)"), Paragraph(
            f"Minimum distance of each pair over the run, in metres (the paper's safety distance is "
-           f"{SAFETY_DISTANCE_M:g} m)."]
+           f"{SAFETY_DISTANCE_M:g} m).")]
     keys = _keys(data)
     for ref, num in DISTANCE_TABLE_NUMBER.items():
         table = data["comparison"].get(f"table{num}")
         if table is None:
             continue
         if all(r[k]["ours"] is None for r in table.values() for k in keys):
-            out += ["", f"### Table {num} ({_REF_TITLE[ref]}): not run"]
+            out.append(Heading(3, f"Table {num} ({_REF_TITLE[ref]}): not run"))
             continue
         pairs = list(table)
         note = ""
@@ -212,26 +213,28 @@ def _distances(data) -> str:
         for k in keys:
             s = data["comparison"]["distance_summary"][ref].get(k)
             if s:
-                lines.append(f"* {_label(data, k)} against the paper: worst deviation "
+                lines.append(f"{_label(data, k)} against the paper: worst deviation "
                              f"{s['worst_abs_dev_m']:.4f} m ({s['worst_pair']}), mean "
                              f"{s['mean_abs_dev_m']:.4f} m over {s['n_pairs']} reliable pairs.")
+        out.append(Heading(3, f"Table {num} ({_REF_TITLE[ref]})"))
+        if lines:
+            out.append(Bullets(lines))
         if note:
-            lines.append(note)
-        out += ["", f"### Table {num} ({_REF_TITLE[ref]})", ""] + (lines + [""] if lines else [])
-        out.append(md_table(headers, rows))
-    return "\n".join(out)
+            out.append(Paragraph(note))
+        out.append(Table(headers, rows))
+    return out
 
 
-def _table8(data) -> str:
+def _table8(data) -> list:
     t8 = data["comparison"]["table8"]
     keys = _keys(data)
-    out = ["## Table 8: quadratic cost per drone, grouped by level", "",
+    out: list = [Heading(2, "Table 8: quadratic cost per drone, grouped by level"), Paragraph(
            "Per drone (the mean over the drones of the group), for each term (from e = int "
            "e'Q_e e dt, from x = int x'Q_x x dt, from u = int u'R u dt) and the total; the paper's "
-           "value and the deviation in % beside LQR-I and SMC-PD where shown."]
+           "value and the deviation in % beside LQR-I and SMC-PD where shown.")]
     for ref, by_ctrl in t8.items():
         if all(rec["total"]["ours"] is None for k in keys for rec in by_ctrl[k].values()):
-            out += ["", f"### {_REF_TITLE[ref]}: not run"]
+            out.append(Heading(3, f"{_REF_TITLE[ref]}: not run"))
             continue
         headers = ["drones", "term"]
         for k in keys:
@@ -245,7 +248,7 @@ def _table8(data) -> str:
                     c = _cells(by_ctrl[k][level][term], ".3E", ".1f")
                     row += [c[0], c[1], c[3]] if _paper_cols(data, k) else [c[1]]
                 rows.append(row)
-        out += ["", f"### {_REF_TITLE[ref]}", "", md_table(headers, rows)]
+        out += [Heading(3, _REF_TITLE[ref]), Table(headers, rows)]
     rows = []
     for ref, by_ctrl in data["comparison"]["table8_totals"].items():
         for k in keys:
@@ -253,18 +256,18 @@ def _table8(data) -> str:
             if rec["ours"] is not None:
                 rows.append([_REF_TITLE[ref], _label(data, k)] + _cells(rec, ".3E", ".1f"))
     if rows:
-        out += ["", "Swarm totals (sum over the drones; the paper's are quoted in Sec. VI's text):", "",
-                md_table(["reference", "controller", "paper", "ours", "deviation", "deviation %"], rows)]
-    return "\n".join(out)
+        out += [Paragraph("Swarm totals (sum over the drones; the paper's are quoted in Sec. VI's text):"),
+                Table(["reference", "controller", "paper", "ours", "deviation", "deviation %"], rows)]
+    return out
 
 
-def _robustness(data) -> str:
-    out = ["## Robustness cases (Sec. VI-A and VI-B), step reference", "",
+def _robustness(data) -> list:
+    out: list = [Heading(2, "Robustness cases (Sec. VI-A and VI-B), step reference"), Paragraph(
            "The plant changes, the controllers keep the nominal model: *mass-mismatch* (Eq. 35), "
            "*thrust-gain* (Eq. 36), *disturbance* (-1 N thrust step per level). Per level: worst "
            "final altitude error (% of the setpoint), mean steady error z - z_s over the last "
            "second, largest overshoot, largest deficit below the same controller's nominal "
-           "trajectory, and for the disturbance the largest fall after the step."]
+           "trajectory, and for the disturbance the largest fall after the step.")]
     any_case = False
     for case in data["command"]["cases"]:
         runs = {k: data["runs"].get(run_name(k, ROBUSTNESS_REFERENCE, case)) for k in _keys(data)}
@@ -281,20 +284,32 @@ def _robustness(data) -> str:
                              fmt(max(s["deficit"]) if s["deficit"] else None, ".4f"),
                              fmt(max(s["drop"]) if s["drop"] else None, ".4f")])
             worst = max(abs(d["final_error_pct"]) for d in r["robustness"]["per_drone"].values())
-            verdicts.append(f"* {_label(data, k)}: worst final altitude error {worst:.4f} % of the "
+            verdicts.append(f"{_label(data, k)}: worst final altitude error {worst:.4f} % of the "
                             f"setpoint ({'meets' if r['robustness']['all_within_2pct'] else 'FAILS'} "
                             f"the {ROBUSTNESS_TOL_PCT:g} % criterion: every drone within it at the end).")
-        out += ["", f"### {case}", "", md_table(
+        out += [Heading(3, case), Table(
             ["controller", "level", "drones", "worst final error [%]", "steady error [m]",
-             "overshoot [m]", "deficit vs nominal [m]", "drop after onset [m]"], rows), ""] + verdicts
+             "overshoot [m]", "deficit vs nominal [m]", "drop after onset [m]"], rows),
+            Bullets(verdicts)]
     if not any_case:
-        out += ["", "(No robustness case was run.)"]
-    return "\n".join(out)
+        out.append(Paragraph("(No robustness case was run.)"))
+    return out
 
 
-def render_compare_report(data: dict) -> str:
+def compare_blocks(data: dict, *, animations=()) -> list:
+    """The comparison report of a ``hiform compare`` metrics.json document, as blocks
+    (:mod:`hiform.report.document`); ``animations`` as in
+    :func:`hiform.report.markdown.report_blocks`."""
+    return [*_header(data), *_controllers(data), *_checks(data), *_ranking(data),
+            *_pairwise(data), *_table4(data), *_distances(data), *_table8(data),
+            *_robustness(data), *_figures(data, animations), *_runs(data)]
+
+
+def render_compare_report(data: dict, *, animations=()) -> str:
     """The Markdown report for a ``hiform compare`` metrics.json document."""
-    sections = [_header(data), _controllers(data), _checks(data), _ranking(data), _pairwise(data),
-                _table4(data), _distances(data), _table8(data), _robustness(data), _figures(data),
-                _runs(data)]
-    return "\n\n".join(s for s in sections if s) + "\n"
+    return to_markdown(compare_blocks(data, animations=animations))
+
+
+def render_compare_html(data: dict, base_dir, *, animations=()) -> str:
+    """The comparison report as one self-contained HTML page (figures embedded)."""
+    return to_html(compare_blocks(data, animations=animations), base_dir=base_dir)

@@ -7,22 +7,32 @@ from __future__ import annotations
 from hiform.control import CONTROLLER_LABELS, CONTROLLERS
 from hiform.paper.aggregate import ROBUSTNESS_TOL_PCT
 from hiform.paper.plan import ROBUSTNESS_CASES, ROBUSTNESS_REFERENCE, run_name
+from hiform.report.document import Bullets, Heading, Paragraph, Table
 from hiform.report.md_common import (_level_of, _lqr_evidence, _RETURN_PCT, _run, _SMALL_ERROR_M,
-                                     _TPE_CLOSE_S, _UNDERSHOOT_M, fmt, md_table, PAPER_NOTES_DOC)
+                                     _TPE_CLOSE_S, _UNDERSHOOT_M, fmt, PAPER_NOTES_DOC)
 from hiform.report.md_tables import _reference_evidence, _table7_note, _table8_erratum
 from hiform.report.tables import DISTANCE_MATCH_TOL_M, table4_key
 
 
-def _choices(data) -> str:
+def _items(lines) -> list[str]:
+    """Bullet lines ``"* ..."`` as items, a continuation line (``"  ..."``) kept with its item."""
+    items: list[str] = []
+    for line in lines:
+        if line.startswith("* "):
+            items.append(line[2:])
+        else:
+            items[-1] += "\n" + line
+    return items
+
+
+def _choices(data) -> list:
     smc = _run(data, run_name("smc-pd", "step")) or next((r for r in data["runs"].values()
                                                           if r["controller"] == "smc-pd"), None)
     lqr = _run(data, run_name("lqr-i", "step")) or next((r for r in data["runs"].values()
                                                          if r["controller"] == "lqr-i"), None)
-    lines = ["## Interpretation choices", "",
-             "The paper leaves these open or prints them inconsistently; the reproduction uses "
-             f"(the reasons and the evidence are in hiform's `{PAPER_NOTES_DOC}`):",
-             "",
-             "* **Formation** (Fig. 2 is missing): L -> f1, f2; f1 -> f3, f4, f5; f2 -> f6, f7; "
+    intro = ("The paper leaves these open or prints them inconsistently; the reproduction uses "
+             f"(the reasons and the evidence are in hiform's `{PAPER_NOTES_DOC}`):")
+    lines = ["* **Formation** (Fig. 2 is missing): L -> f1, f2; f1 -> f3, f4, f5; f2 -> f6, f7; "
              "f4 -> f8; f6 -> f9 (levels 1-4), offsets and initial positions of Table 2, every "
              "drone at rest at z = 0.",
              "* **World frame**: x, y, z up with Eq. 5's rotation, which makes the frame "
@@ -74,14 +84,15 @@ def _choices(data) -> str:
         lead_text = (f"* Eq. 19 writes the lead compensator (s - z_z)/(s - z_p), Table 9 "
                      f"(s + 0.01)/(s + 1): zero at -{lead[0]:g}, pole at -{lead[1]:g} used. Its DC "
                      f"gain is {lead[0] / lead[1]:g}.")
-    lines += ["", "### Errata and unreliable entries", ""] + _errata(data) + [
-              lead_text,
-              "* Eq. 23 vs Eq. 26: u_hat_T's gravity term; the SMC settings above say which form "
-              "(`uhat_t_form`).",
-              "* Eq. 2 is the Jx = Jy case and its gyroscopic term vanishes with J_mp = 0 "
-              "(Table 1).",
-              ] + _table7_note(data)
-    return "\n".join(lines)
+    errata = _errata(data) + [
+        lead_text,
+        "* Eq. 23 vs Eq. 26: u_hat_T's gravity term; the SMC settings above say which form "
+        "(`uhat_t_form`).",
+        "* Eq. 2 is the Jx = Jy case and its gyroscopic term vanishes with J_mp = 0 "
+        "(Table 1).",
+    ] + _table7_note(data)
+    return [Heading(2, "Interpretation choices"), Paragraph(intro), Bullets(_items(lines)),
+            Heading(3, "Errata and unreliable entries"), Bullets(_items(errata))]
 
 
 def _close(a, b) -> bool:
@@ -148,8 +159,8 @@ def _level_summary(rob: dict) -> dict[int, dict]:
     return dict(sorted(out.items()))
 
 
-def _robustness(data) -> str:
-    out = ["## Robustness cases (Sec. VI-A and VI-B), step reference", "",
+def _robustness(data) -> list:
+    out: list = [Heading(2, "Robustness cases (Sec. VI-A and VI-B), step reference"), Paragraph(
            "The plant changes, the controllers keep the nominal model: *mass-mismatch* (Eq. 35: "
            "0.9, 1.0, 1.1, 1.2 kg on levels 1-4), *thrust-gain* (Eq. 36: T_real = K T with "
            "K = 0.9, 0.8, 0.7, 0.6), *disturbance* (T_real = T - 1 N from t = 15, 20, 25, 30 s "
@@ -157,7 +168,7 @@ def _robustness(data) -> str:
            "setpoint), mean steady error z - z_s over the last second, largest overshoot above "
            "the setpoint, largest deficit below the same controller's nominal trajectory "
            "(undershoot w.r.t. the nominal case) and, for the disturbance, the largest fall "
-           "below the setpoint after the thrust step."]
+           "below the setpoint after the thrust step.")]
     any_case = False
     for case in ROBUSTNESS_CASES:
         runs = {c: _run(data, run_name(c, ROBUSTNESS_REFERENCE, case)) for c in CONTROLLERS}
@@ -173,17 +184,19 @@ def _robustness(data) -> str:
                              fmt(mean(s["steady"]), "+.4f"), fmt(max(s["overshoot"]), ".4f"),
                              fmt(max(s["deficit"]) if s["deficit"] else None, ".4f"),
                              fmt(max(s["drop"]) if s["drop"] else None, ".4f")])
-        out += ["", f"### {case}", "",
-                md_table(["controller", "level", "drones", "worst final error [%]",
-                          "steady error [m]", "overshoot [m]", "deficit vs nominal [m]",
-                          "drop after onset [m]"], rows), ""]
-        out.append(_case_text(case, runs))
+        parts = _case_text(case, runs)
+        out += [Heading(3, case),
+                Table(["controller", "level", "drones", "worst final error [%]",
+                       "steady error [m]", "overshoot [m]", "deficit vs nominal [m]",
+                       "drop after onset [m]"], rows, trailing_blank=not parts)]
+        if parts:
+            out.append(Bullets(parts))
     if not any_case:
-        out += ["", "(No robustness case was run.)"]
-    return "\n".join(out)
+        out.append(Paragraph("(No robustness case was run.)"))
+    return out
 
 
-def _case_text(case: str, runs: dict) -> str:
+def _case_text(case: str, runs: dict) -> list[str]:
     parts = []
     lqr, smc = runs.get("lqr-i"), runs.get("smc-pd")
     if lqr:
@@ -250,11 +263,11 @@ def _case_text(case: str, runs: dict) -> str:
                             "on levels " + ", ".join(map(str, keeps)) + " only")
                     parts.append(f"SMC-PD falls less than LQR-I {fall} and keeps a larger "
                                  f"steady error than LQR-I {kept}.")
-    return "\n".join(f"* {p}" for p in parts)
+    return parts
 
 
-def _smc_studies(data) -> str:
-    out = ["## SMC-PD: step convergence and the calibration study", ""]
+def _smc_studies(data) -> list:
+    out: list = [Heading(2, "SMC-PD: step convergence and the calibration study")]
     rows = []
     tolerance_s = None
     for name, run in data["runs"].items():
@@ -267,23 +280,24 @@ def _smc_studies(data) -> str:
                          fmt(c["max_delta_d_min_m"], ".5f"),
                          "yes" if c["converged"] else "**no**"])
     if rows:
-        out += ["Every SMC-PD nominal run is repeated with the integration step halved (substeps doubled); "
-                f"its figures count only if t_PE moves by less than {tolerance_s:g} s:", "",
-                md_table(["run", "substeps", "t_PE [s]", "t_PE halved step [s]", "change [s]",
-                          "KE_max change [J]", "max d_min change [m]", "converged"], rows), ""]
+        out += [Paragraph("Every SMC-PD nominal run is repeated with the integration step halved "
+                          "(substeps doubled); its figures count only if t_PE moves by less than "
+                          f"{tolerance_s:g} s:"),
+                Table(["run", "substeps", "t_PE [s]", "t_PE halved step [s]", "change [s]",
+                       "KE_max change [J]", "max d_min change [m]", "converged"], rows)]
     st = data["smc_study"]
     if not st["requested"]:
-        out.append("The calibration study was not requested (`--only` without `smc-study`).")
+        out.append(Paragraph("The calibration study was not requested (`--only` without `smc-study`)."))
     elif not st["available"]:
-        out.append(f"**{st.get('message', 'study not available')}.**")
+        out.append(Paragraph(f"**{st.get('message', 'study not available')}.**"))
     else:
         t4 = data["comparison"]["table4"]["step"]
-        out += ["The readings of Sec. IV-A / Appendix A tried (module `hiform.paper.smc_study`), "
+        out += [Paragraph("The readings of Sec. IV-A / Appendix A tried (module `hiform.paper.smc_study`), "
                 "each on the step reference against Table 4's step row (KE_max "
                 f"{t4[table4_key('smc-pd', 'KE_max_J')]['paper']:.4f} J, t_PE "
                 f"{t4[table4_key('smc-pd', 't_PE_s')]['paper']:.4f} s) and Table 5's SMC column "
                 "(deviations without the unreliable pairs). "
-                f"The default SMC-PD is reading `{st.get('default_reading')}`.", ""]
+                f"The default SMC-PD is reading `{st.get('default_reading')}`.")]
         rows = []
         desc = {r["label"]: r.get("description", "") for r in st.get("readings", [])}
         for r in st["rows"]:
@@ -294,12 +308,12 @@ def _smc_studies(data) -> str:
                          + (f" ({r['worst_pair']})" if r.get("worst_pair") else ""),
                          fmt(r.get("d_min_mean_dev_m"), ".3f"),
                          fmt(r.get("converged"))])
-        out.append(md_table(["reading", "description", "status", "KE_max [J]", "t_PE [s]",
-                             "worst d_min dev [m]", "mean d_min dev [m]", "converged"], rows))
+        out.append(Table(["reading", "description", "status", "KE_max [J]", "t_PE [s]",
+                          "worst d_min dev [m]", "mean d_min dev [m]", "converged"], rows))
         ok = [r for r in st["rows"] if r.get("d_min_mean_dev_m") is not None]
         if ok:
-            out += ["", _study_verdict(data, ok)]
-    return "\n".join(out)
+            out.append(Paragraph(_study_verdict(data, ok)))
+    return out
 
 
 def _study_verdict(data, ok: list[dict]) -> str:

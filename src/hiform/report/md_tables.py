@@ -8,8 +8,9 @@ from typing import Sequence
 
 from hiform.control import CONTROLLER_LABELS, CONTROLLERS
 from hiform.paper.published import DISTANCE_TABLE_NUMBER, PAPER_REFERENCES
+from hiform.report.document import Bullets, Heading, Paragraph, Table
 from hiform.report.md_common import (_CARRY_OVER_PCT, _cells, _CLOSE_PCT, _FIT_PCT, _LQR_CHOICES,
-                                     _lqr_evidence, _NOT_RUN, _REF_TITLE, _T4_LABELS, _TERMS, fmt, md_table)
+                                     _lqr_evidence, _NOT_RUN, _REF_TITLE, _T4_LABELS, _TERMS, fmt)
 from hiform.report.tables import DISTANCE_MATCH_TOL_M, LEVEL_LABELS, N_WITHIN_KEY, table4_key
 
 
@@ -67,29 +68,28 @@ def _table7_note(data) -> list[str]:
             f"{abs(worst[1]['dev']):.5f} m, {worst[0]}); docs/paper-notes.md discusses them."]
 
 
-def _table4(data) -> str:
+def _table4(data) -> list:
     t4 = data["comparison"]["table4"]
     rows = []
     for ref in PAPER_REFERENCES:
         for key, label in _T4_LABELS.items():
             rec = t4[ref][key]
             rows.append([_REF_TITLE[ref], label] + _cells(rec, dev_spec=".5f"))
-    out = ["## Table 4: performance indices (Eqs. 32-33)", "",
-           md_table(["reference", "quantity", "paper", "ours", "deviation", "deviation %"], rows),
-           "",
+    ke_smc, tp_smc = table4_key("smc-pd", "KE_max_J"), table4_key("smc-pd", "t_PE_s")
+    smc = [(ref, t4[ref]) for ref in PAPER_REFERENCES if t4[ref][ke_smc]["ours"] is not None]
+    out: list = [Heading(2, "Table 4: performance indices (Eqs. 32-33)"),
+                 Table(["reference", "quantity", "paper", "ours", "deviation", "deviation %"], rows),
+                 Paragraph(
            "E_KE = (KE_max,LQR - KE_max,SMC) / (KE_max,LQR + KE_max,SMC) x 100 % (Eq. 32) compares "
            "the peak kinetic energies: negative when SMC-PD's peak is the larger. E_PE = (t_PE,LQR "
            "- t_PE,SMC) / t_PE,LQR x 100 % (Eq. 33) compares the settling times of the total "
-           "potential energy: positive when SMC-PD settles sooner.",
-           ""]
-    ke_smc, tp_smc = table4_key("smc-pd", "KE_max_J"), table4_key("smc-pd", "t_PE_s")
-    smc = [(ref, t4[ref]) for ref in PAPER_REFERENCES if t4[ref][ke_smc]["ours"] is not None]
+           "potential energy: positive when SMC-PD settles sooner.", trailing_blank=not smc)]
     if smc:
         parts = [f"{_REF_TITLE[ref]}: KE_max {r[ke_smc]['ours']:.2f} J vs "
                  f"{r[ke_smc]['paper']:.2f} J ({r[ke_smc]['dev_pct']:+.1f} %), "
                  f"t_PE {r[tp_smc]['ours']:.3f} s vs {r[tp_smc]['paper']:.3f} s "
                  f"({r[tp_smc]['dev']:+.3f} s)" for ref, r in smc]
-        out.append(
+        out.append(Paragraph(
             "**SMC-PD entries.** The paper does not publish SMC-PD's switching gains nor how the "
             "altitude PD enters the thrust sliding surface, so these entries come from our "
             "calibrated reading (see the SMC-PD study), not from the paper's controller: "
@@ -97,13 +97,12 @@ def _table4(data) -> str:
             "so they inherit the SMC-PD deviations. The LQR-I entries tune no gain: Q and R are "
             f"the paper's, read with choices the paper leaves open ({_LQR_CHOICES}; see "
             "Interpretation choices), chosen because they reproduce the tables"
-            + (f": {ev}." if (ev := _lqr_evidence(data)) else "."))
+            + (f": {ev}." if (ev := _lqr_evidence(data)) else ".")))
         if len(smc) == 3:
             ke = {ref: r[ke_smc] for ref, r in smc}
             kl = {ref: r[table4_key("lqr-i", "KE_max_J")] for ref, r in smc}
-            out.append("")
-            out.append(_carry_over(ke, kl))
-    return "\n".join(out)
+            out.append(Paragraph(_carry_over(ke, kl)))
+    return out
 
 
 def _trend(vals: Sequence[float]) -> str:
@@ -141,7 +140,7 @@ def _carry_over(ke: dict, kl: dict) -> str:
                    f"curves: {', '.join(curves)}.")
 
 
-def _readings(data) -> str:
+def _readings(data) -> list:
     rd = data["comparison"]["readings"]
     rows = []
     verdict = []
@@ -163,61 +162,63 @@ def _readings(data) -> str:
         if m:
             verdict.append(f"the paper's {_REF_TITLE[base]} numbers match **{m}** "
                            + ("(0.05 rad/s)" if m == base else "(Table 3 as printed)"))
-    out = ["## Table 3 read two ways: 0.05 rad/s (flown) vs 2*pi*0.05 rad/s (printed)", "",
+    out: list = [Heading(2, "Table 3 read two ways: 0.05 rad/s (flown) vs 2*pi*0.05 rad/s (printed)"),
+                 Paragraph(
            "Table 3 prints the trig argument as 2*pi*0.05*t; the nominal curves are flown at "
            "0.05 rad/s. Both readings were flown with both controllers and compared with the "
-           "paper's Table 4 and Tables 6-7:", ""]
+           "paper's Table 4 and Tables 6-7:")]
     if rows:
-        out.append(md_table(["run", "angular frequency", "controller", "KE_max ours [J]",
+        out.append(Table(["run", "angular frequency", "controller", "KE_max ours [J]",
                              "KE_max paper [J]", "t_PE ours [s]", "t_PE paper [s]",
-                             "mean abs d_min dev [m]", "worst d_min dev [m]"], rows))
-        out.append("")
+                          "mean abs d_min dev [m]", "worst d_min dev [m]"], rows))
     if verdict:
-        out.append("Judged on LQR-I (its gains come from the paper's Q and R, SMC-PD's are "
+        out.append(Paragraph("Judged on LQR-I (its gains come from the paper's Q and R, SMC-PD's are "
                    "calibrated), by the smallest |KE_max dev| + |t_PE dev| + mean |d_min dev|: "
-                   + "; ".join(verdict) + ".")
+                   + "; ".join(verdict) + "."))
     else:
-        out.append("(Both readings are needed for the verdict; run without --only.)")
-    return "\n".join(out)
+        out.append(Paragraph("(Both readings are needed for the verdict; run without --only.)"))
+    return out
 
 
-def _distance_tables(data) -> str:
-    out = ["## Tables 5-7: nominal and minimum distances (Eq. 34)", "",
-           "Every pair, in metres. Deviations are ours - paper; % relative to the paper."]
+def _distance_tables(data) -> list:
+    out: list = [Heading(2, "Tables 5-7: nominal and minimum distances (Eq. 34)"),
+                 Paragraph("Every pair, in metres. Deviations are ours - paper; % relative to the paper.")]
     for ref, num in DISTANCE_TABLE_NUMBER.items():
         table = data["comparison"][f"table{num}"]
         if all(r["lqr-i"]["ours"] is None and r["smc-pd"]["ours"] is None for r in table.values()):
-            out += ["", f"### Table {num} ({_REF_TITLE[ref]}): not run"]
+            out.append(Heading(3, f"Table {num} ({_REF_TITLE[ref]}): not run"))
             continue
         s = data["comparison"]["distance_summary"][ref]
-        out += ["", f"### Table {num} ({_REF_TITLE[ref]})", ""]
+        items = []
         for ctrl in CONTROLLERS:
             if s.get(ctrl):
                 c = s[ctrl]
-                out.append(f"* {CONTROLLER_LABELS[ctrl]}: worst deviation "
-                           f"{c['worst_abs_dev_m']:.4f} m ({c['worst_pair']}), mean "
-                           f"{c['mean_abs_dev_m']:.4f} m, {c[N_WITHIN_KEY]}/{c['n_pairs']} "
-                           f"reliable pairs within {DISTANCE_MATCH_TOL_M:g} m.")
-        out.append("")
+                items.append(f"{CONTROLLER_LABELS[ctrl]}: worst deviation "
+                             f"{c['worst_abs_dev_m']:.4f} m ({c['worst_pair']}), mean "
+                             f"{c['mean_abs_dev_m']:.4f} m, {c[N_WITHIN_KEY]}/{c['n_pairs']} "
+                             f"reliable pairs within {DISTANCE_MATCH_TOL_M:g} m.")
+        out.append(Heading(3, f"Table {num} ({_REF_TITLE[ref]})", trailing_blank=not items))
+        if items:
+            out.append(Bullets(items))
         rows = []
         for pair, r in table.items():
             rows.append([pair, fmt(r["d_nom"]["paper"], ".0f"), fmt(r["d_nom"]["ours"], ".4f")]
                         + _cells(r["lqr-i"], dev_spec=".5f") + _cells(r["smc-pd"], dev_spec=".5f"))
-        out.append(md_table(["pair", "d_nom paper", "d_nom ours",
-                             "LQR-I paper", "LQR-I ours", "LQR-I dev", "LQR-I dev %",
-                             "SMC-PD paper", "SMC-PD ours", "SMC-PD dev", "SMC-PD dev %"], rows))
-    return "\n".join(out)
+        out.append(Table(["pair", "d_nom paper", "d_nom ours",
+                          "LQR-I paper", "LQR-I ours", "LQR-I dev", "LQR-I dev %",
+                          "SMC-PD paper", "SMC-PD ours", "SMC-PD dev", "SMC-PD dev %"], rows))
+    return out
 
 
-def _table8(data) -> str:
+def _table8(data) -> list:
     t8 = data["comparison"]["table8"]
-    out = ["## Table 8: quadratic cost per drone, grouped by level", "",
+    out: list = [Heading(2, "Table 8: quadratic cost per drone, grouped by level"), Paragraph(
            "Per drone (the mean over the drones of the group), for each term "
            "(from e = int e'Q_e e dt, from x = int x'Q_x x dt, from u = int u'R u dt) and the "
-           "total. Deviations in %."]
+           "total. Deviations in %.")]
     for ref in PAPER_REFERENCES:
         if all(t8[ref][c]["L"]["total"]["ours"] is None for c in CONTROLLERS):
-            out += ["", f"### {_REF_TITLE[ref]}: not run"]
+            out.append(Heading(3, f"{_REF_TITLE[ref]}: not run"))
             continue
         rows = []
         for level in LEVEL_LABELS.values():
@@ -227,9 +228,9 @@ def _table8(data) -> str:
                     c = _cells(t8[ref][ctrl][level][term], ".3E", ".1f")
                     row += [c[0], c[1], c[3]]
                 rows.append(row)
-        out += ["", f"### {_REF_TITLE[ref]}", "",
-                md_table(["drones", "term", "LQR-I paper", "LQR-I ours", "LQR-I dev %",
-                          "SMC-PD paper", "SMC-PD ours", "SMC-PD dev %"], rows)]
+        out += [Heading(3, _REF_TITLE[ref]),
+                Table(["drones", "term", "LQR-I paper", "LQR-I ours", "LQR-I dev %",
+                       "SMC-PD paper", "SMC-PD ours", "SMC-PD dev %"], rows)]
     tot = data["comparison"]["table8_totals"]
     rows = []
     for ref in PAPER_REFERENCES:
@@ -238,14 +239,14 @@ def _table8(data) -> str:
             if rec["ours"] is not None:
                 rows.append([_REF_TITLE[ref], CONTROLLER_LABELS[ctrl]] + _cells(rec, ".3E", ".1f"))
     if rows:
-        out += ["", "Swarm totals quoted in Sec. VI's text (sum over the ten drones):", "",
-                md_table(["reference", "controller", "paper", "ours", "deviation", "deviation %"],
-                         rows)]
+        out += [Paragraph("Swarm totals quoted in Sec. VI's text (sum over the ten drones):"),
+                Table(["reference", "controller", "paper", "ours", "deviation", "deviation %"],
+                      rows)]
     agree = _table8_agreement(t8)
     if agree:
-        out += ["", agree]
-    out += ["", _table8_from_e(t8)]
-    return "\n".join(out)
+        out.append(Paragraph(agree))
+    out.append(Paragraph(_table8_from_e(t8)))
+    return out
 
 
 def _worst_pct(t8: dict, ctrl: str, terms: Sequence[str], levels=None) -> tuple[float, str] | None:
