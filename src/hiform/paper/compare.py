@@ -27,7 +27,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -246,7 +246,7 @@ def compare(controllers: Iterable[str], *, formation: str | Path | None = None,
                                          references=refs,
                                          cases=[c for c in case_list if c != NOMINAL_CASE])
     data["total_wall_time_s"] = time.perf_counter() - wall0
-    data: dict[str, Any] = to_strict_json(data)
+    data = to_strict_json(data)
     report = write_outputs(out_dir, data, render_compare_report, render_compare_html)
     if progress:
         print(f"hiform compare: {len(keys)} controllers, {len(data['runs'])} runs on {workers} "
