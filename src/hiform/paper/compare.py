@@ -194,9 +194,11 @@ def compare(controllers: Iterable[str], *, formation: str | Path | None = None,
 
     Examples
     --------
-    >>> compare(["lqr-i", "smc-pd"], references="step", cases="nominal",
-    ...         out_dir="/tmp/cmp")                                          # doctest: +SKIP
-    PosixPath('/tmp/cmp/report.md')
+    LQR-I beside the example controller on the step, nominal case only (a few seconds once the
+    user law is compiled)::
+
+        compare(["lqr-i", "hiform.examples.custom_pd:make_controller"], references="step",
+                cases="nominal", out_dir="hiform-compare")   # -> Path("hiform-compare/report.md")
     """
     from hiform.formation import load_formation
     from hiform.report.md_compare import render_compare_html, render_compare_report
