@@ -367,6 +367,33 @@ def test_lowest_smc_pd_rate_within_a_centimetre_is_1_1_khz():
     """The README's and docs' claim: sampled SMC-PD stays within 1 cm of its continuous run on the
     paper's step from 1.1 kHz on, not at 1 kHz."""
     cont = simulate(None, "smc-pd", "step")
-    dev = {rate: np.abs(simulate(None, "smc-pd", "step", control_rate_hz=rate).pos_w - cont.pos_w).max()
+    dev = {rate: np.abs(simulate(None, "smc-pd", "step", control_rate_hz=rate, discrete_design=False).pos_w
+                        - cont.pos_w).max()
            for rate in (1000, 1100)}
     assert dev[1000] > 0.01 > dev[1100], dev
+
+
+def test_discrete_smc_pd_does_not_chatter_at_100_hz():
+    """The plain sampled law chatters at 100 Hz (its thrust surface decays at 2.7e3 1/s: rho T =
+    27); the discrete variant (boundary layers widened to rho T <= 1) is as smooth as the
+    continuous law: mean |T[k+1] - T[k]| within 2x the continuous run's, against 1000x for the plain
+    one."""
+    from hiform.control.smc_pd import SmcPd
+    from hiform.metrics.energy import ke_max
+
+    def roughness(r):
+        return np.abs(np.diff(r.u[:, :, 0], axis=0)).mean()
+
+    cont = simulate(None, "smc-pd", "step")
+    plain = simulate(None, "smc-pd", "step", control_rate_hz=100, discrete_design=False)
+    disc = simulate(None, "smc-pd", "step", control_rate_hz=100)
+    assert disc.settings["controller_settings"]["design"] == "discrete reaching law"
+    assert roughness(plain) > 1000 * roughness(cont)
+    assert roughness(disc) < 2 * roughness(cont)
+    assert abs(ke_max(disc) - ke_max(cont)) < 1.0
+    ctrl = SmcPd()
+    plain_rates = np.array([ctrl.surface_rates(r) for r in ctrl.parameters(paper_formation())])
+    disc_rates = np.array([ctrl.surface_rates(r) for r in ctrl.sampled(0.01).parameters(paper_formation())])
+    assert plain_rates.max() == pytest.approx(2748.0)           # (1 + z_D) k_T / beta_T, levels 3-4
+    assert disc_rates.max() * 0.01 == pytest.approx(1.0)        # rho T <= lambda = 1
+    np.testing.assert_array_equal(disc_rates[plain_rates * 0.01 <= 1], plain_rates[plain_rates * 0.01 <= 1])

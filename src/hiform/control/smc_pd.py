@@ -376,6 +376,13 @@ class SmcPd(Controller):
         Readings of the paper's ambiguities, see the module docstring.
     model : QuadParams
         Model used in the equivalent control (the nominal drone).
+    sample_period_s : float or None
+        None: the law as the paper gives it. A period [s]: its discrete-time variant for that
+        sample period (:meth:`sampled`): every channel's boundary layer widened so that the
+        sampled surface reaches zero monotonically (a discrete exponential reaching law).
+    reaching : float
+        The discrete variant's reaching factor lambda in (0, 1]: inside the boundary layer the
+        sampled surface obeys at worst ``s[k+1] = (1 - lambda) s[k]``.
     n_modes : int
         16 linearisation modes (each channel saturated or not), see :meth:`mode_parameters`;
         ``name``, ``n_ctrl_states`` and ``aux_names`` are the protocol's
@@ -398,6 +405,8 @@ class SmcPd(Controller):
     d_mode: str = "error"
     sat_mode: str = "clip"
     model: QuadParams = PAPER_PARAMS
+    sample_period_s: float | None = None
+    reaching: float = 1.0
     name: str = "smc-pd"
     n_ctrl_states: int = 2
     aux_names: tuple[str, ...] = ("s_T", "s_Mx", "s_My", "s_Mz")
@@ -412,6 +421,11 @@ class SmcPd(Controller):
             _option_code(name, getattr(self, name))
         if not self.level_gains:
             raise ConfigError("SMC-PD level_gains must list at least one level")
+        h = self.sample_period_s
+        if h is not None and not (isinstance(h, (int, float)) and np.isfinite(h) and h > 0):
+            raise ConfigError(f"SMC-PD sample_period_s must be a positive number of seconds or None, got {shown(h)}")
+        if not (isinstance(self.reaching, (int, float)) and 0 < self.reaching <= 1):
+            raise ConfigError(f"SMC-PD reaching must be a number in (0, 1], got {shown(self.reaching)}")
         object.__setattr__(self, "_lead", lead_compensator(self.lead_zero, self.lead_pole))
 
     law = staticmethod(smc_pd_law)
@@ -430,6 +444,35 @@ class SmcPd(Controller):
             if mode >> k & 1:
                 row[_K + k] = 0.0
         return row
+
+    def sampled(self, period_s: float) -> "SmcPd":
+        """The discrete-time variant of this law for sample period ``period_s``.
+
+        Inside its boundary layer, channel alpha's surface decays at the rate
+        :math:`\rho_\alpha = g_\alpha k_\alpha / \beta_\alpha` (:meth:`surface_rates`; the thrust
+        surface of levels 3-4 at about 2.7e3 1/s); held over a period T its sampled dynamics are
+        :math:`s_{k+1} = (1 - \rho T) s_k`, which chatters when :math:`\rho T > 1` and diverges
+        beyond 2. The variant widens each boundary layer to
+        :math:`\beta_\alpha = \max(\beta_\alpha, g_\alpha k_\alpha T / \lambda)`, so that the
+        surface obeys at worst the discrete exponential reaching law
+        :math:`s_{k+1} = (1 - \lambda) s_k` (``reaching`` = lambda); outside the layer the switching
+        term is unchanged. Channels slow enough already keep their layer: at 2 kHz only the
+        thrust surface of levels 3-4 widens.
+        """
+        from dataclasses import replace
+
+        return replace(self, sample_period_s=float(period_s))
+
+    def surface_rates(self, cp_row: np.ndarray) -> np.ndarray:
+        """The decay rate [1/s] of each channel's surface inside its boundary layer, (4,):
+        :math:`g k / \beta` with :math:`g` the surface's derivative gain on the channel's
+        acceleration (thrust: ``1 + z_D`` for ``thrust_mode="rate"``, ``1 + c_T z_D`` for
+        ``"pd-error"``, 1 for ``"error"``; moments: 1)."""
+        row = np.asarray(cp_row, dtype=float)
+        mode = int(row[_TMODE] + 0.5)
+        g_t = 1.0 + row[_ZD] if mode == 0 else (1.0 if mode == 1 else 1.0 + row[_C] * row[_ZD])
+        gains = np.array([g_t, 1.0, 1.0, 1.0])
+        return gains * row[_K:_K + 4] / row[_BETA:_BETA + 4]
 
     def memory_matrix(self, cp_row: np.ndarray) -> np.ndarray:
         """The memory's own Jacobian (2, 2): each lead compensator ``q' = A q + B w`` with ``w``
@@ -469,6 +512,11 @@ class SmcPd(Controller):
         rows[:, _MODEL:_MODEL + 5] = (m.mass, m.g, m.Jx, m.Jy, m.Jz)
         for k, option in enumerate(_OPTION_NAMES):
             rows[:, _OPTIONS + k] = _option_code(option, getattr(self, option))
+        if self.sample_period_s is not None:  # the discrete variant (sampled)
+            for row in rows:
+                rate = self.surface_rates(row)
+                row[_BETA:_BETA + 4] = np.maximum(row[_BETA:_BETA + 4],
+                                                  row[_BETA:_BETA + 4] * rate * self.sample_period_s / self.reaching)
         return rows
 
     def settings(self):
@@ -476,4 +524,6 @@ class SmcPd(Controller):
                 "k_factors": list(self.k_factors), "thrust_mode": self.thrust_mode,
                 "uhat_t_form": self.uhat_t_form, "lead_mode": self.lead_mode,
                 "d_mode": self.d_mode, "sat_mode": self.sat_mode, "lead": [self.lead_zero, self.lead_pole],
+                "design": "continuous" if self.sample_period_s is None else "discrete reaching law",
+                "sample_period_s": self.sample_period_s, "reaching": self.reaching,
                 "level_gains": {str(k): v for k, v in self.level_gains.items()}}

@@ -6,8 +6,9 @@ tracking error, the distance from its own setpoint (which a late or lost message
 and its spacing error, the distance from where the formation puts it, its leader's actual position
 plus its offset (:func:`hiform.metrics.spacing_error`): what a stale setpoint costs the shape.
 
-Both controllers run sampled at 1 kHz (SMC-PD's thrust surface needs about 1.1 kHz to stay within
-1 cm of its continuous run; LQR-I runs its dlqr design), every leader publishes at 100 Hz, and a
+Both controllers run sampled at 1 kHz with their discrete designs (LQR-I: dlqr; SMC-PD: its
+discrete reaching-law variant, 2.3 cm from its continuous run at that rate), every leader
+publishes at 100 Hz, and a
 follower holds its newest leader sample. The latency sweep has no loss; the loss sweep has no
 latency; each point is one seeded run of the paper's step (25 s), flown as one batch per controller
 and sweep (``simulate_batch`` with a network per sample).
