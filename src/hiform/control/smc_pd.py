@@ -446,7 +446,7 @@ class SmcPd(Controller):
         return row
 
     def sampled(self, period_s: float) -> "SmcPd":
-        """The discrete-time variant of this law for sample period ``period_s``.
+        r"""The discrete-time variant of this law for sample period ``period_s``.
 
         Inside its boundary layer, channel alpha's surface decays at the rate
         :math:`\rho_\alpha = g_\alpha k_\alpha / \beta_\alpha` (:meth:`surface_rates`; the thrust
@@ -464,7 +464,7 @@ class SmcPd(Controller):
         return replace(self, sample_period_s=float(period_s))
 
     def surface_rates(self, cp_row: np.ndarray) -> np.ndarray:
-        """The decay rate [1/s] of each channel's surface inside its boundary layer, (4,):
+        r"""The decay rate [1/s] of each channel's surface inside its boundary layer, (4,):
         :math:`g k / \beta` with :math:`g` the surface's derivative gain on the channel's
         acceleration (thrust: ``1 + z_D`` for ``thrust_mode="rate"``, ``1 + c_T z_D`` for
         ``"pd-error"``, 1 for ``"error"``; moments: 1)."""
