@@ -334,7 +334,8 @@ def test_to_json_metrics_is_plain_json():
     out = metrics.to_json_metrics(three_drones())
     json.dumps(out, allow_nan=False)
     assert set(out) == {"KE_max_J", "t_PE_s", "d_min_m", "min_separation_m", "final_position_m",
-                        "mean_error_m", "settled", "unsettled_reason"}
+                        "mean_error_m", "settled", "unsettled_reason", "time_below_safety_s",
+                        "string_stability"}
     assert list(out["d_min_m"]) == ["A-B", "A-C", "B-C"]
     assert out["min_separation_m"]["pair"] == "A-B"
     np.testing.assert_allclose(out["final_position_m"]["B"], [3.0, 0.0, 0.0], rtol=1e-12, atol=0)
