@@ -5,7 +5,8 @@ Subcommands each call one library function:
 * ``hiform run``: fly one formation with one controller and reference (:func:`hiform.simulate`);
 * ``hiform reproduce``: the paper's whole study and its report (:func:`hiform.paper.reproduce`);
 * ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
-* ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`).
+* ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`);
+* ``hiform sweep run|show|plot|rerun|params``: studies of many runs (:mod:`hiform.studies`).
 
 Bad input prints one line ``hiform: error: ...`` on stderr and exits with status 2; a run that
 diverges prints its message on stderr and exits with status 1.
@@ -120,6 +121,9 @@ def _build_parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("examples", help="list the example files shipped with hiform, or copy them")
     ex.add_argument("--copy", type=Path, metavar="DIR", default=None,
                     help="copy every example into DIR (files already there are kept)")
+    from hiform.studies.cli import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub, _Parser)
     return parser
 
 
@@ -358,6 +362,10 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_reproduce(args)
         if args.command == "examples":
             return _cmd_examples(args)
+        if args.command == "sweep":
+            from hiform.studies.cli import command as sweep_command
+
+            return sweep_command(args)
         return _cmd_formation(args)
     except HiformError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)

@@ -1,0 +1,343 @@
+"""From a study's runs to :func:`hiform.simulate_batch` calls: formations, controllers, plant
+cases and masses per run, batch keys and chunks.
+
+Formations and controllers are memoised per process (a worker flies chunk after chunk of the
+same few), keyed by what defines them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hiform.errors import ConfigError, HiformError
+from hiform.studies.spec import DRAWS_PER_DRONE, PARAMETERS, Scenario, Study, parse_key, scenario
+
+__all__ = ["formation_of", "controller_of", "case_of", "masses_of", "duration_of", "batch_key",
+           "groups_of", "Chunk", "plan_chunks", "default_chunk", "run_bytes", "BatchArgs",
+           "batch_args", "drawn_values"]
+
+_FORMATIONS: dict = {}
+_CONTROLLERS: dict = {}
+
+
+def formation_of(s: Scenario, source: str = "study"):
+    """The formation of a scenario: the paper's, a file's, or a generated one, with its offsets
+    and start positions about the root scaled by ``formation.offset_scale``."""
+    key = (s.formation, s.shape, s.n_drones, s.branching, s.spacing_m, s.offset_scale)
+    if key in _FORMATIONS:
+        return _FORMATIONS[key]
+    from hiform.formation import Formation, generate_formation, load_formation, paper_formation
+
+    if s.shape is not None:
+        if s.n_drones is None:
+            raise ConfigError(f"{source}: formation.shape needs formation.n_drones")
+        f = generate_formation(s.shape, s.n_drones, branching=s.branching, spacing_m=s.spacing_m)
+    elif s.n_drones is not None:
+        raise ConfigError(f"{source}: formation.n_drones needs formation.shape")
+    elif s.formation == "paper":
+        f = paper_formation()
+    else:
+        f = load_formation(s.formation)
+    if s.offset_scale != 1.0:
+        p0 = f.initial_position_m[f.root]
+        f = Formation(names=f.names, leader=f.leader, offset_m=f.offset_m * s.offset_scale,
+                      initial_position_m=p0 + (f.initial_position_m - p0) * s.offset_scale,
+                      gains=f.gains, description=f.description)
+    _FORMATIONS[key] = f
+    return f
+
+
+def _table(s: Scenario, name: str) -> dict:
+    """The settings table of controller ``name`` with the element overrides (``q_diag.3``) merged."""
+    from hiform.control.lqr_integral import LqrIntegral
+    from hiform.control.smc_pd import SmcPd
+
+    table = {k: v for k, v in s.settings[name].items() if not k.endswith("[]")}
+    for k, elems in s.settings[name].items():
+        if not k.endswith("[]"):
+            continue
+        vec = k[:-2]
+        if vec not in table:
+            default = getattr(LqrIntegral() if name == "lqr-i" else SmcPd(), vec)
+            table[vec] = [float(v) for v in np.asarray(default, dtype=float)]
+        table[vec] = list(table[vec])
+        for i, v in elems.items():
+            table[vec][i] = v
+    return table
+
+
+def controller_of(s: Scenario, source: str = "study"):
+    """The controller of a scenario, designed with its settings (memoised per process)."""
+    from hiform.control.settings import controller_from_settings
+
+    table = _table(s, s.controller)
+    key = (s.controller, json.dumps(table, sort_keys=True, default=str))
+    if key not in _CONTROLLERS:
+        try:
+            _CONTROLLERS[key] = controller_from_settings(s.controller, table, where=source)
+        except HiformError:
+            raise
+        except (ValueError, np.linalg.LinAlgError) as exc:  # e.g. a Riccati equation without solution
+            raise ConfigError(f"{source}: {s.controller} cannot be designed with "
+                              f"{json.dumps(table, default=str)[:120]}: {exc}") from None
+    return _CONTROLLERS[key]
+
+
+def case_of(s: Scenario, formation):
+    """The plant case of a scenario: the named case changed by thrust-gain and disturbance keys."""
+    from hiform.cases import Case, get_case
+
+    base = get_case(s.case)
+    depth = formation.depth
+
+    def by_level(values, default):
+        if values is None:
+            return [default] * depth
+        return [float(values[min(k, len(values)) - 1]) for k in range(1, depth + 1)]
+
+    thrust = by_level(base.thrust_gain_by_level, 1.0)
+    if s.thrust_all is not None:
+        thrust = [s.thrust_all] * depth
+    for lv, v in s.thrust_level.items():
+        thrust[lv - 1] = v
+    force = base.disturbance_N if s.force_N is None else s.force_N
+    onset_default = math.inf if base.disturbance_onset_by_level_s is None and s.force_N is None else 0.0
+    onset = by_level(base.disturbance_onset_by_level_s, onset_default)
+    if s.onset_all is not None:
+        onset = [s.onset_all] * depth
+    for lv, v in s.onset_level.items():
+        onset[lv - 1] = v
+    changed = (s.thrust_all is not None or s.thrust_level or s.force_N is not None
+               or s.onset_all is not None or s.onset_level)
+    if not changed:
+        return base
+    return Case(name=base.name, mass_by_level_kg=base.mass_by_level_kg,
+                thrust_gain_by_level=tuple(thrust), disturbance_N=float(force),
+                disturbance_onset_by_level_s=tuple(onset), default_duration_s=base.default_duration_s)
+
+
+def masses_of(s: Scenario, formation, case) -> np.ndarray:
+    """Plant mass of every drone [kg]: the case's, then ``plant.mass_kg`` (all), ``.level.N``,
+    ``.drone.NAME``, then a per-drone draw."""
+    from hiform.params import PAPER_PARAMS
+
+    m = case.plant(formation, PAPER_PARAMS).mass_kg.copy()
+    if s.mass_all is not None:
+        m[:] = s.mass_all
+    level = np.asarray(formation.level)
+    for lv, v in s.mass_level.items():
+        m[level == lv] = v
+    for name, v in s.mass_drone.items():
+        m[formation.index(name)] = v
+    if s.mass_per_drone is not None:
+        m[:] = s.mass_per_drone
+    return m
+
+
+def duration_of(s: Scenario, formation) -> float:
+    """The run length [s]: the scenario's, else the case's or reference's default."""
+    if s.duration_s is not None:
+        return float(s.duration_s)
+    from hiform.cases import get_case
+    from hiform.references import get_reference
+    from hiform.simulation import default_duration_s
+
+    return default_duration_s(get_reference(s.reference), get_case(s.case), formation.depth)
+
+
+def batch_key(s: Scenario, formation) -> tuple:
+    """What runs of one batch must share (their formation, duration, step, controller kind and
+    batch-level engine keywords)."""
+    return (s.controller, s.formation, s.shape, s.n_drones, s.branching, s.spacing_m,
+            s.offset_scale, duration_of(s, formation), s.dt_s, s.record_every,
+            json.dumps(s.sim_kwargs, sort_keys=True, default=str))
+
+
+def _key_axes(study: Study) -> list[int]:
+    """Axes whose values may change a run's batch key."""
+    out = []
+    for k, axis in enumerate(study.axes):
+        for key in axis.keys:
+            p, _ = parse_key(key, key)
+            if p.batch or (key in ("reference", "case") and "duration_s" not in study.base):
+                out.append(k)
+                break
+    return out
+
+
+def groups_of(study: Study) -> list[dict]:
+    """The value dicts of one run per combination of the batch-splitting axes' values."""
+    keyed = _key_axes(study)
+    out = []
+    for combo in np.ndindex(*[len(study.axes[k]) for k in keyed]):
+        values = dict(study.base)
+        for k, j in zip(keyed, combo):
+            for key, vals in zip(study.axes[k].keys, study.axes[k].values):
+                values[key] = vals[j]
+        out.append(values)
+    return out
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Runs flown in one :func:`hiform.simulate_batch` call and written to one Parquet file."""
+
+    indices: np.ndarray
+
+    @property
+    def first(self) -> int:
+        return int(self.indices[0])
+
+    @property
+    def name(self) -> str:
+        return f"runs-{self.first:09d}.parquet"
+
+
+def run_bytes(study: Study) -> int:
+    """Memory one run takes in a chunk (its record) [bytes], for the largest batch of the study."""
+    from hiform.studies.spec import scenario as scn
+
+    worst = 0
+    for values in groups_of(study):
+        s = scn(values)
+        f = formation_of(s)
+        n_out = int(round(duration_of(s, f) / s.dt_s))
+        n_rec = n_out // s.record_every + 1
+        ns = 12 + (3 if s.controller == "lqr-i" else 2)
+        na = 0 if s.controller == "lqr-i" else 4
+        worst = max(worst, n_rec * f.n_drones * (ns + 4 + 3 + na) * 8)
+    return worst
+
+
+CHUNK_BUDGET_BYTES = 512 * 2**20
+"""The default chunk keeps its record under this [bytes]."""
+
+
+def default_chunk(study: Study, workers: int) -> int:
+    """Runs per chunk when ``--chunk`` is not given: at most 100, a record under
+    :data:`CHUNK_BUDGET_BYTES`, and at least four chunks per worker when the study is small."""
+    by_memory = max(1, CHUNK_BUDGET_BYTES // max(run_bytes(study), 1))
+    balance = max(1, math.ceil(study.n_runs / (4 * max(workers, 1))))
+    return int(min(100, by_memory, balance))
+
+
+def plan_chunks(study: Study, chunk: int, done: np.ndarray | None = None) -> list[Chunk]:
+    """The chunks of the runs not in ``done``: runs of one batch key, in index order, ``chunk`` at
+    a time. Every run's result is independent of the chunking."""
+    keyed = _key_axes(study)
+    n = study.n_runs
+    index = np.arange(n, dtype=np.int64)
+    if done is not None and len(done):
+        index = np.setdiff1d(index, np.asarray(done, dtype=np.int64), assume_unique=False)
+    if not index.size:
+        return []
+    if keyed:
+        pos = study.positions(index)[:, keyed]
+        dims = [len(study.axes[k]) for k in keyed]
+        combo = np.ravel_multi_index(pos.T, dims)
+        keys = {}
+        for c, values in enumerate(groups_of(study)):
+            s = scenario(values)
+            keys[c] = batch_key(s, formation_of(s))
+        labels = {}
+        group = np.array([labels.setdefault(keys[c], len(labels)) for c in range(len(keys))])[combo]
+    else:
+        group = np.zeros(index.size, dtype=np.int64)
+    chunks = []
+    first_of = {g: index[group == g][0] for g in np.unique(group)}
+    for g in sorted(first_of, key=first_of.get):
+        members = index[group == g]
+        for lo in range(0, members.size, chunk):
+            chunks.append(Chunk(indices=members[lo:lo + chunk]))
+    return sorted(chunks, key=lambda c: c.first)
+
+
+def drawn_values(study: Study, index: int, formation) -> dict:
+    """Run ``index``'s per-run draws (dotted key -> value; per-drone draws by drone key), from its
+    own generator, in the order of the keys' names."""
+    if not study.draws:
+        return {}
+    from hiform.studies.spec import _draw
+
+    rng = study.run_rng(index)
+    out = {}
+    for key in sorted(study.draws):
+        dist, args = study.draws[key]
+        if key in DRAWS_PER_DRONE:
+            p = PARAMETERS["plant.mass_kg.drone.<drone>"]
+            vals = _draw(p, dist, args, formation.n_drones, rng, key)
+            for name, v in zip(formation.names, vals):
+                out[f"{key}.{name}"] = v
+        else:
+            p, _ = parse_key(key, key)
+            out[key] = _draw(p, dist, args, 1, rng, key)[0]
+    return out
+
+
+@dataclass
+class BatchArgs:
+    """The arguments of one :func:`hiform.simulate_batch` call and each run's swept values."""
+
+    formation: object
+    controllers: list
+    references: list
+    cases: list
+    masses: np.ndarray
+    duration_s: float
+    dt_s: float
+    record_every: int
+    sim_kwargs: dict
+    columns: list[dict]   # per run: swept and drawn values, controller, reference, case
+
+    def select(self, keep: list[int]) -> "BatchArgs":
+        return BatchArgs(self.formation, [self.controllers[j] for j in keep],
+                         [self.references[j] for j in keep], [self.cases[j] for j in keep],
+                         self.masses[keep], self.duration_s, self.dt_s, self.record_every,
+                         self.sim_kwargs, [self.columns[j] for j in keep])
+
+    def fly(self, threads: int = 1, buffers: dict | None = None):
+        from hiform.batch import simulate_batch
+
+        return simulate_batch(self.formation, list(self.controllers), list(self.references),
+                              self.duration_s, case=list(self.cases), plant_mass_kg=self.masses,
+                              dt_s=self.dt_s, record_every=self.record_every, threads=threads,
+                              _buffers=buffers, **self.sim_kwargs)
+
+
+def batch_args(study: Study, indices) -> BatchArgs:
+    """The batch of runs ``indices`` (which must share a batch key)."""
+    cols, ctrls, refs, cases, masses = [], [], [], [], []
+    key = None
+    formation = None
+    s = None
+    for i in indices:
+        values = study.run_values(int(i))
+        s = scenario(values)
+        formation = formation_of(s)
+        drawn = drawn_values(study, int(i), formation)
+        for k, v in drawn.items():
+            if k.startswith("plant.mass_kg.drone."):
+                s.mass_drone[k[len("plant.mass_kg.drone."):]] = v
+            else:
+                p, arg = parse_key(k, k)
+                p.apply(s, v, arg)
+        k_ = batch_key(s, formation)
+        if key is not None and k_ != key:
+            raise ConfigError("runs of one chunk need one batch key")  # pragma: no cover
+        key = k_
+        case = case_of(s, formation)
+        ctrls.append(controller_of(s))
+        refs.append(s.reference)
+        cases.append(case)
+        masses.append(masses_of(s, formation, case))
+        col = {"controller": s.controller, "reference": s.reference, "case": s.case}
+        col.update({k: values[k] for k in study.swept_keys})
+        col.update(drawn)
+        cols.append(col)
+    return BatchArgs(formation=formation, controllers=ctrls, references=refs, cases=cases,
+                     masses=np.array(masses), duration_s=duration_of(s, formation), dt_s=s.dt_s,
+                     record_every=s.record_every, sim_kwargs=dict(s.sim_kwargs), columns=cols)

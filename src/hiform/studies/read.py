@@ -1,0 +1,146 @@
+"""Reading a study folder: ``hiform sweep show`` (what ran, what failed, how often) and
+``hiform sweep rerun`` (the full trajectory of one run)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from hiform.errors import ConfigError
+from hiform.studies.sweep import METRICS, param_columns, read_results, read_spec
+
+__all__ = ["wilson_interval", "failed", "show", "rerun", "worst_cases"]
+
+
+def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a proportion k/n (95 % by default).
+
+    Examples
+    --------
+    >>> [round(v, 4) for v in wilson_interval(0, 20)]
+    [0.0, 0.1611]
+    """
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, mid - half), min(1.0, mid + half))
+
+
+def failed(df):
+    """A run failed when it did not succeed (diverged, error) or did not end settled."""
+    return (df["status"] != "success") | ~df["settled"].astype(bool)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "n/a" if not np.isfinite(v) else f"{v:.4g}"
+    return str(v)
+
+
+def worst_cases(df, params: list[str]) -> list[str]:
+    """One line per headline metric naming the worst run and its parameters."""
+    ok = df[df["status"] == "success"]
+    lines = []
+    for metric, pick, label in (("t_PE_s", "max", "slowest to settle"),
+                                ("KE_max_J", "max", "highest peak kinetic energy"),
+                                ("min_separation_m", "min", "closest approach"),
+                                ("deepest_level_max_error_m", "max", "largest deepest-level error")):
+        col = ok[metric].dropna()
+        if col.empty:
+            continue
+        i = col.idxmax() if pick == "max" else col.idxmin()
+        row = ok.loc[i]
+        where = ", ".join(f"{p} = {_fmt(row[p])}" for p in ["controller", *params])
+        lines.append(f"  {label}: run {int(row['index'])} ({where}): {metric} = {_fmt(float(row[metric]))}")
+    return lines
+
+
+def show(out_dir: str | Path) -> str:
+    """The text of ``hiform sweep show DIR``: runs, failures, per-axis ranges, the failure
+    probability with a 95 % Wilson interval per controller, and the worst runs."""
+    study = read_spec(out_dir)
+    df = read_results(out_dir)
+    n, total = len(df), study.n_runs
+    lines = [f"{out_dir}: {n} of {total} runs finished"
+             + ("" if n == total else f" ({total - n} missing: hiform sweep run --resume)")]
+    if study.description:
+        lines.append(f"  {study.description}")
+    status = df["status"].value_counts().to_dict()
+    lines.append("  status: " + ", ".join(f"{k} {v}" for k, v in sorted(status.items())))
+    params = param_columns(study)
+    for key in params:
+        col = df[key]
+        if col.dtype.kind in "fi":
+            lines.append(f"  {key}: {col.min():.4g} .. {col.max():.4g} ({col.nunique()} values)")
+        else:
+            lines.append(f"  {key}: {', '.join(sorted(map(str, col.unique())))}")
+    lines.append("failure (diverged, error or not settled) by controller, 95 % Wilson interval:")
+    for ctrl, part in df.groupby("controller"):
+        k = int(failed(part).sum())
+        lo, hi = wilson_interval(k, len(part))
+        below = int((part["min_separation_m"] < 0.5).sum())
+        lines.append(f"  {ctrl}: {k} of {len(part)} runs, p = {k / len(part):.3f} [{lo:.3f}, {hi:.3f}]; "
+                     f"{below} came closer than 0.5 m")
+        for metric in ("KE_max_J", "t_PE_s", "min_separation_m", "deepest_level_mean_error_m"):
+            col = part[metric].dropna()
+            if not col.empty:
+                lines.append(f"    {metric}: median {col.median():.4g}, range {col.min():.4g} .. {col.max():.4g}")
+    worst = worst_cases(df, params)
+    if worst:
+        lines.append("worst runs:")
+        lines += worst
+    return "\n".join(lines)
+
+
+def rerun(out_dir: str | Path, index: int, out: str | Path) -> dict:
+    """Fly run ``index`` of a study again and write its full trajectory to ``out``:
+    ``result.npz`` (:meth:`hiform.result.SimResult.save`), ``summary.json`` (its parameters and
+    headline metrics, as ``hiform run --out`` writes them) and ``trajectory_3d.png``.
+
+    Returns the summary (with ``matches_study``: whether KE_max equals the study's row).
+    """
+    from hiform.metrics import to_json_metrics
+    from hiform.studies.build import batch_args
+
+    study = read_spec(out_dir)
+    if not (0 <= index < study.n_runs):
+        raise ConfigError(f"--index {index}: the study has runs 0 .. {study.n_runs - 1}")
+    args = batch_args(study, [index])
+    batch = args.fly(threads=1)
+    res = batch.result(0)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    res.save(out / "result.npz")
+    summary = {"study": str(out_dir), "index": index, "parameters": args.columns[0],
+               "status": res.status.value, "message": res.message,
+               "hiform_version": res.settings["hiform_version"]}
+    summary.update(to_json_metrics(res))
+    try:
+        import pandas as pd
+
+        stored = pd.read_parquet(out_dir, filters=[("index", "==", index)])
+        if len(stored):
+            ke = float(stored["KE_max_J"].iloc[0])
+            summary["matches_study"] = bool(ke == summary.get("KE_max_J")
+                                            or (not np.isfinite(ke) and summary.get("KE_max_J") is None))
+    except (OSError, ValueError, KeyError):
+        pass
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
+    if len(res.t) >= 2:
+        from hiform.report.figures import plot_trajectories_3d, save, use_agg
+
+        use_agg()
+        ax = plot_trajectories_3d(res)
+        save(ax.figure, out / "trajectory_3d.png")
+    return summary
+
+
+def metric_names() -> list[str]:
+    """The numeric metrics a map can show."""
+    return [k for k, (t, _) in METRICS.items() if t in ("float64", "int64")]

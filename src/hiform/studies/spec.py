@@ -1,0 +1,756 @@
+"""Study specs of ``hiform sweep``: a base scenario, axes over parameters with dotted keys, and
+per-run random draws, validated before any run starts.
+
+A spec is a TOML file:
+
+.. code-block:: toml
+
+    description = "LQR-I and SMC-PD, plant mass of the leader and of the deepest level"
+    seed = 1                          # the study seed (every random value comes from it)
+    replicates = 1                    # runs per grid point, each with its own draws
+
+    [base]                            # any parameter of PARAMETERS, by its dotted key
+    controller = "lqr-i"
+    reference = "step"
+    duration_s = 25.0
+    gains = "my_gains.toml"           # a gains file (hiform run --gains), relative to the spec
+    "plant.mass_kg.level.2" = 1.0
+
+    [[axis]]                          # a grid ...
+    param = "plant.mass_kg.level.1"
+    linspace = [0.6, 1.4, 9]          # or values = [...], logspace = [lo, hi, n] (geometric)
+
+    [[axis]]                          # ... random values drawn once from the study seed ...
+    param = "plant.thrust_gain"
+    uniform = [0.5, 1.0]              # or normal = [mean, sd] (truncated to the parameter's
+    count = 20                        # domain), lognormal = [mu, sigma] (of log x)
+
+    [[axis]]                          # ... or zipped parameters that advance together
+    zip = [{ param = "disturbance.force_N", values = [-1.0, -2.0] },
+           { param = "disturbance.onset_s", values = [10.0, 20.0] }]
+
+    [draw]                            # drawn for every run from its own generator
+    "plant.mass_kg.drone" = { uniform = [0.8, 1.2] }   # one mass per drone
+
+The runs are the Cartesian product of the axes (in file order, the last axis fastest), times
+``replicates``. Run ``i`` draws its own random values from
+``numpy.random.default_rng(SeedSequence(seed, spawn_key=(0, i)))``, and axis ``k``'s random
+values come from ``SeedSequence(seed, spawn_key=(1, k))``: no result depends on how the runs are
+chunked or on how many workers fly them.
+
+Parameters are entries of :data:`PARAMETERS`, one entry each (key, type, unit, domain, whether
+runs that differ in it must fly in separate batches, and how it sets a run up); a new engine
+setting, such as a link latency of networked control, is one more entry whose ``apply`` passes
+a keyword to :func:`hiform.simulate_batch`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from hiform.errors import ConfigError, shown
+
+__all__ = ["Parameter", "PARAMETERS", "Scenario", "Axis", "Study", "load_study", "study_from_dict",
+           "parse_key", "MAX_RUNS"]
+
+MAX_RUNS = 10**7
+"""Largest study hiform takes (runs); beyond it the spec is refused before anything starts."""
+
+INF = float("inf")
+
+
+# ------------------------------------------------------------------ the scenario of one run
+@dataclass
+class Scenario:
+    """Everything one run is made of, filled in by the parameters' ``apply`` functions.
+
+    Batch-level settings (formation, duration, step, controller kind) are the same for every run
+    of a batch; the rest may differ from sample to sample of one :func:`hiform.simulate_batch`.
+    """
+
+    controller: str = "lqr-i"
+    reference: str = "step"
+    case: str = "nominal"
+    duration_s: float | None = None
+    dt_s: float = 0.01
+    record_every: int = 1
+    formation: str = "paper"
+    shape: str | None = None
+    n_drones: int | None = None
+    branching: int = 3
+    spacing_m: float = 1.0
+    offset_scale: float = 1.0
+    settings: dict[str, dict[str, Any]] = field(default_factory=lambda: {"lqr-i": {}, "smc-pd": {}})
+    mass_all: float | None = None
+    mass_level: dict[int, float] = field(default_factory=dict)
+    mass_drone: dict[str, float] = field(default_factory=dict)
+    mass_per_drone: np.ndarray | None = None
+    thrust_all: float | None = None
+    thrust_level: dict[int, float] = field(default_factory=dict)
+    force_N: float | None = None
+    onset_all: float | None = None
+    onset_level: dict[int, float] = field(default_factory=dict)
+    sim_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Further keywords of :func:`hiform.simulate_batch` (batch-level parameters)."""
+
+
+def _set(attr: str) -> Callable:
+    def apply(s: Scenario, value, arg):
+        setattr(s, attr, value)
+    return apply
+
+
+def _set_in(attr: str, convert=int) -> Callable:
+    def apply(s: Scenario, value, arg):
+        getattr(s, attr)[convert(arg)] = value
+    return apply
+
+
+def _setting(ctrl: str, name: str) -> Callable:
+    """A controller setting (a key of :data:`hiform.control.settings.SETTINGS_KEYS`)."""
+    def apply(s: Scenario, value, arg):
+        table = s.settings[ctrl]
+        if arg is None:
+            table[name] = list(value) if isinstance(value, (list, tuple)) else value
+        else:  # one element of a vector setting
+            table.setdefault(f"{name}[]", {})[int(arg)] = value
+    return apply
+
+
+def _level_gain(s: Scenario, value, arg):
+    level, gain = arg.split(".", 1)
+    s.settings["smc-pd"].setdefault("levels", {}).setdefault(int(level), {})[gain] = value
+
+
+def _kwarg(name: str) -> Callable:
+    """A keyword of :func:`hiform.simulate_batch` (how an engine setting joins the registry)."""
+    def apply(s: Scenario, value, arg):
+        s.sim_kwargs[name] = value
+    return apply
+
+
+# ------------------------------------------------------------------ the registry
+@dataclass(frozen=True)
+class Parameter:
+    """One parameter a study can set or sweep.
+
+    Attributes
+    ----------
+    key : str
+        Dotted key; a placeholder ``<level>`` stands for a level number (1 = the root's),
+        ``<drone>`` for a drone name (the rest of the key), ``<i>`` for a 0-based index into a
+        vector setting, ``<level>.<gain>`` for an SMC-PD gain of one level.
+    kind : {"float", "int", "str", "bool", "floats", "gain"}
+        Value type ("floats": a list of ``length`` numbers; "gain": the type of the SMC-PD gain).
+    unit, help : str
+    lo, hi : float
+        Domain of numbers (``lo_open`` / ``hi_open``: excluded bounds); every element of "floats".
+    choices : tuple of str, optional
+        Valid strings.
+    length : int, optional
+        Length of a "floats" value and bound of ``<i>``.
+    batch : bool
+        Runs that differ in it fly in separate batches (formation, duration, step, controller
+        kind, and any keyword of :func:`hiform.simulate_batch` that is one for the whole batch).
+    controller : str, optional
+        The controller the setting belongs to (its runs only).
+    apply : callable
+        ``apply(scenario, value, placeholder)`` sets the run up.
+    """
+
+    key: str
+    kind: str
+    unit: str
+    help: str
+    apply: Callable = field(repr=False, compare=False)
+    lo: float = -INF
+    hi: float = INF
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple = ()
+    length: int | None = None
+    batch: bool = False
+    controller: str | None = None
+
+    def domain(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(self.choices)
+        lo = "(" if self.lo_open else "["
+        hi = ")" if self.hi_open else "]"
+        return f"{lo}{self.lo:g}, {self.hi:g}{hi}"
+
+    def check(self, value, where: str):
+        """The value, checked and converted (a one-line :class:`ConfigError` naming ``where``)."""
+        kind = self.kind
+        if kind == "gain":  # checked by the gain schema once the key's gain is known
+            return value
+        if kind == "str":
+            if not isinstance(value, str) or (self.choices and value not in self.choices):
+                raise ConfigError(f"{where}: expected {self.domain()}, got {shown(value)}")
+            return value
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where}: expected true or false, got {shown(value)}")
+            return value
+        if kind == "floats":
+            if not isinstance(value, (list, tuple)) or len(value) != self.length:
+                raise ConfigError(f"{where}: expected a list of {self.length} numbers, got {shown(value)}")
+            return [self._number(v, where) for v in value]
+        if kind == "int":
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ConfigError(f"{where}: expected an integer, got {shown(value)}")
+            return int(self._number(value, where))
+        return self._number(value, where)
+
+    def _number(self, value, where: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ConfigError(f"{where}: expected a number, got {shown(value)}")
+        v = float(value)
+        if not math.isfinite(v):
+            raise ConfigError(f"{where}: expected a finite number, got {shown(value)}")
+        below = v < self.lo or (self.lo_open and v == self.lo)
+        above = v > self.hi or (self.hi_open and v == self.hi)
+        if below or above:
+            raise ConfigError(f"{where}: {v:g} is outside the domain {self.domain()}"
+                              + (f" {self.unit}" if self.unit else ""))
+        return v
+
+
+def _registry() -> dict[str, Parameter]:
+    from hiform.cases import CASES
+    from hiform.control.smc_pd import SMC_OPTIONS
+    from hiform.formation import FORMATION_SHAPES
+    from hiform.references import REFERENCES
+
+    P = Parameter
+    pos = dict(lo=0.0, lo_open=True)
+    entries = [
+        P("controller", "str", "", "the control law", _set("controller"),
+          choices=("lqr-i", "smc-pd"), batch=True),
+        P("reference", "str", "", "the root's reference", _set("reference"), choices=tuple(REFERENCES)),
+        P("case", "str", "", "robustness case of Sec. VI the plant starts from (the plant.* and "
+          "disturbance.* keys then change it)", _set("case"), choices=tuple(CASES)),
+        P("duration_s", "float", "s", "run length (default: the case's or the reference's)",
+          _set("duration_s"), batch=True, **pos),
+        P("dt_s", "float", "s", "output step", _set("dt_s"), batch=True, **pos),
+        P("record_every", "int", "", "keep every k-th output sample", _set("record_every"),
+          lo=1, batch=True),
+        P("formation", "str", "", '"paper" or a formation file (relative to the spec)',
+          _set("formation"), batch=True),
+        P("formation.shape", "str", "", "generate the formation (hiform formation new)",
+          _set("shape"), choices=tuple(FORMATION_SHAPES), batch=True),
+        P("formation.n_drones", "int", "", "drones of the generated formation", _set("n_drones"),
+          lo=1, hi=100_000, batch=True),
+        P("formation.branching", "int", "", "followers per leader (shape tree)", _set("branching"),
+          lo=1, batch=True),
+        P("formation.spacing_m", "float", "m", "spacing of the generated formation",
+          _set("spacing_m"), batch=True, **pos),
+        P("formation.offset_scale", "float", "", "offsets and start positions about the root "
+          "scaled by this factor", _set("offset_scale"), batch=True, **pos),
+        P("plant.mass_kg", "float", "kg", "plant mass of every drone", _set("mass_all"), **pos),
+        P("plant.mass_kg.level.<level>", "float", "kg", "plant mass of every drone of a level",
+          _set_in("mass_level"), **pos),
+        P("plant.mass_kg.drone.<drone>", "float", "kg", "plant mass of one drone",
+          _set_in("mass_drone", str), **pos),
+        P("plant.thrust_gain", "float", "", "K in T_real = K T + S, every drone",
+          _set("thrust_all"), **pos),
+        P("plant.thrust_gain.level.<level>", "float", "", "K of every drone of a level",
+          _set_in("thrust_level"), **pos),
+        P("disturbance.force_N", "float", "N", "thrust step S, every drone", _set("force_N")),
+        P("disturbance.onset_s", "float", "s", "when S starts, every drone", _set("onset_all"), lo=0.0),
+        P("disturbance.onset_s.level.<level>", "float", "s", "when S starts on a level",
+          _set_in("onset_level"), lo=0.0),
+        P("lqr-i.q_diag", "floats", "", "Q's diagonal (15: Eq. 7 order, then the integrals)",
+          _setting("lqr-i", "q_diag"), lo=0.0, length=15, controller="lqr-i"),
+        P("lqr-i.q_diag.<i>", "float", "", "one entry of Q's diagonal",
+          _setting("lqr-i", "q_diag"), lo=0.0, length=15, controller="lqr-i"),
+        P("lqr-i.r_diag", "floats", "", "R's diagonal (4)", _setting("lqr-i", "r_diag"),
+          length=4, controller="lqr-i", **pos),
+        P("lqr-i.r_diag.<i>", "float", "", "one entry of R's diagonal", _setting("lqr-i", "r_diag"),
+          length=4, controller="lqr-i", **pos),
+        P("lqr-i.prefilter_tau_s", "float", "s", "time constant of the leader's z prefilter",
+          _setting("lqr-i", "prefilter_tau_s"), controller="lqr-i", **pos),
+    ]
+    for name, help_ in (("c", "surface slopes (T, Mx, My, Mz)"), ("beta", "boundary layers"),
+                        ("k_factors", "switching gains / Appendix A's lower bounds")):
+        entries.append(P(f"smc-pd.{name}", "floats", "", help_, _setting("smc-pd", name), length=4,
+                         controller="smc-pd", **pos))
+        entries.append(P(f"smc-pd.{name}.<i>", "float", "", f"one of the {help_}",
+                         _setting("smc-pd", name), length=4, controller="smc-pd", **pos))
+    for name in ("lead_zero", "lead_pole"):
+        entries.append(P(f"smc-pd.{name}", "float", "1/s", "lead compensator (s + zero)/(s + pole)",
+                         _setting("smc-pd", name), controller="smc-pd", **pos))
+    for name, options in SMC_OPTIONS.items():
+        entries.append(P(f"smc-pd.{name}", "str", "", "reading of the paper (hiform.control.smc_pd)",
+                         _setting("smc-pd", name), choices=tuple(options), controller="smc-pd"))
+    entries.append(P("smc-pd.levels.<level>.<gain>", "gain", "", "a Table 9 gain of one level "
+                     "(keys of hiform.control.smc_pd.GAIN_SCHEMA but K_*)", _level_gain,
+                     controller="smc-pd"))
+    return {p.key: p for p in entries}
+
+
+PARAMETERS: dict[str, Parameter] = _registry()
+"""Every parameter a study can set (``[base]``) or sweep (``[[axis]]``, ``[draw]``), by key."""
+
+DRAWS_PER_DRONE = ("plant.mass_kg.drone",)
+"""Keys of ``[draw]`` that draw one value per drone."""
+
+
+def parse_key(key: Any, where: str) -> tuple[Parameter, str | None]:
+    """The parameter of a dotted key and its placeholder's text (None when it has none)."""
+    if not isinstance(key, str) or not key:
+        raise ConfigError(f"{where}: expected a parameter key, got {shown(key)}")
+    if key in PARAMETERS:
+        return PARAMETERS[key], None
+    for pattern, p in PARAMETERS.items():
+        if "<" not in pattern:
+            continue
+        prefix = pattern[:pattern.index("<")]
+        if not key.startswith(prefix) or len(key) == len(prefix):
+            continue
+        arg = key[len(prefix):]
+        hole = pattern[len(prefix):]
+        if hole == "<drone>":
+            return p, arg
+        if hole == "<level>" or hole == "<i>":
+            if arg.isdigit():
+                n = int(arg)
+                if hole == "<level>" and n < 1:
+                    raise ConfigError(f"{where}: {key}: levels start at 1")
+                if hole == "<i>" and n >= p.length:
+                    raise ConfigError(f"{where}: {key}: index {n} is beyond the {p.length} entries "
+                                      f"(0-based)")
+                return p, arg
+            continue
+        if hole == "<level>.<gain>":
+            level, _, gain = arg.partition(".")
+            from hiform.control.smc_pd import GAIN_SCHEMA, K_KEYS
+
+            if level.isdigit() and int(level) >= 1 and gain in GAIN_SCHEMA and gain not in K_KEYS:
+                return p, arg
+            raise ConfigError(f"{where}: {key}: expected smc-pd.levels.<level>.<gain> with a gain "
+                              f"of {', '.join(k for k in GAIN_SCHEMA if k not in K_KEYS)}")
+    near = sorted(k for k in PARAMETERS if k.split(".")[0] == key.split(".")[0])
+    raise ConfigError(f"{where}: unknown parameter {shown(key)} (valid: "
+                      f"{', '.join(near or PARAMETERS)})")
+
+
+def check_value(key: str, value, where: str):
+    """``value`` checked against the parameter of ``key``."""
+    p, arg = parse_key(key, where)
+    if p.kind == "gain":
+        from hiform.control.smc_pd import validate_gains
+
+        gain = arg.split(".", 1)[1]
+        return validate_gains({gain: value}, where)[gain]
+    return p.check(value, f"{where}: {key}")
+
+
+# ------------------------------------------------------------------ axes
+@dataclass(frozen=True)
+class Axis:
+    """One axis: one or several (zipped) parameters and their values, all of one length."""
+
+    keys: tuple[str, ...]
+    values: tuple[tuple, ...]
+
+    def __len__(self) -> int:
+        return len(self.values[0])
+
+
+_GRIDS = ("values", "linspace", "logspace")
+_RANDOM = ("uniform", "normal", "lognormal")
+
+
+def _draw(p: Parameter, dist: str, args, n: int, rng: np.random.Generator, where: str) -> list:
+    """``n`` values of a distribution, normal and lognormal truncated to the parameter's domain."""
+    a, b = args
+    lo, hi = p.lo, p.hi
+
+    def inside(x):
+        ok = (x > lo if p.lo_open else x >= lo) & (x < hi if p.hi_open else x <= hi)
+        return ok
+
+    if dist == "uniform":
+        if not a < b:
+            raise ConfigError(f"{where}: uniform needs low < high, got {shown(list(args))}")
+        p.check(a, where), p.check(b, where)
+        x = rng.uniform(a, b, n)
+        if p.lo_open and a == lo:
+            x = np.where(x == lo, b, x)
+        return [float(v) for v in x]
+    if not b > 0:
+        raise ConfigError(f"{where}: {dist}'s spread must be > 0, got {shown(list(args))}")
+    out = np.empty(0)
+    for _ in range(100):
+        x = rng.normal(a, b, n) if dist == "normal" else rng.lognormal(a, b, n)
+        out = np.concatenate([out, x[inside(x)]])
+        if out.size >= n:
+            return [float(v) for v in out[:n]]
+    raise ConfigError(f"{where}: {dist}{list(args)} hardly ever falls inside the domain {p.domain()}")
+
+
+def _member(table: Any, where: str, rng: np.random.Generator | None) -> tuple[str, list]:
+    """(key, values) of one axis table (a single axis, or one member of a zip)."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table, got {shown(table)}")
+    if "param" not in table:
+        raise ConfigError(f"{where}: missing param (the parameter's dotted key)")
+    key = table["param"]
+    p, _ = parse_key(key, where)
+    where = f"{where} ({key})"
+    kinds = [k for k in (*_GRIDS, *_RANDOM) if k in table]
+    unknown = sorted(set(table) - {"param", "count", *_GRIDS, *_RANDOM})
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]} (valid: param, values, linspace, "
+                          f"logspace, uniform, normal, lognormal, count)")
+    if len(kinds) != 1:
+        raise ConfigError(f"{where}: give exactly one of values, linspace, logspace, uniform, "
+                          f"normal, lognormal; got {', '.join(kinds) or 'none'}")
+    kind, spec = kinds[0], table[kinds[0]]
+    if kind == "values":
+        if "count" in table:
+            raise ConfigError(f"{where}: count goes with random draws, not with values")
+        if not isinstance(spec, list):
+            raise ConfigError(f"{where}: values must be a list, got {shown(spec)}")
+        if not spec:
+            raise ConfigError(f"{where}: empty axis (values = [])")
+        return key, [check_value(key, v, f"{where}: value {j}") for j, v in enumerate(spec)]
+    if p.kind not in ("float", "int"):
+        raise ConfigError(f"{where}: {kind} needs a numeric parameter; list its values instead")
+    if kind in _GRIDS:
+        if "count" in table:
+            raise ConfigError(f"{where}: count goes with random draws; {kind}'s third number is the count")
+        if (not isinstance(spec, list) or len(spec) != 3
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in spec)):
+            raise ConfigError(f"{where}: {kind} must be [start, stop, count], got {shown(spec)}")
+        n = spec[2]
+        if not (isinstance(n, int) or float(n).is_integer()) or n < 1:
+            raise ConfigError(f"{where}: {kind}'s count must be an integer >= 1, got {shown(n)}")
+        if kind == "logspace" and not (spec[0] > 0 and spec[1] > 0):
+            raise ConfigError(f"{where}: logspace needs positive start and stop, got {shown(spec)}")
+        grid = (np.linspace if kind == "linspace" else np.geomspace)(spec[0], spec[1], int(n))
+        if p.kind == "int":
+            grid = np.unique(np.round(grid).astype(int))
+            return key, [check_value(key, int(v), f"{where}: value {j}") for j, v in enumerate(grid)]
+        return key, [check_value(key, float(v), f"{where}: value {j}") for j, v in enumerate(grid)]
+    count = table.get("count")
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ConfigError(f"{where}: {kind} needs count = an integer >= 1, got {shown(count)}")
+    if p.kind != "float":
+        raise ConfigError(f"{where}: random draws need a real-valued parameter")
+    if (not isinstance(spec, list) or len(spec) != 2
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in spec)):
+        raise ConfigError(f"{where}: {kind} must be two numbers, got {shown(spec)}")
+    return key, _draw(p, kind, spec, count, rng, where)
+
+
+# ------------------------------------------------------------------ the study
+@dataclass(frozen=True)
+class Study:
+    """A validated study: base scenario, axes, per-run draws and the study seed.
+
+    Attributes
+    ----------
+    base : dict
+        Dotted key -> value (a gains file's settings included).
+    axes : tuple of Axis
+    draws : dict
+        Dotted key -> (distribution, (a, b)) drawn for every run.
+    replicates : int
+    seed : int or None
+    description : str
+    root : Path
+        Folder that relative paths (formation files) are taken from.
+    """
+
+    base: dict
+    axes: tuple
+    draws: dict
+    replicates: int
+    seed: int | None
+    description: str = ""
+    root: Path = Path(".")
+    files: dict = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(a) for a in self.axes) + (self.replicates,)
+
+    @property
+    def n_runs(self) -> int:
+        return int(np.prod(self.shape, dtype=object))
+
+    @property
+    def swept_keys(self) -> tuple[str, ...]:
+        return tuple(k for a in self.axes for k in a.keys)
+
+    def positions(self, index: np.ndarray) -> np.ndarray:
+        """Axis positions of runs, shape (len(index), axes + 1); the last column is the replicate."""
+        return np.stack(np.unravel_index(np.asarray(index, dtype=np.int64), self.shape), axis=1)
+
+    def run_values(self, index: int) -> dict:
+        """Dotted key -> value of run ``index``: the base, then its axis values."""
+        values = dict(self.base)
+        pos = self.positions(np.array([index]))[0]
+        for axis, j in zip(self.axes, pos):
+            for key, vals in zip(axis.keys, axis.values):
+                values[key] = vals[j]
+        return values
+
+    def run_rng(self, index: int) -> np.random.Generator:
+        """Run ``index``'s own generator: ``SeedSequence(seed, spawn_key=(0, index))``."""
+        return np.random.default_rng(np.random.SeedSequence(self.seed or 0, spawn_key=(0, int(index))))
+
+    def run_seed(self, index: int) -> int:
+        """A 63-bit summary of run ``index``'s seed sequence (the ``seed`` column)."""
+        ss = np.random.SeedSequence(self.seed or 0, spawn_key=(0, int(index)))
+        return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+    def batch_keys(self) -> tuple[str, ...]:
+        """The swept keys whose parameters split runs into separate batches."""
+        return tuple(k for k in self.swept_keys if parse_key(k, k)[0].batch)
+
+    def to_dict(self) -> dict:
+        """The resolved spec (every axis as its values), as written to ``_spec.toml``."""
+        out: dict[str, Any] = {"description": self.description, "seed": self.seed if self.seed is not None else -1,
+                               "replicates": self.replicates, "base": dict(self.base), "axis": []}
+        for axis in self.axes:
+            members = [{"param": k, "values": list(v)} for k, v in zip(axis.keys, axis.values)]
+            out["axis"].append(members[0] if len(members) == 1 else {"zip": members})
+        if self.draws:
+            out["draw"] = {k: {dist: list(args)} for k, (dist, args) in self.draws.items()}
+        if self.files:
+            out["files_sha256"] = dict(self.files)
+        return out
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _read_toml(path: Path) -> dict:
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the study spec: {exc.strerror or exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not a valid TOML file: {exc}") from None
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study spec file (see the module docstring).
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file and the key: an unknown parameter, an empty axis, a value of
+        the wrong type or outside its parameter's domain (a negative mass), ...
+    """
+    path = Path(path)
+    return study_from_dict(_read_toml(path), source=str(path), root=path.resolve().parent)
+
+
+_TOP_KEYS = ("description", "seed", "replicates", "base", "axis", "draw", "files_sha256", "hiform")
+
+
+def study_from_dict(d: dict, *, source: str = "<spec>", root: Path | str = ".",
+                    check: bool = True) -> Study:
+    """A :class:`Study` from a parsed spec (``source`` starts every error message); ``check``
+    runs the checks that need the formations and the controllers (every configuration designed
+    once), which a spec read back from a study folder has passed already."""
+    root = Path(root)
+    for key in d:
+        if key not in _TOP_KEYS:
+            raise ConfigError(f"{source}: unknown key {shown(key)} (valid: {', '.join(_TOP_KEYS[:6])})")
+    description = d.get("description", "")
+    if not isinstance(description, str):
+        raise ConfigError(f"{source}: description: expected a string, got {shown(description)}")
+    seed = d.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise ConfigError(f"{source}: seed: expected an integer, got {shown(seed)}")
+    if seed == -1:
+        seed = None
+    if seed is not None and seed < 0:
+        raise ConfigError(f"{source}: seed: expected an integer >= 0, got {seed}")
+    reps = d.get("replicates", 1)
+    if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
+        raise ConfigError(f"{source}: replicates: expected an integer >= 1, got {shown(reps)}")
+
+    base_in = d.get("base", {})
+    if not isinstance(base_in, dict):
+        raise ConfigError(f"{source}: [base] must be a table, got {shown(base_in)}")
+    base: dict[str, Any] = {}
+    files: dict[str, str] = {}
+    gains = base_in.get("gains")
+    if gains is not None:
+        from hiform.control.settings import flatten, load_gains
+
+        if not isinstance(gains, str):
+            raise ConfigError(f"{source}: base.gains: expected a file name, got {shown(gains)}")
+        gpath = (root / gains)
+        base.update(flatten(load_gains(gpath)))
+        files["gains"] = _sha256(gpath)
+    for key, value in base_in.items():
+        if key == "gains":
+            continue
+        if isinstance(value, dict):  # a TOML sub-table: [base.plant] mass_kg = ... -> dotted keys
+            from hiform.control.settings import flatten
+
+            for k, v in flatten({key: value}).items():
+                base[k] = check_value(k, v, f"{source}: base")
+        else:
+            base[key] = check_value(key, value, f"{source}: base")
+    form = base.get("formation")
+    if form is not None and form != "paper":
+        fpath = (root / form).resolve()
+        if not fpath.is_file():
+            raise ConfigError(f"{source}: base.formation: no such file {shown(str(fpath))}")
+        base["formation"] = str(fpath)
+        files["formation"] = _sha256(fpath)
+    if "formation.shape" in base and form is not None and form != "paper":
+        raise ConfigError(f"{source}: base: formation (a file) and formation.shape (a generated "
+                          f"formation) exclude each other")
+    if "formation.shape" in base and "formation.n_drones" not in base:
+        raise ConfigError(f"{source}: base: formation.shape needs formation.n_drones")
+
+    axes_in = d.get("axis", [])
+    if not isinstance(axes_in, list):
+        raise ConfigError(f"{source}: axis must be an array of tables ([[axis]])")
+    axes: list[Axis] = []
+    seen: dict[str, str] = {}
+    for k, table in enumerate(axes_in):
+        where = f"{source}: axis {k + 1}"
+        rng = np.random.default_rng(np.random.SeedSequence(seed or 0, spawn_key=(1, k)))
+        if isinstance(table, dict) and "zip" in table:
+            if set(table) != {"zip"}:
+                raise ConfigError(f"{where}: a zipped axis has only zip = [tables]")
+            members_in = table["zip"]
+            if not isinstance(members_in, list) or not members_in:
+                raise ConfigError(f"{where}: zip must be a non-empty list of axis tables")
+            members = [_member(m, f"{where}, zip member {j + 1}", rng) for j, m in enumerate(members_in)]
+            lengths = {len(v) for _, v in members}
+            if len(lengths) != 1:
+                raise ConfigError(f"{where}: zipped members have different lengths "
+                                  f"({', '.join(f'{key}: {len(v)}' for key, v in members)})")
+        else:
+            members = [_member(table, where, rng)]
+        for key, _ in members:
+            if key in seen:
+                raise ConfigError(f"{where}: {key} is already swept by {seen[key]}")
+            if key == "formation":
+                raise ConfigError(f"{where}: formation files cannot be swept; sweep "
+                                  f"formation.n_drones or formation.offset_scale")
+            seen[key] = f"axis {k + 1}"
+        axes.append(Axis(keys=tuple(key for key, _ in members),
+                         values=tuple(tuple(v) for _, v in members)))
+
+    draws_in = d.get("draw", {})
+    if not isinstance(draws_in, dict):
+        raise ConfigError(f"{source}: [draw] must be a table")
+    draws: dict[str, tuple] = {}
+    for key, spec in draws_in.items():
+        where = f"{source}: draw.{key}"
+        if key in DRAWS_PER_DRONE:
+            p = PARAMETERS["plant.mass_kg.drone.<drone>"]
+        else:
+            p, _ = parse_key(key, where)
+            if p.kind != "float" or p.batch:
+                raise ConfigError(f"{where}: only real-valued per-run parameters can be drawn")
+            if key in seen:
+                raise ConfigError(f"{where}: {key} is already swept by {seen[key]}")
+        if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in _RANDOM:
+            raise ConfigError(f"{where}: expected {{ uniform | normal | lognormal = [a, b] }}, "
+                              f"got {shown(spec)}")
+        dist, args = next(iter(spec.items()))
+        if (not isinstance(args, list) or len(args) != 2
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in args)):
+            raise ConfigError(f"{where}: {dist} must be two numbers, got {shown(args)}")
+        _draw(p, dist, args, 1, np.random.default_rng(0), where)  # checks the arguments
+        draws[key] = (dist, tuple(float(a) for a in args))
+    if (draws or any(kind in _RANDOM for t in axes_in if isinstance(t, dict)
+                     for m in t.get("zip", [t]) if isinstance(m, dict) for kind in m)) and seed is None:
+        raise ConfigError(f"{source}: seed: a study with random values needs a seed (an integer)")
+
+    study = Study(base=base, axes=tuple(axes), draws=draws, replicates=reps, seed=seed,
+                  description=description, root=root, files=files)
+    if study.n_runs > MAX_RUNS:
+        raise ConfigError(f"{source}: {study.n_runs:,} runs is more than hiform takes ({MAX_RUNS:,}); "
+                          f"shorten an axis")
+    if check:
+        _check_consistency(study, source)
+    return study
+
+
+def _check_consistency(study: Study, source: str) -> None:
+    """Checks that need the whole study: controller settings against the study's controllers,
+    levels and drone names against the formations, every controller designable."""
+    ctrl_axis = next((a for a in study.axes if "controller" in a.keys), None)
+    controllers = (set(ctrl_axis.values[ctrl_axis.keys.index("controller")]) if ctrl_axis
+                   else {study.base.get("controller", "lqr-i")})
+    for key in list(study.swept_keys) + list(study.draws):
+        p = PARAMETERS.get(key) or (parse_key(key, source)[0] if key not in DRAWS_PER_DRONE else None)
+        if p is not None and p.controller is not None and controllers != {p.controller}:
+            raise ConfigError(f"{source}: {key} is swept, but the study also flies "
+                              f"{', '.join(sorted(controllers - {p.controller}))}: sweep a "
+                              f"controller's settings in a study of that controller")
+    from hiform.studies.build import formation_of, groups_of
+
+    for values in groups_of(study):
+        scn = scenario(values)
+        formation = formation_of(scn, source)
+        depth, names = formation.depth, set(formation.names)
+        for key in [k for k in values if "<" not in k] + list(study.draws):
+            p, arg = (PARAMETERS["plant.mass_kg.drone.<drone>"], None) if key in DRAWS_PER_DRONE \
+                else parse_key(key, source)
+            if p.key.endswith("level.<level>") and int(arg) > depth:
+                raise ConfigError(f"{source}: {key}: the formation has {depth} levels")
+            if p.key.endswith("drone.<drone>") and arg is not None and arg not in names:
+                raise ConfigError(f"{source}: {key}: no drone {shown(arg)} in the formation")
+            if p.key.startswith("smc-pd.levels.") and int(arg.split(".")[0]) > depth:
+                raise ConfigError(f"{source}: {key}: the formation has {depth} levels")
+        if "plant.mass_kg.drone" in study.draws and any(k.startswith("formation.") for k in study.swept_keys):
+            raise ConfigError(f"{source}: draw.plant.mass_kg.drone needs one formation for the whole "
+                              f"study (its columns are the drones' names)")
+    # Every controller configuration of the study is designed once, here: a bad gain fails now.
+    from hiform.studies.build import controller_of
+
+    for combo in _setting_combos(study):
+        controller_of(scenario(combo), source)
+
+
+def _setting_combos(study: Study):
+    """One value dict per distinct controller configuration of the study (for validation)."""
+    ctrl_axes = [a for a in study.axes
+                 if any(parse_key(k, k)[0].controller or k == "controller" for k in a.keys)]
+    if not ctrl_axes:
+        yield dict(study.base)
+        return
+    for combo in itertools.product(*(range(len(a)) for a in ctrl_axes)):
+        values = dict(study.base)
+        for axis, j in zip(ctrl_axes, combo):
+            for key, vals in zip(axis.keys, axis.values):
+                values[key] = vals[j]
+        yield values
+
+
+def scenario(values: dict) -> Scenario:
+    """The :class:`Scenario` of a run from its dotted-key values (general keys before specific:
+    ``plant.mass_kg`` before ``plant.mass_kg.level.2`` before ``plant.mass_kg.drone.f3``)."""
+    s = Scenario()
+    for key in sorted(values, key=lambda k: (k.count("."), k)):
+        p, arg = parse_key(key, key)
+        p.apply(s, values[key], arg)
+    return s

@@ -1,0 +1,525 @@
+"""``hiform sweep run``: a study's runs in chunks of :func:`hiform.simulate_batch` calls, on Dask,
+one Parquet file per chunk, resumable.
+
+Layout of an output folder ``DIR``:
+
+* ``runs-<first index>.parquet``: one file per chunk, written atomically (a temporary
+  ``_tmp-...`` file renamed into place), with the fixed schema of :func:`schema` even when every
+  run of the chunk failed: the run's ``index`` and ``seed``, ``controller``, ``reference``,
+  ``case``, every swept and drawn parameter (by its dotted key), every metric of
+  :data:`METRICS`, ``status`` (``success``, ``diverged`` or ``error``), ``message`` and
+  ``hiform_version``;
+* ``_spec.toml``: the resolved spec (every axis as its values, a gains file's settings inlined,
+  the checksums of the files it reads); ``--resume`` refuses a spec whose content differs.
+
+Files whose names start with ``_`` are skipped by Parquet readers, so ``pandas.read_parquet(DIR)``
+reads exactly the results. A chunk's runs do not depend on the chunk's size or on the worker that
+flies it (each run's randomness comes from its index, see :mod:`hiform.studies.spec`), so
+``--resume`` may chunk the missing runs afresh.
+
+The processes hiform starts (the default :class:`distributed.LocalCluster`) get one Numba thread
+and one BLAS thread each (set in their environment before they start, by Dask's
+``distributed.nanny.pre-spawn-environ``), one task at a time, and exit when the process that
+started them dies. Against another scheduler (``--scheduler ADDRESS``) each task still flies
+its batch on one thread.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hiform.errors import ConfigError, HiformError, shown
+from hiform.studies.build import Chunk, batch_args, default_chunk, plan_chunks, run_bytes
+from hiform.studies.spec import DRAWS_PER_DRONE, PARAMETERS, Study, load_study, parse_key, study_from_dict
+
+__all__ = ["METRICS", "schema", "run_chunk", "run_study", "SweepSummary", "dry_run", "read_spec",
+           "read_results", "WORKER_ENVIRON", "chunk_metrics"]
+
+METRICS = {
+    "KE_max_J": ("float64", "peak total kinetic energy [J]"),
+    "t_PE_s": ("float64", "potential-energy settling time [s] (NaN unless it settled)"),
+    "PE_overshoot_pct": ("float64", "overshoot of the potential energy [%]"),
+    "settled": ("bool", "ended settled (hiform.metrics.settling)"),
+    "min_separation_m": ("float64", "closest distance between two drones [m]"),
+    "min_separation_pair": ("string", "the closest pair"),
+    "max_final_error_m": ("float64", "largest distance from the setpoint at the end [m]"),
+    "deepest_level": ("int64", "the formation's deepest level"),
+    "deepest_level_mean_error_m": ("float64", "mean distance from the setpoint, deepest level [m]"),
+    "deepest_level_max_error_m": ("float64", "largest distance from the setpoint, deepest level [m]"),
+}
+"""The metric columns of every result file: name -> (Arrow type, meaning)."""
+
+WORKER_ENVIRON = {"NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+                  "MKL_NUM_THREADS": "1"}
+"""Environment of the worker processes hiform starts (one Numba and one BLAS thread each)."""
+
+SPEC_FILE = "_spec.toml"
+
+
+# ------------------------------------------------------------------ schema
+def _param_type(key: str) -> str:
+    if key.startswith("plant.mass_kg.drone") or key in DRAWS_PER_DRONE:
+        return "float64"
+    p, _ = parse_key(key, key)
+    if p.kind == "gain":
+        from hiform.control.smc_pd import GAIN_SCHEMA
+
+        return "bool" if GAIN_SCHEMA[key.rsplit(".", 1)[1]].kind is bool else "float64"
+    return {"float": "float64", "int": "int64", "str": "string", "bool": "bool",
+            "floats": "string"}[p.kind]
+
+
+def param_columns(study: Study) -> list[str]:
+    """The parameter columns of a study: its swept keys, then its drawn ones (per drone by name)."""
+    cols = [k for k in study.swept_keys if k not in ("controller", "reference", "case")]
+    for key in sorted(study.draws):
+        if key in DRAWS_PER_DRONE:
+            from hiform.studies.build import formation_of
+            from hiform.studies.spec import scenario
+
+            f = formation_of(scenario(dict(study.base)))
+            cols += [f"{key}.{name}" for name in f.names]
+        else:
+            cols.append(key)
+    return cols
+
+
+def schema(study: Study):
+    """The Arrow schema of every result file of ``study``."""
+    import pyarrow as pa
+
+    types = {"float64": pa.float64(), "int64": pa.int64(), "string": pa.string(), "bool": pa.bool_()}
+    fields = [pa.field("index", pa.int64()), pa.field("seed", pa.int64()),
+              pa.field("controller", pa.string()), pa.field("reference", pa.string()),
+              pa.field("case", pa.string())]
+    fields += [pa.field(k, types[_param_type(k)]) for k in param_columns(study)]
+    fields += [pa.field(k, types[t]) for k, (t, _) in METRICS.items()]
+    fields += [pa.field("status", pa.string()), pa.field("message", pa.string()),
+               pa.field("hiform_version", pa.string())]
+    return pa.schema(fields)
+
+
+def _table(study: Study, rows: list[dict]):
+    import json
+
+    import pyarrow as pa
+
+    sch = schema(study)
+    cols = {}
+    for f in sch:
+        vals = [r.get(f.name) for r in rows]
+        if pa.types.is_string(f.type):
+            vals = [None if v is None else (json.dumps(v) if isinstance(v, (list, tuple)) else str(v))
+                    for v in vals]
+        elif pa.types.is_floating(f.type):
+            vals = [np.nan if v is None else float(v) for v in vals]
+        cols[f.name] = pa.array(vals, type=f.type)
+    return pa.table(cols, schema=sch)
+
+
+# ------------------------------------------------------------------ one chunk
+def chunk_metrics(batch) -> list[dict]:
+    """The :data:`METRICS` of every sample of a successful batch."""
+    from hiform import metrics
+
+    ke_max = metrics.kinetic_energy(batch).max(axis=1)
+    pe = metrics.potential_energy(batch)
+    dist = np.linalg.norm(batch.pos_w - batch.setpoint, axis=-1)     # (B, T, N)
+    final = dist[:, -1].max(axis=1)
+    deepest = int(np.max(batch.level))
+    sel = np.asarray(batch.level) == deepest
+    deep = dist[:, :, sel]
+    out = []
+    for j in range(batch.n_samples):
+        res = batch.result(j)
+        info = metrics.stepinfo(batch.t, pe[j])
+        verdict = metrics.settling(res)
+        row = {"KE_max_J": float(ke_max[j]),
+               "t_PE_s": float(metrics.t_pe(res)),
+               "PE_overshoot_pct": float(info.overshoot), "settled": bool(verdict.settled),
+               "max_final_error_m": float(final[j]), "deepest_level": deepest,
+               "deepest_level_mean_error_m": float(deep[j].mean()),
+               "deepest_level_max_error_m": float(deep[j].max())}
+        if res.n_drones >= 2:
+            sep = metrics.min_separation(res)
+            row["min_separation_m"] = float(sep.distance_m)
+            row["min_separation_pair"] = sep.pair
+        out.append(row)
+    return out
+
+
+_BUFFERS: dict = {}   # the record of a worker's batches, reused chunk after chunk (see run_chunk)
+_SAMPLE = re.compile(r"^sample (\d+): ")
+
+
+def _fly(args, threads: int) -> list[dict]:
+    """Fly a batch; a divergence stops a batch, so the diverged run is set aside (its message
+    kept) and the others flown again, until the batch succeeds."""
+    from hiform.result import ExitStatus
+
+    batch = args.fly(threads=threads, buffers=_BUFFERS)
+    if batch.status == ExitStatus.SUCCESS and len(batch.t) >= 2:
+        return [dict(r, status="success", message=batch.message) for r in chunk_metrics(batch)]
+    m = _SAMPLE.match(batch.message)
+    n = len(args.controllers)
+    if batch.status == ExitStatus.DIVERGED and m and int(m.group(1)) < n:
+        bad = int(m.group(1))
+        rows: list[dict | None] = [None] * n
+        rows[bad] = {"status": "diverged", "message": batch.message[m.end():], "settled": False}
+        rest = [j for j in range(n) if j != bad]
+        if rest:
+            for j, r in zip(rest, _fly(args.select(rest), threads)):
+                rows[j] = r
+        return rows  # type: ignore[return-value]
+    if n > 1:  # no sample named: halve the batch
+        half = n // 2
+        parts = [list(range(half)), list(range(half, n))]
+        return [r for part in parts for r in _fly(args.select(part), threads)]
+    return [{"status": "diverged", "message": batch.message, "settled": False}]
+
+
+def run_chunk(study: Study, indices, *, threads: int = 1) -> tuple[Any, dict]:
+    """Fly the runs ``indices`` (one batch key) and return ``(pyarrow.Table, info)``.
+
+    Every run gets a row: a chunk that cannot be flown (an error while setting it up or flying
+    it) gives rows with ``status = "error"`` and the error in ``message``. ``info`` says where and
+    how long (``worker``, ``pid``, ``wall_s``); it is not part of the results.
+    """
+    import hiform
+
+    wall0 = time.perf_counter()
+    indices = [int(i) for i in indices]
+    base_rows = [{"index": i, "seed": study.run_seed(i), "hiform_version": hiform.__version__}
+                 for i in indices]
+    try:
+        args = batch_args(study, indices)
+        for r, col in zip(base_rows, args.columns):
+            r.update(col)
+        results = _fly(args, threads)
+    except Exception as exc:  # noqa: BLE001 - every failure becomes data, in one line
+        text = " ".join(f"{type(exc).__name__}: {exc}".split())
+        results = [{"status": "error", "message": text[:500], "settled": False} for _ in indices]
+        for r, i in zip(base_rows, indices):
+            try:
+                values = study.run_values(i)
+                r.update({k: values.get(k) for k in ("controller", "reference", "case")
+                          if values.get(k) is not None})
+                r.update({k: values[k] for k in study.swept_keys})
+            except Exception:  # noqa: BLE001
+                pass
+    rows = [dict(b, **r) for b, r in zip(base_rows, results)]
+    info = {"worker": _worker_name(), "pid": os.getpid(), "wall_s": time.perf_counter() - wall0,
+            "runs": len(indices)}
+    return _table(study, rows), info
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().name)
+    except (ImportError, ValueError):
+        return "client"
+
+
+# ------------------------------------------------------------------ the output folder
+def _write_atomic(table, path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    tmp = path.with_name(f"_tmp-{path.stem}-{os.getpid()}.parquet")
+    pq.write_table(table, tmp)
+    with open(tmp, "rb") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _spec_text(study: Study) -> str:
+    import tomli_w
+
+    import hiform
+
+    d = study.to_dict()
+    d["hiform"] = {"version": hiform.__version__}
+    return tomli_w.dumps(d)
+
+
+def read_spec(out_dir: str | Path) -> Study:
+    """The study of an output folder (its ``_spec.toml``)."""
+    path = Path(out_dir) / SPEC_FILE
+    if not path.is_file():
+        raise ConfigError(f"{out_dir}: not a study folder (no {SPEC_FILE})")
+    from hiform.studies.spec import _read_toml
+
+    d = _read_toml(path)
+    return study_from_dict(d, source=str(path), root=path.parent, check=False)
+
+
+def finished_indices(out_dir: Path) -> np.ndarray:
+    """Run indices in the finished chunk files of ``out_dir``."""
+    import pyarrow.parquet as pq
+
+    parts = [pq.read_table(p, columns=["index"]).column("index").to_numpy()
+             for p in sorted(out_dir.glob("runs-*.parquet"))]
+    return np.concatenate(parts) if parts else np.empty(0, dtype=np.int64)
+
+
+def read_results(out_dir: str | Path):
+    """All results of a study folder as one DataFrame, sorted by run index."""
+    import pandas as pd
+
+    out_dir = Path(out_dir)
+    read_spec(out_dir)
+    if not any(out_dir.glob("runs-*.parquet")):
+        raise ConfigError(f"{out_dir}: no finished chunks yet")
+    return pd.read_parquet(out_dir).sort_values("index").reset_index(drop=True)
+
+
+# ------------------------------------------------------------------ the study
+@dataclass(frozen=True)
+class SweepSummary:
+    """What :func:`run_study` did.
+
+    Attributes
+    ----------
+    out_dir : Path
+    n_runs, n_done_before, n_flown : int
+        Runs of the study, finished before this call (``resume``), flown by it.
+    n_chunks : int
+        Chunks flown by this call.
+    chunk : int
+        Runs per chunk.
+    failures : int
+        Runs of this call whose status is not ``success``.
+    wall_s : float
+    runs_per_s : float
+    workers : dict
+        Worker name -> chunks it flew.
+    rates : list of (float, int)
+        (completion time since the start [s], runs) of every chunk, in completion order.
+    """
+
+    out_dir: Path
+    n_runs: int
+    n_done_before: int
+    n_flown: int
+    n_chunks: int
+    chunk: int
+    failures: int
+    wall_s: float
+    runs_per_s: float
+    workers: dict
+    rates: list
+
+
+def dry_run(spec: str | Path | Study, *, chunk: int | None = None, workers: int | None = None) -> str:
+    """What ``hiform sweep run --dry-run`` prints: runs, batches, chunks and a chunk's memory."""
+    study = spec if isinstance(spec, Study) else load_study(spec)
+    nw = workers or os.cpu_count() or 1
+    k = chunk or default_chunk(study, nw)
+    chunks = plan_chunks(study, k)
+    per_run = run_bytes(study)
+    lines = [f"{study.n_runs} runs ({' x '.join(str(n) for n in study.shape[:-1]) or '1'} grid points"
+             f" x {study.replicates} replicate{'s' if study.replicates != 1 else ''}), "
+             f"{len(chunks)} chunks of up to {k} runs",
+             f"a chunk's record needs up to {per_run * k / 2**20:.1f} MiB "
+             f"({per_run / 2**20:.2f} MiB a run)"]
+    for j, axis in enumerate(study.axes):
+        for key, vals in zip(axis.keys, axis.values):
+            lines.append(f"  axis {j + 1}: {key}: {len(vals)} values, {_range(vals)}")
+    for key, (dist, args) in study.draws.items():
+        lines.append(f"  draw: {key}: {dist}{list(args)} per run")
+    return "\n".join(lines)
+
+
+def _range(vals) -> str:
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+        return f"{min(vals):g} .. {max(vals):g}"
+    shown_vals = [str(v) for v in vals[:6]]
+    return ", ".join(shown_vals) + (", ..." if len(vals) > 6 else "")
+
+
+def _local_cluster(workers: int):
+    """A LocalCluster on 127.0.0.1 without dashboard: ``workers`` processes of one thread, each
+    with one Numba and one BLAS thread (set in their environment before they start)."""
+    import dask
+    from distributed import LocalCluster
+
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
+    environ.update(WORKER_ENVIRON)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            host="127.0.0.1", dashboard_address=None, scheduler_port=0,
+                            silence_logs=50)
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """In a worker process: a daemon thread that ends the process when ``parent_pid`` (the
+    process that started it) has gone (killed with SIGKILL, say), so no worker outlives it."""
+    import threading
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(0)
+            time.sleep(0.5)
+    if os.getppid() == parent_pid:
+        threading.Thread(target=watch, daemon=True, name="hiform-parent-watch").start()
+
+
+def _check_out_dir(study: Study, out_dir: Path, resume: bool) -> int:
+    """Prepare ``out_dir``; returns the runs already finished there."""
+    spec_path = out_dir / SPEC_FILE
+    text = _spec_text(study)
+    if spec_path.exists():
+        if not resume:
+            raise ConfigError(f"{out_dir} holds a study already: --resume to finish it, or another --out")
+        old = read_spec(out_dir).to_dict()
+        new = study.to_dict()
+        if old != new:
+            diff = next((k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)), "?")
+            raise ConfigError(f"{out_dir}: the spec changed since the study started (first "
+                              f"difference: {diff}); --resume continues the same spec only")
+        for tmp in out_dir.glob("_tmp-*"):
+            tmp.unlink()
+        return len(finished_indices(out_dir))
+    if out_dir.exists() and any(out_dir.glob("*.parquet")):
+        raise ConfigError(f"{out_dir} holds Parquet files but no {SPEC_FILE}: choose another --out")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / "_tmp-spec.toml"
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, spec_path)
+    return 0
+
+
+def run_study(spec: str | Path | Study, out_dir: str | Path, *, scheduler: str | None = None,
+              workers: int | None = None, chunk: int | None = None, resume: bool = False,
+              progress: bool = False) -> SweepSummary:
+    """Fly a study and write its results to ``out_dir`` (see the module docstring).
+
+    Parameters
+    ----------
+    spec : path or Study
+    out_dir : path
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:port``); default: a LocalCluster of
+        ``workers`` processes on this machine started and stopped here.
+    workers : int, optional
+        Worker processes of the LocalCluster (default: the machine's cores); ``0`` flies the
+        chunks in this process, without Dask.
+    chunk : int, optional
+        Runs per chunk (default :func:`hiform.studies.build.default_chunk`).
+    resume : bool
+        Finish a study started in ``out_dir``: only the runs missing from it are flown (the
+        finished chunk files are not touched); a changed spec is refused.
+    progress : bool
+        A progress bar with runs/s on stderr.
+    """
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    study = spec if isinstance(spec, Study) else load_study(spec)
+    out_dir = Path(out_dir)
+    if workers is not None and workers < 0:
+        raise ConfigError(f"workers must be >= 0, got {workers}")
+    if chunk is not None and chunk < 1:
+        raise ConfigError(f"chunk must be >= 1, got {chunk}")
+    done_before = _check_out_dir(study, out_dir, resume)
+    done = finished_indices(out_dir) if done_before else None
+    nw = workers if workers is not None else (os.cpu_count() or 1)
+    k = chunk or default_chunk(study, max(nw, 1))
+    chunks = plan_chunks(study, k, done)
+    todo = sum(len(c.indices) for c in chunks)
+    bar = tqdm(total=todo, unit="run", disable=not progress, desc="sweep", smoothing=0.1)
+    by_worker: dict[str, int] = {}
+    rates: list[tuple[float, int]] = []
+    failures = 0
+
+    def finished(c: Chunk, table, info):
+        nonlocal failures
+        _write_atomic(table, out_dir / c.name)
+        failures += int(sum(s != "success" for s in table.column("status").to_pylist()))
+        by_worker[info["worker"]] = by_worker.get(info["worker"], 0) + 1
+        rates.append((time.perf_counter() - t0, info["runs"]))
+        bar.update(info["runs"])
+
+    try:
+        if chunks and scheduler is None and nw == 0:
+            for c in chunks:
+                table, info = run_chunk(study, c.indices)
+                finished(c, table, info)
+        elif chunks:
+            _run_dask(study, chunks, scheduler, nw, finished)
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t0
+    return SweepSummary(out_dir=out_dir, n_runs=study.n_runs, n_done_before=done_before,
+                        n_flown=todo, n_chunks=len(chunks), chunk=k, failures=failures, wall_s=wall,
+                        runs_per_s=todo / wall if wall > 0 else 0.0, workers=by_worker, rates=rates)
+
+
+def _run_dask(study: Study, chunks: list[Chunk], scheduler: str | None, workers: int, finished) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise ConfigError("hiform sweep needs Dask: pip install 'hiform[cluster]'") from None
+    cluster = None
+    if scheduler is None:
+        cluster = _local_cluster(workers)
+        client = Client(cluster)
+        client.run(_exit_with_parent, os.getpid())
+    else:
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"cannot reach the Dask scheduler at {shown(scheduler)}: {exc}") from None
+    try:
+        # The study travels once to every worker, not with every task.
+        [study_f] = client.scatter([study], broadcast=True, hash=False)
+        futures = {client.submit(run_chunk, study_f, c.indices, key=f"hiform-chunk-{c.first}-{id(c)}",
+                                 pure=False): c for c in chunks}
+        for fut in as_completed(futures):
+            c = futures.pop(fut)
+            try:
+                table, info = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a worker that died with the task, say
+                from hiform.studies.sweep import _failed_table
+                table, info = _failed_table(study, c, exc), {"worker": "?", "runs": len(c.indices)}
+            finished(c, table, info)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _failed_table(study: Study, c: Chunk, exc: BaseException):
+    import hiform
+
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())[:500]
+    rows = []
+    for i in c.indices:
+        values = study.run_values(int(i))
+        row = {"index": int(i), "seed": study.run_seed(int(i)), "status": "error", "message": text,
+               "settled": False, "hiform_version": hiform.__version__}
+        row.update({k: values.get(k) for k in ("controller", "reference", "case")})
+        row.update({k: values[k] for k in study.swept_keys})
+        rows.append(row)
+    return _table(study, rows)
+
+
+def param_help() -> str:
+    """The parameter registry as text (``hiform sweep params``)."""
+    width = max(len(k) for k in PARAMETERS)
+    lines = []
+    for key, p in PARAMETERS.items():
+        unit = f" [{p.unit}]" if p.unit else ""
+        dom = "" if p.kind in ("gain",) else f" {p.kind} {p.domain()}"
+        lines.append(f"{key:<{width}}  {p.help}{unit};{dom}{' (splits batches)' if p.batch else ''}")
+    return "\n".join(lines)
