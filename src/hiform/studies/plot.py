@@ -63,12 +63,15 @@ def plot_study(out_dir: str | Path, x: str, metric: str, y: str | None = None,
         fig, axes = plt.subplots(1, len(ctrls), figsize=(5.2 * len(ctrls), 4.2), squeeze=False)
         for ax, ctrl in zip(axes[0], ctrls):
             table = ok[ok["controller"] == ctrl].pivot_table(index=y, columns=x, values=metric, aggfunc="mean")
+            ax.set_title(ctrl)
+            if table.empty:  # e.g. t_PE of runs that never settled
+                ax.text(0.5, 0.5, f"no finite {metric}", ha="center", va="center", transform=ax.transAxes)
+                continue
             xs, ys = table.columns.to_numpy(dtype=float), table.index.to_numpy(dtype=float)
             im = ax.pcolormesh(_edges(xs), _edges(ys), table.to_numpy(dtype=float), shading="flat")
             fig.colorbar(im, ax=ax, label=metric)
             ax.set_xlabel(x)
             ax.set_ylabel(y)
-            ax.set_title(ctrl)
     fig.suptitle(f"{metric} ({len(ok)} of {len(df)} runs succeeded)", fontsize=10)
     fig.tight_layout()
     path = Path(out) if out is not None else (Path(out_dir) / "_plots" /

@@ -623,8 +623,6 @@ def study_from_dict(d: dict, *, source: str = "<spec>", root: Path | str = ".",
     if "formation.shape" in base and form is not None and form != "paper":
         raise ConfigError(f"{source}: base: formation (a file) and formation.shape (a generated "
                           f"formation) exclude each other")
-    if "formation.shape" in base and "formation.n_drones" not in base:
-        raise ConfigError(f"{source}: base: formation.shape needs formation.n_drones")
 
     axes_in = d.get("axis", [])
     if not isinstance(axes_in, list):
@@ -712,7 +710,7 @@ def _check_consistency(study: Study, source: str) -> None:
         scn = scenario(values)
         formation = formation_of(scn, source)
         depth, names = formation.depth, set(formation.names)
-        for key in [k for k in values if "<" not in k] + list(study.draws):
+        for key in sorted(set(study.base) | set(study.swept_keys)) + list(study.draws):
             p, arg = (PARAMETERS["plant.mass_kg.drone.<drone>"], None) if key in DRAWS_PER_DRONE \
                 else parse_key(key, source)
             if p.key.endswith("level.<level>") and int(arg) > depth:

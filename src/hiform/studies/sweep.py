@@ -26,7 +26,6 @@ its batch on one thread.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import time
@@ -36,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from hiform.errors import ConfigError, HiformError, shown
+from hiform.errors import ConfigError, shown
 from hiform.studies.build import Chunk, batch_args, default_chunk, plan_chunks, run_bytes
 from hiform.studies.spec import DRAWS_PER_DRONE, PARAMETERS, Study, load_study, parse_key, study_from_dict
 
