@@ -215,8 +215,11 @@ def run_chunk(study: Study, indices, *, threads: int = 1) -> tuple[Any, dict]:
             except Exception:  # noqa: BLE001
                 pass
     rows = [dict(b, **r) for b, r in zip(base_rows, results)]
+    import numba
+
     info = {"worker": _worker_name(), "pid": os.getpid(), "wall_s": time.perf_counter() - wall0,
-            "runs": len(indices)}
+            "runs": len(indices), "numba_threads": numba.get_num_threads(),
+            "blas_threads_env": os.environ.get("OPENBLAS_NUM_THREADS")}
     return _table(study, rows), info
 
 
@@ -301,8 +304,11 @@ class SweepSummary:
     runs_per_s : float
     workers : dict
         Worker name -> chunks it flew.
-    rates : list of (float, int)
-        (completion time since the start [s], runs) of every chunk, in completion order.
+    rates : list of (float, int, float)
+        (completion time since the start [s], runs, time its worker took [s]) of every chunk,
+        in completion order.
+    threads : dict
+        Worker name -> (Numba's thread count, ``OPENBLAS_NUM_THREADS``) seen by its tasks.
     """
 
     out_dir: Path
@@ -316,6 +322,7 @@ class SweepSummary:
     runs_per_s: float
     workers: dict
     rates: list
+    threads: dict
 
 
 def dry_run(spec: str | Path | Study, *, chunk: int | None = None, workers: int | None = None) -> str:
@@ -356,7 +363,9 @@ def _local_cluster(workers: int):
     with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                             host="127.0.0.1", dashboard_address=None, scheduler_port=0,
-                            silence_logs=50)
+                            silence_logs=50,
+                            # no dashboard; the scheduler's HTTP server on a free loopback port
+                            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
 
 
 def _exit_with_parent(parent_pid: int) -> None:
@@ -438,6 +447,7 @@ def run_study(spec: str | Path | Study, out_dir: str | Path, *, scheduler: str |
     todo = sum(len(c.indices) for c in chunks)
     bar = tqdm(total=todo, unit="run", disable=not progress, desc="sweep", smoothing=0.1)
     by_worker: dict[str, int] = {}
+    threads: dict[str, tuple] = {}
     rates: list[tuple[float, int]] = []
     failures = 0
 
@@ -446,7 +456,9 @@ def run_study(spec: str | Path | Study, out_dir: str | Path, *, scheduler: str |
         _write_atomic(table, out_dir / c.name)
         failures += int(sum(s != "success" for s in table.column("status").to_pylist()))
         by_worker[info["worker"]] = by_worker.get(info["worker"], 0) + 1
-        rates.append((time.perf_counter() - t0, info["runs"]))
+        if "numba_threads" in info:
+            threads[info["worker"]] = (info["numba_threads"], info["blas_threads_env"])
+        rates.append((time.perf_counter() - t0, info["runs"], info.get("wall_s", 0.0)))
         bar.update(info["runs"])
 
     try:
@@ -461,7 +473,8 @@ def run_study(spec: str | Path | Study, out_dir: str | Path, *, scheduler: str |
     wall = time.perf_counter() - t0
     return SweepSummary(out_dir=out_dir, n_runs=study.n_runs, n_done_before=done_before,
                         n_flown=todo, n_chunks=len(chunks), chunk=k, failures=failures, wall_s=wall,
-                        runs_per_s=todo / wall if wall > 0 else 0.0, workers=by_worker, rates=rates)
+                        runs_per_s=todo / wall if wall > 0 else 0.0, workers=by_worker, rates=rates,
+                        threads=threads)
 
 
 def _run_dask(study: Study, chunks: list[Chunk], scheduler: str | None, workers: int, finished) -> None:
