@@ -119,7 +119,7 @@ def test_examples_are_shipped_and_copied(tmp_path, capsys):
     assert {"custom_pd.py", "paper_formation.toml", "vee_7.toml"} <= names
     assert main(["examples", "--copy", str(tmp_path)]) == 0
     assert f"copied {len(names)} example files" in capsys.readouterr().out
-    assert {p.name for p in tmp_path.iterdir()} == names
+    assert {p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file()} == names
     (tmp_path / "vee_7.toml").write_text("# mine\n")
     assert main(["examples", "--copy", str(tmp_path)]) == 0
     assert "0 example files" in capsys.readouterr().out

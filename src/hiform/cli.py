@@ -331,9 +331,10 @@ def _cmd_examples(args) -> int:
 
     if args.copy is None:
         files = example_files()
-        width = max(len(p.name) for p in files)
-        for p in files:
-            print(f"{p.name:<{width}}  {example_summary(p)}")
+        names = [p.relative_to(files[0].parent).as_posix() for p in files]  # studies/... too
+        width = max(len(n) for n in names)
+        for p, name in zip(files, names):
+            print(f"{name:<{width}}  {example_summary(p)}")
         print(f"(in {files[0].parent}; hiform examples --copy DIR copies them)")
         return EXIT_OK
     written = copy_examples(args.copy)

@@ -1,5 +1,5 @@
-"""hiform's examples, shipped with the package: formation files (one per feature of the format)
-and a user-defined controller (``custom_pd.py``). ``hiform examples`` lists them and
+"""hiform's examples, shipped with the package: formation files (one per feature of the format),
+a user-defined controller (``custom_pd.py``) and study specs (``studies/*.toml``, ``hiform sweep``). ``hiform examples`` lists them and
 ``hiform examples --copy DIR`` copies them out, to read, edit and fly."""
 
 from __future__ import annotations
@@ -12,9 +12,11 @@ __all__ = ["example_files", "example_summary", "copy_examples"]
 
 
 def example_files() -> list[Path]:
-    """The example files, sorted by name (``.toml`` formation files and ``.py`` scripts)."""
+    """The example files, sorted by name (``.toml`` formation files and ``.py`` scripts), then the
+    study specs of ``studies/``."""
     root = Path(str(resources.files(__name__)))
-    return sorted(p for p in root.iterdir() if p.suffix in (".toml", ".py") and p.name != "__init__.py")
+    files = sorted(p for p in root.iterdir() if p.suffix in (".toml", ".py") and p.name != "__init__.py")
+    return files + sorted((root / "studies").glob("*.toml"))
 
 
 def copy_examples(directory: str | Path) -> list[Path]:
@@ -23,9 +25,11 @@ def copy_examples(directory: str | Path) -> list[Path]:
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     written = []
+    root = Path(str(resources.files(__name__)))
     for src in example_files():
-        dst = out / src.name
+        dst = out / src.relative_to(root)   # studies/ keep their folder
         if not dst.exists():
+            dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(src, dst)
             written.append(dst)
     return written

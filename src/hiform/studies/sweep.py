@@ -26,6 +26,7 @@ its batch on one thread.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import time
@@ -50,6 +51,8 @@ METRICS = {
     "min_separation_m": ("float64", "closest distance between two drones [m]"),
     "min_separation_pair": ("string", "the closest pair"),
     "max_final_error_m": ("float64", "largest distance from the setpoint at the end [m]"),
+    "max_z_error_after_onset_m": ("float64", "largest altitude error |Z - Z_setpoint| from the "
+                                  "first disturbance onset on [m] (NaN without a disturbance)"),
     "deepest_level": ("int64", "the formation's deepest level"),
     "deepest_level_mean_error_m": ("float64", "mean distance from the setpoint, deepest level [m]"),
     "deepest_level_max_error_m": ("float64", "largest distance from the setpoint, deepest level [m]"),
@@ -125,14 +128,16 @@ def _table(study: Study, rows: list[dict]):
 
 
 # ------------------------------------------------------------------ one chunk
-def chunk_metrics(batch) -> list[dict]:
-    """The :data:`METRICS` of every sample of a successful batch."""
+def chunk_metrics(batch, onset_s=None) -> list[dict]:
+    """The :data:`METRICS` of every sample of a successful batch (``onset_s``: each sample's
+    first disturbance onset [s], inf or None for none)."""
     from hiform import metrics
 
     ke_max = metrics.kinetic_energy(batch).max(axis=1)
     pe = metrics.potential_energy(batch)
     dist = np.linalg.norm(batch.pos_w - batch.setpoint, axis=-1)     # (B, T, N)
     final = dist[:, -1].max(axis=1)
+    z_err = np.abs(batch.pos_w[..., 2] - batch.setpoint[..., 2])     # (B, T, N)
     deepest = int(np.max(batch.level))
     sel = np.asarray(batch.level) == deepest
     deep = dist[:, :, sel]
@@ -147,6 +152,10 @@ def chunk_metrics(batch) -> list[dict]:
                "max_final_error_m": float(final[j]), "deepest_level": deepest,
                "deepest_level_mean_error_m": float(deep[j].mean()),
                "deepest_level_max_error_m": float(deep[j].max())}
+        on = math.inf if onset_s is None else onset_s[j]
+        after = batch.t >= on
+        row["max_z_error_after_onset_m"] = (float(z_err[j, after].max()) if after.any()
+                                            else math.nan)
         if res.n_drones >= 2:
             sep = metrics.min_separation(res)
             row["min_separation_m"] = float(sep.distance_m)
@@ -166,7 +175,8 @@ def _fly(args, threads: int) -> list[dict]:
 
     batch = args.fly(threads=threads, buffers=_BUFFERS)
     if batch.status == ExitStatus.SUCCESS and len(batch.t) >= 2:
-        return [dict(r, status="success", message=batch.message) for r in chunk_metrics(batch)]
+        onsets = [_first_onset(c) for c in args.cases]
+        return [dict(r, status="success", message=batch.message) for r in chunk_metrics(batch, onsets)]
     m = _SAMPLE.match(batch.message)
     n = len(args.controllers)
     if batch.status == ExitStatus.DIVERGED and m and int(m.group(1)) < n:
@@ -183,6 +193,13 @@ def _fly(args, threads: int) -> list[dict]:
         parts = [list(range(half)), list(range(half, n))]
         return [r for part in parts for r in _fly(args.select(part), threads)]
     return [{"status": "diverged", "message": batch.message, "settled": False}]
+
+
+def _first_onset(case) -> float:
+    """When a case's disturbance first acts [s] (inf: never)."""
+    if not case.disturbance_N or case.disturbance_onset_by_level_s is None:
+        return math.inf
+    return float(min(case.disturbance_onset_by_level_s))
 
 
 def run_chunk(study: Study, indices, *, threads: int = 1) -> tuple[Any, dict]:
