@@ -27,14 +27,14 @@ SPEC = """
 description = "dask test"
 seed = 11
 [base]
-controller = "smc-pd"
-duration_s = 2.0
+controller = "lqr-i"
+duration_s = 10.0
 [[axis]]
 param = "plant.mass_kg.level.4"
 linspace = [0.7, 1.3, 4]
 [[axis]]
 param = "plant.thrust_gain"
-values = [1.0, 0.8]
+values = [1.0, 0.9, 0.8, 0.7]
 [draw]
 "disturbance.force_N" = { uniform = [-1.0, 0.0] }
 """
@@ -105,7 +105,7 @@ def external_cluster(tmp_path):
 def test_external_scheduler_and_worker_run_the_study(spec, reference, external_cluster, tmp_path, capsys):
     out = tmp_path / "ext"
     assert main(["sweep", "run", str(spec), "--out", str(out), "--scheduler", external_cluster,
-                 "--chunk", "2"]) == 0
+                 "--chunk", "4"]) == 0
     text = capsys.readouterr().out
     assert "chunks by worker: ext-worker: 4" in text, text
     # another chunk size, another process: the same table, bit for bit
@@ -154,7 +154,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(spec, reference, tmp_pa
         time.sleep(0.2)
     assert not _alive(children), f"worker processes outlived their client: {_alive(children)}"
     done = _files(out)
-    assert 2 <= len(done) < 8, f"killed too late to test resume: {len(done)} of 8 chunks"
+    assert 2 <= len(done) < 16, f"killed too late to test resume: {len(done)} of 16 chunks"
     # no partial file is visible: what the reader sees is whole chunks
     partial = pd.read_parquet(out)
     assert len(partial) == len(done)
@@ -163,8 +163,8 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(spec, reference, tmp_pa
     changed.write_text(SPEC.replace("0.7, 1.3, 4", "0.7, 1.3, 5"), encoding="utf-8")
     assert main(["sweep", "run", str(changed), "--out", str(out), "--resume"]) == 2
     # resume on the default LocalCluster, with another chunk size
-    summary = run_study(spec, out, resume=True, workers=2, chunk=2)
-    assert summary.n_done_before == len(done) and summary.n_flown == 8 - len(done)
+    summary = run_study(spec, out, resume=True, workers=2, chunk=3)
+    assert summary.n_done_before == len(done) and summary.n_flown == 16 - len(done)
     # the processes hiform started: one Numba thread and one BLAS thread each
     assert summary.threads and all(t == (1, "1") for t in summary.threads.values()), summary.threads
     after = _files(out)

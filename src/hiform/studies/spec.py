@@ -64,6 +64,9 @@ __all__ = ["Parameter", "PARAMETERS", "Scenario", "Axis", "Study", "load_study",
 MAX_RUNS = 10**7
 """Largest study hiform takes (runs); beyond it the spec is refused before anything starts."""
 
+MAX_AXIS = 10**6
+"""Most values one axis takes."""
+
 INF = float("inf")
 
 
@@ -423,6 +426,8 @@ def _member(table: Any, where: str, rng: np.random.Generator | None) -> tuple[st
             raise ConfigError(f"{where}: values must be a list, got {shown(spec)}")
         if not spec:
             raise ConfigError(f"{where}: empty axis (values = [])")
+        if len(spec) > MAX_AXIS:
+            raise ConfigError(f"{where}: {len(spec):,} values is more than an axis takes ({MAX_AXIS:,})")
         return key, [check_value(key, v, f"{where}: value {j}") for j, v in enumerate(spec)]
     if p.kind not in ("float", "int"):
         raise ConfigError(f"{where}: {kind} needs a numeric parameter; list its values instead")
@@ -435,16 +440,20 @@ def _member(table: Any, where: str, rng: np.random.Generator | None) -> tuple[st
         n = spec[2]
         if not (isinstance(n, int) or float(n).is_integer()) or n < 1:
             raise ConfigError(f"{where}: {kind}'s count must be an integer >= 1, got {shown(n)}")
+        if n > MAX_AXIS:
+            raise ConfigError(f"{where}: {kind}'s count {n:,} is more than an axis takes ({MAX_AXIS:,})")
         if kind == "logspace" and not (spec[0] > 0 and spec[1] > 0):
             raise ConfigError(f"{where}: logspace needs positive start and stop, got {shown(spec)}")
         grid = (np.linspace if kind == "linspace" else np.geomspace)(spec[0], spec[1], int(n))
         if p.kind == "int":
             grid = np.unique(np.round(grid).astype(int))
             return key, [check_value(key, int(v), f"{where}: value {j}") for j, v in enumerate(grid)]
-        return key, [check_value(key, float(v), f"{where}: value {j}") for j, v in enumerate(grid)]
+        return key, [p.check(float(v), f"{where}: value {j}: {key}") for j, v in enumerate(grid)]
     count = table.get("count")
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
         raise ConfigError(f"{where}: {kind} needs count = an integer >= 1, got {shown(count)}")
+    if count > MAX_AXIS:
+        raise ConfigError(f"{where}: count {count:,} is more than an axis takes ({MAX_AXIS:,})")
     if p.kind != "float":
         raise ConfigError(f"{where}: random draws need a real-valued parameter")
     if (not isinstance(spec, list) or len(spec) != 2
@@ -704,7 +713,7 @@ def _check_consistency(study: Study, source: str) -> None:
             raise ConfigError(f"{source}: {key} is swept, but the study also flies "
                               f"{', '.join(sorted(controllers - {p.controller}))}: sweep a "
                               f"controller's settings in a study of that controller")
-    from hiform.studies.build import formation_of, groups_of
+    from hiform.studies.build import controller_of, formation_of, groups_of
 
     for values in groups_of(study):
         scn = scenario(values)
@@ -719,12 +728,18 @@ def _check_consistency(study: Study, source: str) -> None:
                 raise ConfigError(f"{source}: {key}: no drone {shown(arg)} in the formation")
             if p.key.startswith("smc-pd.levels.") and int(arg.split(".")[0]) > depth:
                 raise ConfigError(f"{source}: {key}: the formation has {depth} levels")
+        from hiform.simulation import resolve_timing
+        from hiform.studies.build import duration_of
+
+        try:
+            resolve_timing(controller_of(scn, source), duration_of(scn, formation), scn.dt_s, None,
+                           None, scn.record_every)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
         if "plant.mass_kg.drone" in study.draws and any(k.startswith("formation.") for k in study.swept_keys):
             raise ConfigError(f"{source}: draw.plant.mass_kg.drone needs one formation for the whole "
                               f"study (its columns are the drones' names)")
     # Every controller configuration of the study is designed once, here: a bad gain fails now.
-    from hiform.studies.build import controller_of
-
     for combo in _setting_combos(study):
         controller_of(scenario(combo), source)
 
