@@ -227,3 +227,21 @@ def test_dry_run_prints_and_writes_nothing(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "8 runs" in text and "3 chunks" in text and "MiB" in text
     assert not (tmp_path / "o").exists()
+
+
+def test_resume_checks_the_files_a_spec_reads(tmp_path, capsys):
+    from hiform.formation import chain_formation, save_formation
+
+    save_formation(chain_formation(3), tmp_path / "chain.toml")
+    (tmp_path / "gains.toml").write_text("[lqr-i]\nr_diag = [1, 1, 1, 1]\n")
+    spec = write(tmp_path, '[base]\nformation = "chain.toml"\ngains = "gains.toml"\nduration_s = 0.5\n'
+                           '[[axis]]\nparam = "plant.mass_kg"\nvalues = [0.7, 0.9]\n')
+    out = tmp_path / "out"
+    assert main(["sweep", "run", str(spec), "--out", str(out), "--workers", "0", "--chunk", "1"]) == 0
+    (out / "runs-000000001.parquet").unlink()           # as if killed before the last chunk
+    assert main(["sweep", "run", str(spec), "--out", str(out), "--workers", "0", "--resume"]) == 0
+    assert len(read_results(out)) == 2
+    (tmp_path / "gains.toml").write_text("[lqr-i]\nr_diag = [2, 1, 1, 1]\n")
+    capsys.readouterr()
+    assert main(["sweep", "run", str(spec), "--out", str(out), "--workers", "0", "--resume"]) == 2
+    assert "spec changed" in capsys.readouterr().err

@@ -1,6 +1,7 @@
 """hiform's examples, shipped with the package: formation files (one per feature of the format),
-a user-defined controller (``custom_pd.py``) and study specs (``studies/*.toml``, ``hiform sweep``). ``hiform examples`` lists them and
-``hiform examples --copy DIR`` copies them out, to read, edit and fly."""
+a user-defined controller (``custom_pd.py``) and study specs (``studies/*.toml``, ``hiform sweep``).
+``hiform examples`` lists them and ``hiform examples --copy DIR`` copies them out, to read, edit
+and fly."""
 
 from __future__ import annotations
 

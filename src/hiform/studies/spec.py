@@ -629,6 +629,10 @@ def study_from_dict(d: dict, *, source: str = "<spec>", root: Path | str = ".",
             raise ConfigError(f"{source}: base.formation: no such file {shown(str(fpath))}")
         base["formation"] = str(fpath)
         files["formation"] = _sha256(fpath)
+    stored = d.get("files_sha256", {})  # a resolved spec (_spec.toml) keeps what it was run with
+    if not isinstance(stored, dict):
+        raise ConfigError(f"{source}: files_sha256 must be a table")
+    files.update(stored)
     if "formation.shape" in base and form is not None and form != "paper":
         raise ConfigError(f"{source}: base: formation (a file) and formation.shape (a generated "
                           f"formation) exclude each other")
