@@ -245,3 +245,26 @@ def test_resume_checks_the_files_a_spec_reads(tmp_path, capsys):
     capsys.readouterr()
     assert main(["sweep", "run", str(spec), "--out", str(out), "--workers", "0", "--resume"]) == 2
     assert "spec changed" in capsys.readouterr().err
+
+
+CLAIMS = [
+    # README, disturbance.toml: largest altitude error after the onset at -2 N
+    ('"disturbance.force_N" = -2.0\n"disturbance.onset_s" = 15.0\nduration_s = 40.0',
+     {"lqr-i": ("max_z_error_after_onset_m", 0.0078, 5e-5), "smc-pd": ("max_z_error_after_onset_m", 0.0018, 5e-5)}),
+    # README, mass_per_level.toml: the slowest LQR-I run (levels 1-3 at 0.6 kg, level 4 at 1.4 kg)
+    ('"plant.mass_kg" = 0.6\n"plant.mass_kg.level.4" = 1.4\nduration_s = 25.0\ncontroller = "lqr-i"',
+     {"lqr-i": ("t_PE_s", 8.07, 0.005)}),
+    # README, thrust_gain.toml: SMC-PD with K = 0.5 everywhere
+    ('"plant.thrust_gain" = 0.5\nduration_s = 25.0\ncontroller = "smc-pd"',
+     {"smc-pd": ("KE_max_J", 37.1, 0.05)}),
+]
+
+
+@pytest.mark.parametrize("base, expected", CLAIMS)
+def test_readme_study_findings(tmp_path, base, expected):
+    axis = '[[axis]]\nparam = "controller"\nvalues = ["lqr-i", "smc-pd"]\n' if len(expected) == 2 else ""
+    spec = write(tmp_path, f"[base]\n{base}\n{axis}")
+    run_study(spec, tmp_path / "out", workers=0)
+    df = read_results(tmp_path / "out").set_index("controller")
+    for ctrl, (metric, value, tol) in expected.items():
+        assert abs(df.loc[ctrl, metric] - value) <= tol, (ctrl, metric, df.loc[ctrl, metric])
