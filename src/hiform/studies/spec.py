@@ -47,7 +47,6 @@ a keyword to :func:`hiform.simulate_batch`.
 from __future__ import annotations
 
 import hashlib
-import itertools
 import math
 import sys
 from dataclasses import dataclass, field
@@ -749,18 +748,22 @@ def _check_consistency(study: Study, source: str) -> None:
 
 
 def _setting_combos(study: Study):
-    """One value dict per distinct controller configuration of the study (for validation)."""
-    ctrl_axes = [a for a in study.axes
-                 if any(parse_key(k, k)[0].controller or k == "controller" for k in a.keys)]
-    if not ctrl_axes:
-        yield dict(study.base)
-        return
-    for combo in itertools.product(*(range(len(a)) for a in ctrl_axes)):
-        values = dict(study.base)
-        for axis, j in zip(ctrl_axes, combo):
+    """Value dicts that design every controller setting of the study at least once: the base,
+    then each value of each controller axis with the others at the base (not their product, which
+    can be large: a combination no single value rules out fails as its runs' ``error`` rows)."""
+    yield dict(study.base)
+    ctrl = study.base.get("controller")
+    for axis in study.axes:
+        if not any(k == "controller" or parse_key(k, k)[0].controller for k in axis.keys):
+            continue
+        for j in range(len(axis)):
+            values = dict(study.base)
             for key, vals in zip(axis.keys, axis.values):
                 values[key] = vals[j]
-        yield values
+            if ctrl is None and "controller" not in axis.keys:
+                p = parse_key(axis.keys[0], axis.keys[0])[0]
+                values["controller"] = p.controller or "lqr-i"
+            yield values
 
 
 def scenario(values: dict) -> Scenario:
