@@ -22,6 +22,16 @@ __all__ = ["formation_of", "controller_of", "case_of", "masses_of", "duration_of
 
 _FORMATIONS: dict = {}
 _CONTROLLERS: dict = {}
+_MEMO_SIZE = {"formations": 16, "controllers": 256}
+"""Entries each memo keeps (the oldest goes first): a long-lived worker of a study over many
+gains or formation sizes does not grow without bound."""
+
+
+def _remember(memo: dict, key, value, size: int):
+    memo[key] = value
+    while len(memo) > size:
+        memo.pop(next(iter(memo)))
+    return value
 
 
 def formation_of(s: Scenario, source: str = "study"):
@@ -47,8 +57,7 @@ def formation_of(s: Scenario, source: str = "study"):
         f = Formation(names=f.names, leader=f.leader, offset_m=f.offset_m * s.offset_scale,
                       initial_position_m=p0 + (f.initial_position_m - p0) * s.offset_scale,
                       gains=f.gains, description=f.description)
-    _FORMATIONS[key] = f
-    return f
+    return _remember(_FORMATIONS, key, f, _MEMO_SIZE["formations"])
 
 
 def _table(s: Scenario, name: str) -> dict:
@@ -78,7 +87,8 @@ def controller_of(s: Scenario, source: str = "study"):
     key = (s.controller, json.dumps(table, sort_keys=True, default=str))
     if key not in _CONTROLLERS:
         try:
-            _CONTROLLERS[key] = controller_from_settings(s.controller, table, where=source)
+            _remember(_CONTROLLERS, key, controller_from_settings(s.controller, table, where=source),
+                      _MEMO_SIZE["controllers"])
         except HiformError:
             raise
         except (ValueError, np.linalg.LinAlgError) as exc:  # e.g. a Riccati equation without solution
