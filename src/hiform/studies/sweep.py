@@ -399,6 +399,17 @@ def _exit_with_parent(parent_pid: int) -> None:
         threading.Thread(target=watch, daemon=True, name="hiform-parent-watch").start()
 
 
+def _parent_watch(parent_pid: int):
+    """A worker plugin that runs :func:`_exit_with_parent` in every worker process of the
+    cluster (made here: ``distributed`` is an optional dependency)."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class ParentWatch(WorkerPlugin):
+        def setup(self, worker) -> None:
+            _exit_with_parent(parent_pid)
+    return ParentWatch()
+
+
 def _check_out_dir(study: Study, out_dir: Path, resume: bool) -> int:
     """Prepare ``out_dir``; returns the runs already finished there."""
     spec_path = out_dir / SPEC_FILE
@@ -503,7 +514,8 @@ def _run_dask(study: Study, chunks: list[Chunk], scheduler: str | None, workers:
     if scheduler is None:
         cluster = _local_cluster(workers)
         client = Client(cluster)
-        client.run(_exit_with_parent, os.getpid())
+        # a plugin, so that a worker the nanny restarts gets the watch too
+        client.register_plugin(_parent_watch(os.getpid()), name="hiform-parent-watch")
     else:
         try:
             client = Client(scheduler, timeout=10)
