@@ -6,7 +6,8 @@ Subcommands each call one library function:
 * ``hiform reproduce``: the paper's whole study and its report (:func:`hiform.paper.reproduce`);
 * ``hiform compare``: that study for any controllers, side by side (:func:`hiform.paper.compare.compare`);
 * ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
-* ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`).
+* ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`);
+* ``hiform sweep run|show|plot|rerun|params``: studies of many runs (:mod:`hiform.studies`).
 
 Bad input prints one line ``hiform: error: ...`` on stderr and exits with status 2; a run that
 diverges prints its message on stderr and exits with status 1.
@@ -128,6 +129,9 @@ def _build_parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("examples", help="list the example files shipped with hiform, or copy them")
     ex.add_argument("--copy", type=Path, metavar="DIR", default=None,
                     help="copy every example into DIR (files already there are kept)")
+    from hiform.studies.cli import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub, _Parser)
     return parser
 
 
@@ -349,9 +353,10 @@ def _cmd_examples(args) -> int:
 
     if args.copy is None:
         files = example_files()
-        width = max(len(p.name) for p in files)
-        for p in files:
-            print(f"{p.name:<{width}}  {example_summary(p)}")
+        names = [p.relative_to(files[0].parent).as_posix() for p in files]  # studies/... too
+        width = max(len(n) for n in names)
+        for p, name in zip(files, names):
+            print(f"{name:<{width}}  {example_summary(p)}")
         print(f"(in {files[0].parent}; hiform examples --copy DIR copies them)")
         return EXIT_OK
     written = copy_examples(args.copy)
@@ -384,6 +389,10 @@ def main(argv: list[str] | None = None) -> int:
             return command(args)
         if args.command == "examples":
             return _cmd_examples(args)
+        if args.command == "sweep":
+            from hiform.studies.cli import command as sweep_command
+
+            return sweep_command(args)
         return _cmd_formation(args)
     except HiformError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)
