@@ -268,3 +268,35 @@ def test_readme_study_findings(tmp_path, base, expected):
     df = read_results(tmp_path / "out").set_index("controller")
     for ctrl, (metric, value, tol) in expected.items():
         assert abs(df.loc[ctrl, metric] - value) <= tol, (ctrl, metric, df.loc[ctrl, metric])
+
+
+def test_network_keys_sweep_equals_simulate(tmp_path):
+    """A study over link latency and loss (the network.* keys of the registry): each run's
+    worst separation equals simulate's with the same network and seed."""
+    from hiform import simulate
+    from hiform.metrics import min_separation
+    from hiform.network import LinkSettings, Network
+
+    spec = write(tmp_path, '''seed = 3
+[base]
+duration_s = 3.0
+"network.control_rate_hz" = 100.0
+"network.seed" = 7
+[[axis]]
+param = "network.latency_ms"
+values = [0.0, 40.0]
+[[axis]]
+param = "network.loss"
+values = [0.0, 0.3]
+''')
+    out = tmp_path / "out"
+    run_study(spec, out, workers=0, chunk=4)
+    df = read_results(out).sort_values("index")
+    assert list(df["status"]) == ["success"] * 4
+    for _, row in df.iterrows():
+        net = Network(link=LinkSettings(latency_s=row["network.latency_ms"] / 1e3, loss=row["network.loss"]))
+        res = simulate(None, "lqr-i", "step", 3.0, control_rate_hz=100, network=net, seed=7)
+        assert row["min_separation_m"] == pytest.approx(min_separation(res).distance_m, rel=1e-12)
+    bad = write(tmp_path, '[base]\n"network.loss" = 0.2\n', "bad.toml")
+    with pytest.raises(ConfigError, match="control_rate_hz"):
+        run_study(bad, tmp_path / "bad", workers=0)

@@ -348,6 +348,13 @@ def batch_args(study: Study, indices) -> BatchArgs:
         col.update({k: values[k] for k in study.swept_keys})
         col.update(drawn)
         cols.append(col)
+    sim_kwargs = dict(s.sim_kwargs)
+    if ("network" in sim_kwargs or "seed" in sim_kwargs) and "control_rate_hz" not in sim_kwargs:
+        raise ConfigError("network.* keys need network.control_rate_hz (sampled-data control)")
+    if "network" in sim_kwargs:
+        from hiform.network import network_from_table
+
+        sim_kwargs["network"] = network_from_table(sim_kwargs["network"], {}, where="network")
     return BatchArgs(formation=formation, controllers=ctrls, references=refs, cases=cases,
                      masses=np.array(masses), duration_s=duration_of(s, formation), dt_s=s.dt_s,
-                     record_every=s.record_every, sim_kwargs=dict(s.sim_kwargs), columns=cols)
+                     record_every=s.record_every, sim_kwargs=sim_kwargs, columns=cols)

@@ -139,6 +139,14 @@ def _kwarg(name: str) -> Callable:
     return apply
 
 
+def _net(name: str) -> Callable:
+    """A setting of the links (:mod:`hiform.network`): collected into a ``[network]``-style table
+    (times in ms), made a :class:`~hiform.network.Network` when the batch flies."""
+    def apply(s: Scenario, value, arg):
+        s.sim_kwargs.setdefault("network", {})[name] = value
+    return apply
+
+
 # ------------------------------------------------------------------ the registry
 @dataclass(frozen=True)
 class Parameter:
@@ -270,6 +278,25 @@ def _registry() -> dict[str, Parameter]:
         P("disturbance.onset_s", "float", "s", "when S starts, every drone", _set("onset_all"), lo=0.0),
         P("disturbance.onset_s.level.<level>", "float", "s", "when S starts on a level",
           _set_in("onset_level"), lo=0.0),
+        P("network.control_rate_hz", "float", "Hz", "sampled-data control at this rate (needed by "
+          "every other network.* key; docs/networked-control.md)", _kwarg("control_rate_hz"),
+          batch=True, **pos),
+        P("network.rate_hz", "float", "Hz", "messages per second on every link", _net("rate_hz"),
+          batch=True, **pos),
+        P("network.latency_ms", "float", "ms", "link latency", _net("latency_ms"), lo=0.0, hi=3.6e6,
+          batch=True),
+        P("network.jitter_ms", "float", "ms", "extra latency, uniform in [0, jitter]", _net("jitter_ms"),
+          lo=0.0, hi=3.6e6, batch=True),
+        P("network.loss", "float", "", "message loss probability", _net("loss"), lo=0.0, hi=1.0,
+          batch=True),
+        P("network.burst", "str", "", "Gilbert-Elliott burst loss p_good_to_bad:p_bad_to_good[:loss_in_bad]",
+          _net("burst"), batch=True),
+        P("network.policy", "str", "", "hold or extrapolate the newest sample", _net("policy"),
+          choices=("hold", "extrapolate"), batch=True),
+        P("network.timeout_s", "float", "s", "seconds unheard before a follower re-attaches",
+          _net("timeout_s"), batch=True, **pos),
+        P("network.seed", "int", "", "seed of the keyed draws (loss, jitter)", _kwarg("seed"), lo=0,
+          batch=True),
         P("lqr-i.q_diag", "floats", "", "Q's diagonal (15: Eq. 7 order, then the integrals)",
           _setting("lqr-i", "q_diag"), lo=0.0, length=15, controller="lqr-i"),
         P("lqr-i.q_diag.<i>", "float", "", "one entry of Q's diagonal",
@@ -667,6 +694,9 @@ def study_from_dict(d: dict, *, source: str = "<spec>", root: Path | str = ".",
         axes.append(Axis(keys=tuple(key for key, _ in members),
                          values=tuple(tuple(v) for _, v in members)))
 
+    net_keys = sorted(k for k in list(base) + list(seen) if k.startswith("network.") and k != "network.control_rate_hz")
+    if net_keys and "network.control_rate_hz" not in base and "network.control_rate_hz" not in seen:
+        raise ConfigError(f"{source}: {net_keys[0]} needs network.control_rate_hz (sampled-data control)")
     draws_in = d.get("draw", {})
     if not isinstance(draws_in, dict):
         raise ConfigError(f"{source}: [draw] must be a table")
