@@ -122,9 +122,9 @@ def test_held_plant_rk4_against_radau():
 
     from hiform.dynamics import derivatives
 
-    r = simulate(controller="lqr-i", reference="step", duration_s=1.0, control_rate_hz=100)
-    p = r.settings and None
     from hiform.params import PAPER_PARAMS
+
+    r = simulate(controller="lqr-i", reference="step", duration_s=1.0, control_rate_hz=100)
     worst = 0.0
     for k in range(0, 100, 7):
         for i in (0, 5, 9):
@@ -132,7 +132,6 @@ def test_held_plant_rk4_against_radau():
             sol = solve_ivp(lambda t, x: derivatives(x, u, PAPER_PARAMS), (0, 0.01), r.x[k, i],
                             method="Radau", rtol=1e-10, atol=1e-12)
             worst = max(worst, np.abs(sol.y[9:12, -1] - r.x[k + 1, i, 9:12]).max())
-    assert p is None
     assert worst < 1e-7, worst
 
 
@@ -174,10 +173,65 @@ def test_total_loss_with_no_timeout_holds_and_does_not_crash():
 
 
 def test_burst_loss_runs_and_loses_in_bursts():
-    net = Network(link=LinkSettings(burst=parse_burst("0.05:0.2")), timeout_s=math.inf)
-    r = simulate(None, "lqr-i", "step", 10.0, control_rate_hz=100, network=net, seed=3)
-    frac = r.network["lost"] / r.network["sent"]
-    assert 0.1 < frac < 0.3   # stationary bad share 0.05 / 0.25 = 0.2
+    """Gilbert-Elliott 0.05:0.2 loses 20 % of the messages (the bad state's stationary share), as
+    Bernoulli 0.2 does, but in bursts of 1 / 0.2 = 5 on average: its oldest sample used is far
+    older than Bernoulli's (runs of 5+ losses have probability 0.2^5 there)."""
+    burst = simulate(None, "lqr-i", "step", 10.0, control_rate_hz=100, seed=3,
+                     network=Network(link=LinkSettings(burst=parse_burst("0.05:0.2")), timeout_s=math.inf))
+    bern = simulate(None, "lqr-i", "step", 10.0, control_rate_hz=100, seed=3,
+                    network=Network(link=LinkSettings(loss=0.2), timeout_s=math.inf))
+    for r in (burst, bern):
+        assert 0.15 < r.network["lost"] / r.network["sent"] < 0.25
+    assert burst.network["age_max_s"] > 2 * bern.network["age_max_s"]
+
+
+def test_small_latency_is_not_rounded_away():
+    """A 4 ms message on a 100 Hz loop is used at the follower's next sample: 10 ms old."""
+    r = simulate(None, "lqr-i", "step", 2.0, control_rate_hz=100,
+                 network=Network(link=LinkSettings(latency_s=0.004)))
+    assert r.network["age_mean_s"] == pytest.approx(0.01)
+    ideal = simulate(None, "lqr-i", "step", 2.0, control_rate_hz=100)
+    assert ideal.network["age_max_s"] == 0.0 and not np.array_equal(r.x, ideal.x)
+
+
+def test_silent_leader_is_held_or_extrapolated_with_no_timeout():
+    """f4 silent at 4 s and no re-attachment: f8 holds f4's last sample (hold), or moves it on
+    with its velocity (extrapolate)."""
+    f = paper_formation()
+    i4, i8 = f.names.index("f4"), f.names.index("f8")
+    for policy in ("hold", "extrapolate"):
+        r = simulate(f, "lqr-i", "step", 6.0, control_rate_hz=100, faults=["f4@4"],
+                     network=Network(link=LinkSettings(policy=policy), timeout_s=math.inf))
+        assert r.success and r.events == ()
+        k_last = int(round(3.99 / 0.01))              # f4's last publication
+        last = r.pos_w[k_last, i4]
+        after = r.t > 4.0
+        if policy == "hold":
+            np.testing.assert_allclose(r.setpoint[after, i8] - (last + f.offset_m[i8]), 0.0, rtol=0, atol=1e-12)
+        else:
+            from hiform.dynamics import world_velocity
+
+            v = world_velocity(r.x[k_last, i4])
+            want = last + v * (r.t[after] - r.t[k_last])[:, None] + f.offset_m[i8]
+            np.testing.assert_allclose(r.setpoint[after, i8], want, rtol=0, atol=1e-9)
+
+
+def test_followers_go_back_to_their_leader_when_it_is_heard_again():
+    net = Network(link=LinkSettings(loss=0.6), timeout_s=0.025)
+    r = simulate(None, "lqr-i", "step", 3.0, control_rate_hz=100, network=net, seed=2)
+    f = paper_formation()
+    home = {f.names[i]: f.names[f.leader[i]] for i in range(1, f.n_drones)}
+    away = [e for e in r.events if e["new_leader"] != home[e["drone"]]]
+    back = [e for e in r.events if e["new_leader"] == home[e["drone"]]]
+    assert away and back
+    for e in back:  # each return follows a departure of the same drone
+        assert any(a["drone"] == e["drone"] and a["time_s"] < e["time_s"] for a in away)
+
+
+def test_a_latency_above_the_timeout_is_not_a_failure():
+    net = Network(link=LinkSettings(latency_s=0.6), timeout_s=0.5)
+    r = simulate(None, "lqr-i", "step", 3.0, control_rate_hz=100, network=net)
+    assert r.events == ()
 
 
 def test_silent_leader_re_attachment_keeps_the_shape():
@@ -227,9 +281,9 @@ def test_motor_off_with_ground_crashes():
     # thrust off: it falls (nearly freely: it was hovering level) from z(6) and lands after
     # about sqrt(2 z / g); the record is frozen on the ground from then on
     k6 = int(round(6.0 / 0.01))
-    z6, vz6 = g.pos_w[k6, i9, 2], 0.0
+    z6 = g.pos_w[k6, i9, 2]
     landed = g.t[np.argmax((g.t > 6.0) & (g.pos_w[:, i9, 2] == 0.0))]
-    assert abs(landed - (6.0 + math.sqrt(2 * z6 / 9.81))) < 0.05 + vz6
+    assert abs(landed - (6.0 + math.sqrt(2 * z6 / 9.81))) < 0.05
 
 
 @pytest.mark.parametrize("kwargs, needle", [
@@ -312,7 +366,7 @@ def test_batch_with_network_settings_per_sample_equals_single_runs():
         res = batch.result(j)
         np.testing.assert_array_equal(res.x, one.x)
         assert res.events == one.events and res.drone_status == one.drone_status
-        assert res.network["lost"] == one.network["lost"]
+        assert res.network == one.network
     assert batch.network[0]["lost"] == 0 and batch.network[1]["lost"] > 0
     # a Monte Carlo over loss rates is one call; its metrics come out per sample
     df = monte_carlo(None, "lqr-i", "step", 3, seed=1, mass_rel=0.0, duration_s=3.0, chunk=2,
@@ -358,7 +412,14 @@ def test_failed_drones_leave_the_metrics():
     ke = kinetic_energy(r, per_drone=True)
     assert np.all(ke[r.t >= 5.0, i9] == 0.0) and np.any(ke[r.t < 5.0, i9] > 0)
     assert np.isfinite(mean_tracking_error(r)[i9])
-    assert np.isfinite(min_separation(r).distance_m)
+    # separations without f9 from 5 s on: the per-sample minimum over the other pairs
+    sep = min_separation(r)
+    p = r.pos_w
+    d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
+    d[:, np.arange(10), np.arange(10)] = np.inf
+    d[r.t >= 5.0, i9, :] = np.inf
+    d[r.t >= 5.0, :, i9] = np.inf
+    np.testing.assert_allclose(sep.per_sample, d.min(axis=(1, 2)), rtol=1e-12)
     ss = string_stability(r)
     assert set(ss.peak_m) == {2, 3, 4} and all(np.isfinite(v) for v in ss.peak_m.values())
 

@@ -392,8 +392,7 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
     for j in range(b):
         sub = _subproblem(prob, j * n, (j + 1) * n)
         rows = slice(j * n, (j + 1) * n)
-        # per sample, but the age histogram (its p99) is the whole batch's
-        sub_stats = stats._replace(counts=stats.counts[rows], age=stats.age[rows])
+        sub_stats = stats._replace(counts=stats.counts[rows], age=stats.age[rows], hist=stats.hist[j])
         events.append(tuple(e for e, d in zip(all_events, drone_of) if j * n <= d < (j + 1) * n))
         net_stats.append(network_statistics(sub, None, sub_stats, timing.h))
     settings = {"controller": ctrl.name, "reference": [r.name for r in prob.references],
@@ -441,8 +440,7 @@ def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples:
     **kwargs
         :func:`simulate_batch`'s; with ``control_rate_hz``, ``network`` and ``faults`` may be lists
         of one entry per sample (a Monte Carlo over loss rates is one call), and each sample's
-        keyed draws take their seed from ``SeedSequence(seed).spawn`` by sample index unless
-        ``seed`` is given.
+        keyed draws take their seed from ``SeedSequence(seed).spawn`` by sample index.
 
     Returns
     -------
@@ -479,7 +477,7 @@ def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples:
         if isinstance(value, (list, tuple)) and len(value) == n_samples and (
                 key == "network" or (value and isinstance(value[0], (list, tuple)))):
             per_sample[key] = list(kwargs.pop(key))
-    if kwargs.get("control_rate_hz") is not None and "seed" not in kwargs:
+    if kwargs.get("control_rate_hz") is not None:
         # each sample's keyed draws from its own child of the seed, by sample index
         children = np.random.SeedSequence(seed).spawn(n_samples)
         per_sample["seed"] = [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
@@ -494,7 +492,8 @@ def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples:
         # The metrics of a whole chunk at once, with the same functions as for one flight.
         ke_max = metrics.kinetic_energy(batch).max(axis=1)
         pe = metrics.potential_energy(batch)
-        err = np.linalg.norm(batch.pos_w[:, -1] - batch.setpoint[:, -1], axis=-1).max(axis=1)
+        final = metrics.tracking_error(batch)[:, -1]  # NaN for failed drones: left out
+        err = np.where(np.isnan(final), -np.inf, final).max(axis=1)
         for j in range(m.shape[0]):
             res = batch.result(j)
             row = {"sample": start + j, "status": res.status.value,

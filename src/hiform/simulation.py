@@ -163,7 +163,7 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         None (default): the continuous loop, the paper's. A rate [Hz]: sampled-data control
         (:mod:`hiform.engine.sampled`): each drone's law runs at its sample instants with its input
         held in between (zero-order hold), its memory advanced by its exact zero-order hold, the
-        plant integrated by RK4 in steps of at most 2.5 ms. The period must divide ``dt_s`` or be
+        plant integrated by RK4 in steps of at most 10 ms. The period must divide ``dt_s`` or be
         a whole number of output steps. ``method``, ``substeps`` and ``threads`` are for the
         continuous loop.
     network : hiform.network.Network, optional
@@ -209,6 +209,10 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
                                  control_rate_hz=control_rate_hz, network=network, faults=faults,
                                  ground=ground, seed=seed, clock_phase=clock_phase,
                                  discrete_design=discrete_design, wall0=wall0)
+    if getattr(formation, "network", None) is not None:
+        warnings.warn("the formation's [network] table applies to sampled-data control only: give "
+                      "control_rate_hz (--rate-hz) to fly it; this run is the continuous loop",
+                      HiformWarning, stacklevel=2)
     prob = closed_loop_problem(formation, controller, reference, case=case_obj, model=model,
                                plant_mass_kg=plant_mass_kg)
     ctrl = prob.controller
@@ -269,7 +273,7 @@ def network_statistics(prob, st, stats, h: float) -> dict:
     c, age = stats.counts, stats.age
     followers = np.flatnonzero(prob.leader >= 0)
     n_used = int(c[:, N_AGE].sum())
-    hist = stats.hist
+    hist = stats.hist.sum(axis=0) if stats.hist.ndim == 2 else stats.hist
     p99 = None
     if n_used:
         k = int(np.searchsorted(np.cumsum(hist), 0.99 * hist.sum()))
@@ -287,8 +291,12 @@ def network_statistics(prob, st, stats, h: float) -> dict:
 
 
 def event_list(prob, stats) -> list[dict]:
-    """The re-attachments of a sampled run: time, drone, old and new leader (None: the reference)."""
+    """The re-attachments of a sampled run: time, drone, old and new leader (None: the reference).
+    Beyond the buffer's 4 N + 64 events the rest are counted, not kept (a warning says so)."""
     k = min(int(stats.n_events[0]), stats.events.shape[0])
+    if stats.n_events[0] > k:
+        warnings.warn(f"{int(stats.n_events[0])} re-attachments: only the first {k} are kept in the result "
+                      f"(a timeout_s this short under this loss makes followers hop)", HiformWarning, stacklevel=3)
 
     def name(i):
         return None if i < 0 else prob.names[int(i)]
@@ -340,6 +348,11 @@ def _simulate_sampled(formation, controller, reference, duration_s, *, dt_s, cas
         prob, timing, n_out, int(record_every), network, f_time, f_kind, bool(ground),
         np.full(n, seed, dtype=np.int64), bool(clock_phase))
     na = len(ctrl.aux_names)
+    early = int(np.count_nonzero((st.status == 3) & (st.fail_t <= 0.1)))
+    if ground and early:
+        warnings.warn(f"{early} drone(s) went below z = 0 within 0.1 s and crashed: drones starting on the "
+                      f"ground sink first (LQR-I has no hover trim), so ground=True crashes them",
+                      HiformWarning, stacklevel=3)
     if status == STATUS_OK:
         exit_status, message = ExitStatus.SUCCESS, f"reached t = {n_out * dt_s:g} s"
     else:

@@ -19,7 +19,7 @@ from hiform.dynamics import PHI, THETA, VX, WX, X, derivatives_into, world_veloc
 from hiform.engine.bundles import (Disturbance, Drones, Eval, Grid, Plant, Tree,
                                     make_scratch)
 
-__all__ = ["drone_rhs", "eval_range", "eval_all", "eval_serial", "eval_threaded", "check",
+__all__ = ["drone_rhs", "eval_range", "eval_all", "eval_serial", "eval_threaded", "check", "check_live",
            "record", "record_drone", "EVAL", "STATUS_OK", "STATUS_NONFINITE", "STATUS_RANGE"]
 
 STATUS_OK = 0
@@ -157,25 +157,46 @@ parallel (prange) code was seen to segfault when another process loaded it from 
 session-compiled kernel of :mod:`hiform.engine.threads` takes :func:`eval_threaded`."""
 
 
+@njit(inline="always")
+def _check_drone(z, i):
+    """``(status, component)`` of drone ``i``: non-finite, out of range, or fine."""
+    for k in range(z.shape[1]):
+        if not math.isfinite(z[i, k]):
+            return STATUS_NONFINITE, k
+    if abs(z[i, THETA]) > 1.5:
+        return STATUS_RANGE, THETA
+    if abs(z[i, PHI]) > 1.5:
+        return STATUS_RANGE, PHI
+    for k in range(3):
+        if abs(z[i, VX + k]) > 1e3:
+            return STATUS_RANGE, VX + k
+        if abs(z[i, WX + k]) > 1e4:
+            return STATUS_RANGE, WX + k
+        if abs(z[i, X + k]) > 1e6:
+            return STATUS_RANGE, X + k
+    return STATUS_OK, -1
+
+
 @njit
 def check(z):
     """``(status, drone, component)``: the first drone that is non-finite or out of range."""
-    n = z.shape[0]
-    for i in range(n):
-        for k in range(z.shape[1]):
-            if not math.isfinite(z[i, k]):
-                return STATUS_NONFINITE, i, k
-        if abs(z[i, THETA]) > 1.5:
-            return STATUS_RANGE, i, THETA
-        if abs(z[i, PHI]) > 1.5:
-            return STATUS_RANGE, i, PHI
-        for k in range(3):
-            if abs(z[i, VX + k]) > 1e3:
-                return STATUS_RANGE, i, VX + k
-            if abs(z[i, WX + k]) > 1e4:
-                return STATUS_RANGE, i, WX + k
-            if abs(z[i, X + k]) > 1e6:
-                return STATUS_RANGE, i, X + k
+    for i in range(z.shape[0]):
+        code, comp = _check_drone(z, i)
+        if code != STATUS_OK:
+            return code, i, comp
+    return STATUS_OK, -1, -1
+
+
+@njit
+def check_live(z, status):
+    """:func:`check` over the drones whose ``status`` is below 2 (alive or silent): a failed
+    drone (motor off, crashed) may tumble, its state is not the controller's to keep."""
+    for i in range(z.shape[0]):
+        if status[i] >= 2:
+            continue
+        code, comp = _check_drone(z, i)
+        if code != STATUS_OK:
+            return code, i, comp
     return STATUS_OK, -1, -1
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from hiform._jit import njit
 from hiform._laws import call_law
 from hiform.dynamics import X, Z, derivatives_into, world_velocity_into
-from hiform.engine.rhs import STATUS_OK, check
+from hiform.engine.rhs import STATUS_OK, check_live
 from hiform.network.keyed import BURST, JITTER, LOSS, keyed_uniform
 
 __all__ = ["Sampling", "Links", "Faults", "NetState", "Stats", "run_sampled", "net_state", "new_stats",
@@ -57,11 +57,11 @@ the inputs held), ``tpo`` ticks per output step, ``n_ticks`` in the run, every
 Links = namedtuple("Links", ["cfg", "keys", "pc", "root_of", "succ", "succ_lo", "ref_of", "cap"])
 """Each follower's incoming link settings ``cfg`` (N, 10; columns ``C_*``: a message every
 ``C_EVERY`` of the leader's samples, latency, jitter [s], loss, the Gilbert-Elliott chain, the
-extrapolate policy, the timeout [s]); ``keys`` (N, 2): each drone's index in its own formation
-and its seed, for the keyed draws; formation coordinates ``pc`` (N, 3) (the sum of the offsets
-from the root); ``root_of`` (N,); ``succ`` the drones by (root, level, name), ``succ_lo`` (N,)
-where each root's block starts; ``ref_of`` (N,) each drone's tree's reference row; ``cap`` the
-ring size of messages."""
+extrapolate policy, the timeout [s]); ``keys`` (N, 3): each drone's index in its own formation
+and its seed, for the keyed draws, and its sample (in a batch); formation coordinates ``pc``
+(N, 3) (the sum of the offsets from the root); ``root_of`` (N,); ``succ`` the drones by (root,
+level, name), ``succ_lo`` (N,) where each root's block starts; ``ref_of`` (N,) each drone's
+tree's reference row; ``cap`` the ring size of messages."""
 
 Faults = namedtuple("Faults", ["time", "kind", "ground"])
 """Fault ``time`` (N,) [s] (inf: never) and ``kind`` (N,) (SILENT, MOTOR_OFF); ``ground``: a
@@ -81,7 +81,7 @@ memory) and its sample count ``ks``."""
 Stats = namedtuple("Stats", ["counts", "age", "hist", "events", "n_events"])
 """Per follower ``counts`` (N, 4; ``N_*``: messages sent to it, lost, delivered, samples used)
 and ``age`` (N, 2; sum and max of the age of the leader samples used [s]); the ages' histogram
-``hist`` (AGE_BINS ticks); re-attachment ``events`` (E, 4) = (t, drone, old, new leader) and
+``hist`` (B, AGE_BINS ticks) per sample; re-attachment ``events`` (E, 4) = (t, drone, old, new leader) and
 their count ``n_events`` (1,)."""
 
 
@@ -99,9 +99,10 @@ def net_state(n: int, nc: int, na: int, cap: int, leader: np.ndarray) -> NetStat
         np.zeros(n, dtype=np.int64))
 
 
-def new_stats(n: int) -> Stats:
-    """Zeroed :data:`Stats` for ``n`` drones."""
-    return Stats(np.zeros((n, 4), dtype=np.int64), np.zeros((n, 2)), np.zeros(AGE_BINS, dtype=np.int64),
+def new_stats(n: int, samples: int = 1) -> Stats:
+    """Zeroed :data:`Stats` for ``n`` drones in ``samples`` samples."""
+    return Stats(np.zeros((n, 4), dtype=np.int64), np.zeros((n, 2)),
+                 np.zeros((samples, AGE_BINS), dtype=np.int64),
                  np.zeros((4 * n + 64, 4)), np.zeros(1, dtype=np.int64))
 
 
@@ -128,6 +129,8 @@ def _reset_link(i, a, t, cap, worst, npub, pub_t, qi, qf):
     j = npub[a]
     while j > lo and pub_t[a, (j - 1) % cap] >= t - worst - 1e-12:
         j -= 1
+    if j > lo:  # and the newest one sent before that window: it has arrived by now
+        j -= 1
     qi[i, 1, Q_NXT] = j
     qi[i, 1, Q_BAD] = 0
     qi[i, 1, Q_HEAD] = 0
@@ -142,7 +145,8 @@ def _read_link(i, l, a, t, h, cap, cfg, keys, pub_t, pub_k, pub_d, npub, qi, qf,
                counts):
     """Follower ``i`` reads its link ``l`` from ``a`` at ``t``: every new publication of ``a`` is
     drawn lost or given its arrival time (first in, first out); those arrived by ``t`` are
-    delivered. Returns True when something was delivered."""
+    delivered (a message is used at the first sample at or after its arrival). Returns True when
+    something was delivered. Counts cover both links."""
     seed, ki, ka = keys[i, 1], keys[i, 0], keys[a, 0]
     every = int(cfg[i, C_EVERY])
     ge_on = cfg[i, C_GE] > 0.5
@@ -161,11 +165,9 @@ def _read_link(i, l, a, t, h, cap, cfg, keys, pub_t, pub_k, pub_d, npub, qi, qf,
                 qi[i, l, Q_BAD] = 0
             if qi[i, l, Q_BAD] == 1:
                 p = cfg[i, C_BAD]
-        if l == 0:
-            counts[i, N_SENT] += 1
+        counts[i, N_SENT] += 1
         if p > 0.0 and keyed_uniform(seed, LOSS, ka, ki, k) < p:
-            if l == 0:
-                counts[i, N_LOST] += 1
+            counts[i, N_LOST] += 1
             continue
         arr = pub_t[a, slot] + cfg[i, C_LAT]
         if cfg[i, C_JIT] > 0.0:
@@ -181,7 +183,7 @@ def _read_link(i, l, a, t, h, cap, cfg, keys, pub_t, pub_k, pub_d, npub, qi, qf,
     got = False
     while qi[i, l, Q_HEAD] < qi[i, l, Q_TAIL]:
         q = qi[i, l, Q_HEAD] % cap
-        if if_a[i, l, q] > t + 0.5 * h:
+        if if_a[i, l, q] > t + 1e-9 * max(1.0, t):  # not arrived yet (round-off aside)
             break
         slot = if_j[i, l, q] % cap
         qf[i, l, F_STAMP] = pub_t[a, slot]
@@ -192,8 +194,7 @@ def _read_link(i, l, a, t, h, cap, cfg, keys, pub_t, pub_k, pub_d, npub, qi, qf,
     if got:
         qi[i, l, Q_HAS] = 1
         qf[i, l, F_HEARD] = t
-        if l == 0:
-            counts[i, N_DELIVERED] += 1
+        counts[i, N_DELIVERED] += 1
     return got
 
 
@@ -310,9 +311,11 @@ def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
     scr = np.zeros((6, max(nc, 1)))
     px, k1, k2, k3, k4 = np.zeros(12), np.zeros(12), np.zeros(12), np.zeros(12), np.zeros(12)
     wv = np.zeros(3)
+    never = np.full(n, np.inf)  # a motor-off drone's thrust disturbance: its motors are off
     worst = np.zeros(n)
     for i in range(n):
         worst[i] = cfg[i, C_LAT] + cfg[i, C_JIT]
+        qf[i, 0, F_HEARD] = worst[i]  # nothing can arrive before: the timeout counts from then
     period = h * ticks
     rec = 0
     for tick in range(n_ticks + 1):
@@ -392,7 +395,7 @@ def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
                     if age > age_acc[i, A_MAX]:
                         age_acc[i, A_MAX] = age
                     b = int(age / h + 0.5)
-                    hist[min(b, AGE_BINS - 1)] += 1
+                    hist[keys[i, 2], min(b, AGE_BINS - 1)] += 1
                 elif l == 0:  # nothing heard yet: the leader's initial position, at rest
                     for k in range(3):
                         sp[i, k] = x0[a, k] + pc[i, k] - pc[a, k]
@@ -442,7 +445,7 @@ def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
                     for r in range(na):
                         out_aux[rec, i, r] = aux[i, r]
                 rec += 1
-            code, drone, comp = check(z)
+            code, drone, comp = check_live(z, status)
             if code != STATUS_OK:
                 return code, rec, drone, k_out, comp
         if tick == n_ticks:
@@ -450,7 +453,8 @@ def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
         for i in range(n):
             if frozen[i]:
                 continue
-            _plant_step(z, i, u, params, gain, amp, onset, t, h, px, k1, k2, k3, k4, ubuf)
+            _plant_step(z, i, u, params, gain, amp, onset if status[i] != MOTOR_OFF else never, t, h,
+                        px, k1, k2, k3, k4, ubuf)
             if ground and z[i, Z] < 0.0:  # on the ground: stopped, crashed
                 z[i, Z] = 0.0
                 for r in range(6):

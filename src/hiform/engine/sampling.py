@@ -26,8 +26,9 @@ __all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "link_rows", 
            "PHASE_TICKS", "STATUS_NAMES", "memory_update"]
 
 MAX_PLANT_STEP_S = 0.01
-"""Longest RK4 step of a plant with its input held [s]: the held plant is not stiff, and at
-2.5 ms RK4's error on the paper's runs is below 1e-9 m (checked against Radau in the tests)."""
+"""Longest RK4 step of a plant with its input held [s]: the held plant is not stiff; on the paper's
+step RK4 at 10 ms is within 6e-11 m of RK4 at 0.625 ms (and the tests check 10 ms segments
+against Radau)."""
 
 PHASE_TICKS = 8
 """With clock phases, a control period has at least this many ticks: the phases are drawn
@@ -176,9 +177,10 @@ def fault_arrays(prob: ClosedLoopProblem, faults, n_local: int | None = None):
             if f.drone not in names:
                 raise ConfigError(f"fault {f.text()}: no drone named {shown(f.drone)} in the formation")
             i = b * n_local + names.index(f.drone)
-            if f.time_s < time[i]:
-                time[i] = f.time_s
-                kind[i] = SILENT if f.kind == "silent" else MOTOR_OFF
+            if np.isfinite(time[i]):
+                raise ConfigError(f"fault {f.text()}: drone {shown(f.drone)} already has a fault (one per drone)")
+            time[i] = f.time_s
+            kind[i] = SILENT if f.kind == "silent" else MOTOR_OFF
     return time, kind
 
 
@@ -205,6 +207,7 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
     n_rec = n_out // record_every + 1
     check_memory(n_rec, n, ns, na, 0, 1, 0)
     keys = np.ascontiguousarray(np.arange(n, dtype=np.int64) % n_local)
+    samples = np.arange(n, dtype=np.int64) // n_local
     seeds = np.ascontiguousarray(np.asarray(seeds, dtype=np.int64))
     rate = 1.0 / timing.period_s
     nets = network if isinstance(network, (list, tuple)) else [network] * (n // n_local)
@@ -212,10 +215,17 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
         [link_rows(prob.names[b * n_local:(b + 1) * n_local], net, rate) for b, net in enumerate(nets)]))
     worst = float(np.max(cfg[:, C_LAT] + cfg[:, C_JIT])) if n else 0.0
     cap = int(math.ceil(worst / timing.period_s + 1e-9)) + 3
+    ring_bytes = n * cap * (8 + 8 + 48 + 2 * (8 + 8))
+    from hiform.engine.dispatch import _machine_memory_bytes
+
+    if ring_bytes > 0.5 * _machine_memory_bytes():
+        raise ConfigError(f"the links' message buffers would take {ring_bytes / 2**30:.1f} GiB ({cap} messages "
+                          f"in flight per drone at {1 / timing.period_s:g} Hz for a worst delay of "
+                          f"{worst:g} s): shorten the latency or jitter")
     t = np.arange(n_ticks + 1) * timing.h
     ref_r, ref_rd, ref_id = prob.reference_rows(t)
     pc, root_of, succ, succ_lo, ref_of = _tree_arrays(prob, ref_id)
-    links = Links(cfg, np.ascontiguousarray(np.stack([keys, seeds], axis=1)), pc, root_of, succ,
+    links = Links(cfg, np.ascontiguousarray(np.stack([keys, seeds, samples], axis=1)), pc, root_of, succ,
                   succ_lo, ref_of, cap)
     phase = np.zeros(n, dtype=np.int64)
     if clock_phase:
@@ -228,7 +238,7 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
     flt = Faults(np.ascontiguousarray(fault_time, dtype=float), np.ascontiguousarray(fault_kind, dtype=np.int64),
                  bool(ground))
     st = net_state(n, nc, max(aux_size(ctrl), 1), cap, prob.leader)
-    stats = new_stats(n)
+    stats = new_stats(n, n // n_local)
     out = Record(np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),
                  np.zeros((n_rec, n, na)))
     z = prob.z0.copy()

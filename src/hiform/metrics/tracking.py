@@ -13,7 +13,7 @@ def tracking_error(result: SimResult) -> np.ndarray:
     """Euclidean distance of each drone from its own setpoint, shape (T, N) [m]; NaN where the
     drone had failed (sampled runs with faults: :meth:`SimResult.live_mask`)."""
     err = np.linalg.norm(result.pos_w - result.setpoint, axis=-1)
-    live = result.live_mask() if hasattr(result, "live_mask") else None
+    live = result.live_mask() if hasattr(result, "live_mask") else None  # (T, N), batch (B, T, N)
     return err if live is None else np.where(live, err, np.nan)
 
 

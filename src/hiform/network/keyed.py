@@ -4,7 +4,8 @@
 depends on nothing but its key, so the simulator, a batch and every process of the per-drone
 runtime draw the same number for the same message without sharing a generator's state. The hash is
 Chris Wellons' ``lowbias32`` (two multiply-xorshift rounds on 32-bit words), chained over the key's
-words; two chains give the 53 bits of a double. It is a statistical generator, not a
+words by two chains from different starting constants (a 64-bit state), whose last words give the
+53 bits of a double. It is a statistical generator, not a
 cryptographic one. The arithmetic masks every product to 32 bits, so the compiled function and the
 plain Python one (``NUMBA_DISABLE_JIT=1``, or the runtime without Numba) agree bit for bit.
 
@@ -54,12 +55,9 @@ def keyed_uniform(seed, stream, sender, receiver, index):
     """
     seed = int(seed)
     index = int(index)
-    h = _lowbias32(0x9E3779B9 ^ (seed & _M32))
-    h = _chain(h, seed >> 32)
-    h = _chain(h, stream)
-    h = _chain(h, sender)
-    h = _chain(h, receiver)
-    h = _chain(h, index)
-    hi = _chain(h, index >> 32)
-    lo = _chain(hi, 0x85EBCA6B)
+    hi = _lowbias32(0x9E3779B9 ^ (seed & _M32))
+    lo = _lowbias32(0x85EBCA6B ^ (seed & _M32))
+    for word in (seed >> 32, stream, sender, receiver, index, index >> 32):
+        hi = _chain(hi, word)
+        lo = _chain(lo ^ hi, word)
     return ((hi >> 5) * 67108864.0 + (lo >> 6)) * (1.0 / 9007199254740992.0)
