@@ -5,7 +5,8 @@ Subcommands each call one library function:
 * ``hiform run``: fly one formation with one controller and reference (:func:`hiform.simulate`);
 * ``hiform reproduce``: the paper's whole study and its report (:func:`hiform.paper.reproduce`);
 * ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
-* ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`).
+* ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`);
+* ``hiform animate RESULT [RESULT2] --out FILE``: a movie of saved results (:mod:`hiform.report.animate`).
 
 Bad input prints one line ``hiform: error: ...`` on stderr and exits with status 2; a run that
 diverges prints its message on stderr and exits with status 1.
@@ -97,6 +98,8 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None,
                      help="directory for the result file (result.npz), summary.json and a 3-D figure")
     run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    run.add_argument("--animate", type=Path, default=None, metavar="FILE",
+                     help="also write a movie of the run, FILE.mp4 or FILE.gif (options: hiform animate)")
 
     rep = sub.add_parser("reproduce", help="run the paper's whole study and write the report")
     rep.add_argument("--out", type=Path, default=Path("hiform-report"),
@@ -120,6 +123,9 @@ def _build_parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("examples", help="list the example files shipped with hiform, or copy them")
     ex.add_argument("--copy", type=Path, metavar="DIR", default=None,
                     help="copy every example into DIR (files already there are kept)")
+    from hiform.report.animate import add_animate_parser
+
+    add_animate_parser(sub)
     return parser
 
 
@@ -168,6 +174,10 @@ def _cmd_run(args) -> int:
     from hiform.errors import ConfigError
     from hiform.simulation import MAX_OUTPUT_STEPS, default_duration_s, get_controller, simulate
 
+    if args.animate is not None:
+        from hiform.report.animate import check_out_path
+
+        check_out_path(args.animate)  # before the run: a bad name is a one-line error at once
     formation = load_formation(args.formation) if args.formation else paper_formation()
     overridden = sum(1 for g in formation.gains if g)
     if overridden and args.controller != "smc-pd":
@@ -223,6 +233,11 @@ def _cmd_run(args) -> int:
         print(json.dumps(out))
     else:
         print(_summary(out, formation.n_drones, automatic=args.record_every is None))
+    if args.animate is not None:
+        from hiform.report.animate import animate, describe
+
+        print(describe(animate(result, args.animate, progress=True)),
+              file=sys.stderr if args.json else sys.stdout)
     if not result.success:
         print(f"hiform: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED
@@ -358,6 +373,10 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_reproduce(args)
         if args.command == "examples":
             return _cmd_examples(args)
+        if args.command == "animate":
+            from hiform.report.animate import cmd_animate
+
+            return cmd_animate(args)
         return _cmd_formation(args)
     except HiformError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)
