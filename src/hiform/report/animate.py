@@ -392,6 +392,9 @@ class Animation:
         Per panel, the index into that result's ``t`` that each frame shows.
     size_px : tuple of int
         (width, height) [pixels].
+    legend_top_px : int
+        First pixel row of the legend strip at the bottom of a frame (set by the first
+        :meth:`render`): the legend draws a sample of every colour, the highlight's red included.
     """
 
     def __init__(self, results, *, fps: float = 30.0, speed: float | str | None = None,
@@ -446,6 +449,7 @@ class Animation:
             titles = [", ".join(str(r.settings.get(k)) for k in ("controller", "reference", "case")
                                 if r.settings.get(k) is not None) for r in results]
         self.titles = list(titles)
+        self._level_colors = self._colors(max(int(np.max(r.level)) for r in results))
         self._events = [_events(r) for r in results]
         self._failed = [_failed_mask(r) for r in results]
         self._roots = [int(np.flatnonzero(np.asarray(r.leader) < 0)[0])
@@ -478,12 +482,33 @@ class Animation:
         i, j, d = _closest_pair(p)
         return (i, j, d) if d < SAFETY_DISTANCE_M else None
 
-    def _leaders_at(self, panel: int, t_s: float) -> np.ndarray:
-        leader = np.asarray(self.results[panel].leader, dtype=int).copy()
+    def leaders(self, k: int, panel: int = 0) -> np.ndarray:
+        """Leader index of every drone (-1: none) in frame ``k`` of ``panel``: the result's
+        ``leader``, changed by the re-attachment events up to the frame's sample."""
+        r = self.results[panel]
+        t_s = float(r.t[self.samples[panel][k]])
+        leader = np.asarray(r.leader, dtype=int).copy()
         for e in self._events[panel]:
             if e["time_s"] <= t_s and e["kind"] != "failure":
                 leader[e["drone"]] = -1 if e["new"] is None else e["new"]
         return leader
+
+    def drone_colors(self, panel: int = 0) -> list[str]:
+        """Colour ``"#rrggbb"`` of every drone of ``panel``: its level's."""
+        return [self._level_colors[int(lv) - 1] for lv in self.results[panel].level]
+
+    def failed(self, k: int, panel: int = 0) -> np.ndarray:
+        """(N,) bool: the drones drawn as failed in frame ``k`` of ``panel``."""
+        f = self._failed[panel]
+        n = self.results[panel].n_drones
+        return np.zeros(n, bool) if f is None else f[self.samples[panel][k]].copy()
+
+    def view_limits(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The camera's box in frame ``k``: lower and upper limits (D,) of the view's data
+        coordinates ((x, -y, z), (x, -y) or (x, z)) [m], the same for every panel; in the 2-D
+        views the longer side is widened further to the axes' shape."""
+        centre, half = self._camera
+        return centre[k] - half[k], centre[k] + half[k]
 
     def _plan_camera(self) -> tuple[np.ndarray, np.ndarray]:
         """Per frame, the centre (F, D) and half-widths (F, D) of the view's box (module docstring)."""
@@ -516,7 +541,6 @@ class Animation:
         self._fig, self._axes, self._art = fig, [], []
         three_d = self.view is View.THREE_D
         max_level = max(int(np.max(r.level)) for r in self.results)
-        self._level_colors = self._colors(max_level)
         for p, r in enumerate(self.results):
             left = p / n_panels
             rect = ((left + 0.07 / n_panels, 0.12, 0.86 / n_panels, 0.76) if three_d
@@ -541,7 +565,7 @@ class Animation:
             ax.set_title(self.titles[p] if p < len(self.titles) else "", fontsize=10)
             n = r.n_drones
             big = n > 50
-            colors = np.array([self._level_colors[int(lv) - 1] for lv in r.level])
+            colors = np.array(self.drone_colors(p))
             art: dict[str, Any] = {"colors": colors, "big": big}
             link_kw = {"colors": "0.75" if big else "0.55", "linewidths": 0.3 if big else 0.8,
                        "zorder": 2}
@@ -587,10 +611,12 @@ class Animation:
             art["labels"] = []
             if n <= 12:
                 for i in range(n):
+                    # below the drones (which stay whole), starting beside the point
+                    name = "  " + r.names[i]
                     if three_d:
-                        txt = ax.text(0, 0, 0, r.names[i], fontsize=7, color="0.25", zorder=8)
+                        txt = ax.text(0, 0, 0, name, fontsize=7, color="0.25", zorder=4)
                     else:
-                        txt = ax.text(0, 0, r.names[i], fontsize=7, color="0.25", zorder=8)
+                        txt = ax.text(0, 0, name, fontsize=7, color="0.25", zorder=4)
                     art["labels"].append(txt)
             art["close_text"] = fig.text(left + 0.5 / n_panels, 0.885, "", ha="center", va="bottom",
                                          fontsize=8, color=HIGHLIGHT_COLOR)
@@ -613,6 +639,7 @@ class Animation:
         overlay = np.asarray(static.canvas.buffer_rgba())[..., :3].copy()
         self._overlay_mask = np.any(overlay < 250, axis=-1)
         self._overlay = overlay[self._overlay_mask]
+        self.legend_top_px = int(np.flatnonzero(self._overlay_mask.any(axis=1))[0])
 
     @staticmethod
     def _colors(max_level: int) -> list:
@@ -670,7 +697,7 @@ class Animation:
             s = int(self.samples[p][k])
             pos = r.pos_w[s]
             v = _view_coords(pos, self.view)
-            failed = self._failed[p][s] if self._failed[p] is not None else np.zeros(r.n_drones, bool)
+            failed = self.failed(k, p)
             ok = ~failed
             # drones and their links
             if three_d:
@@ -678,7 +705,7 @@ class Animation:
             else:
                 art["drones"].set_offsets(v[ok])
             art["drones"].set_facecolors(art["colors"][ok])
-            leader = self._leaders_at(p, float(r.t[s]))
+            leader = self.leaders(k, p)
             fol = np.flatnonzero((leader >= 0) & ok)
             fol = fol[ok[leader[fol]]]
             art["links"].set_segments(np.stack([v[leader[fol]], v[fol]], axis=1))
