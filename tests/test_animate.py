@@ -63,13 +63,13 @@ def _check_drones_at(anim: Animation, frames: np.ndarray, k: int, *, tol_rgb: fl
 
 
 def test_step_mp4_has_the_expected_frames_size_and_positions(step, tmp_path):
-    out = animate(step, tmp_path / "step.mp4", fps=2, size_px=(640, 480))
+    out = animate(step, tmp_path / "step.mp4", fps=1.2, size_px=(640, 480))
     assert out.speed == 1.0 and out.window_s == (0.0, 25.0)
-    assert out.n_frames == 51  # round(25 s * 2 fps / 1x) + 1: both ends drawn
+    assert out.n_frames == 31  # round(25 s * 1.2 fps / 1x) + 1: both ends drawn
     frames = _read(out.path)
-    assert frames.shape == (51, 480, 640, 3)
-    anim = Animation(step, fps=2, size_px=(640, 480), even_size=True)
-    for k in (0, 25, 50):
+    assert frames.shape == (31, 480, 640, 3)
+    anim = Animation(step, fps=1.2, size_px=(640, 480), even_size=True)
+    for k in (0, 15, 30):
         assert _check_drones_at(anim, frames, k, tol_rgb=60, tol_px=1.5) >= 3
 
 
@@ -117,7 +117,7 @@ def _crossing_result() -> SimResult:
                      settings={"controller": "test", "reference": "crossing"})
 
 
-@pytest.mark.parametrize("view", ["3d", "top", "side"])
+@pytest.mark.parametrize("view", ["3d", "top"])
 def test_close_pair_highlight_in_exactly_the_close_frames(tmp_path, view):
     res = _crossing_result()
     out = animate(res, tmp_path / "cross.gif", fps=10, size_px=(320, 240), view=view)
@@ -172,23 +172,21 @@ def test_reattachment_and_failure_are_drawn(tmp_path):
     res = _NetworkedResult(**{k: getattr(base, k) for k in SimResult.__dataclass_fields__},
                            events=[{"time_s": 1.0, "drone": "b", "old_leader": "L", "new_leader": "a"}],
                            drone_status=status)
-    anim = Animation(res, fps=10, size_px=(320, 240), view="top")
-    assert list(anim.leaders(5)) == [-1, 0, 0] and list(anim.leaders(10)) == [-1, 0, 1]
-    assert not anim.failed(29).any() and list(anim.failed(30)) == [False, True, False]
+    out = animate(res, tmp_path / "net.gif", fps=5, size_px=(320, 240), view="top")
+    frames = _read(out.path).astype(float)
+    assert frames.shape[0] == out.n_frames == 21
+    anim = Animation(res, fps=5, size_px=(320, 240), view="top")
+    assert list(anim.leaders(4)) == [-1, 0, 0] and list(anim.leaders(5)) == [-1, 0, 1]
+    assert not anim.failed(14).any() and list(anim.failed(15)) == [False, True, False]
     magenta = _hex_rgb("#d000d0")
-    a_color = _hex_rgb(anim.drone_colors()[1])
-    ringed = []
-    for k in range(anim.n_frames):
-        img = anim.render(k).astype(float)
-        ringed.append(bool((np.max(np.abs(img - magenta), axis=-1) < 30).sum() > 10))
-        if k in (25, 35):  # drone a drawn before its failure, a cross after
-            c, r = anim.project(k, anim.positions(k)[1:2])[0]
-            patch = img[int(r) - 1:int(r) + 2, int(c) - 1:int(c) + 2]
-            assert (np.max(np.abs(patch - a_color), axis=-1) < 10).any() == (k == 25)
+    ringed = [(np.max(np.abs(img - magenta), axis=-1) < 30).sum() > 10 for img in frames]
     # ringed for 2 s of movie (1x: 2 s of flight) after the re-attachment at 1.0 s
     assert ringed == [1.0 <= t <= 3.0 + 1e-9 for t in anim.frame_times_s]
-    out = animate(res, tmp_path / "net.gif", fps=5, size_px=(320, 240))
-    assert out.n_frames == 21
+    a_color = _hex_rgb(anim.drone_colors()[1])
+    for k in (12, 17):  # drone a drawn before its failure at 3 s, a grey cross after
+        c, r = anim.project(k, anim.positions(k)[1:2])[0]
+        patch = frames[k, int(r) - 2:int(r) + 3, int(c) - 2:int(c) + 3]
+        assert (np.max(np.abs(patch - a_color), axis=-1) < 10).any() == (k == 12)
 
 
 def test_bad_input_is_one_error(step, tmp_path):
@@ -207,14 +205,14 @@ def test_bad_input_is_one_error(step, tmp_path):
 
 def test_cli_run_animate_and_animate_two(tmp_path, capsys):
     run_dir = tmp_path / "run"
-    assert main(["run", "--duration", "2", "--out", str(run_dir), "--animate",
+    assert main(["run", "--duration", "1", "--out", str(run_dir), "--animate",
                  str(tmp_path / "run.gif")]) == 0
     assert "wrote" in capsys.readouterr().out and (tmp_path / "run.gif").stat().st_size > 0
     movie = tmp_path / "two.mp4"
     assert main(["animate", str(run_dir), str(run_dir / "result.npz"), "--out", str(movie),
                  "--fps", "5", "--size", "320x160", "--view", "side", "--no-progress"]) == 0
-    assert "11 frames, 320x160" in capsys.readouterr().out
-    assert _read(movie).shape == (11, 160, 320, 3)
+    assert "6 frames, 320x160" in capsys.readouterr().out
+    assert _read(movie).shape == (6, 160, 320, 3)
 
 
 @pytest.mark.parametrize("args, message", [

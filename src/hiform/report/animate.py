@@ -17,7 +17,9 @@ left-handed (x, y, z up; Eq. 5), so, as in :mod:`hiform.report.figures`, every v
 formation: its centre is the moving average over one second of movie of the middle of the box
 around every drone and the reference point, its half-width the moving average of the sliding
 maximum of what each frame needs, so every drone is inside the axes in every frame (plus 15 %);
-the scales of the axes are equal.
+the scales of the axes are equal, unless the box is more than 10 times longer one way than
+another over the movie (a 1,000-drone tree of ``hiform formation new`` is 700 m by 7 m): then
+each axis is fitted on its own and the panel title says so, as ``formation show --plot`` does.
 
 Frames are at ``n_frames = round((t1 - t0) * fps / speed) + 1`` equally spaced flight times from
 ``t0`` to ``t1`` (both drawn); each panel shows its result's recorded sample nearest to that time
@@ -38,7 +40,7 @@ fails at a ``"failure"`` event, or where a per-drone ``drone_status`` (attribute
 it is then drawn as a grey cross without links. A result without them is drawn as above.
 
 Large formations stay readable: above 50 drones the drones are small points, the links thin and
-light, no names are written (names up to 12 drones), and the trails keep at most 20,000 segments
+light, no names are written (names up to 12 drones), and the trails keep at most 50,000 points
 in all. The size of a frame is ``size_px`` (default 800 x 600, 1280 x 600 for two panels; MP4
 sizes are rounded up to even numbers, as its yuv420p pixel format needs).
 
@@ -94,9 +96,11 @@ _LEVEL_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2
 
 _DPI = 100
 _TRAIL_POINTS = 24
-_TRAIL_SEGMENTS_MAX = 20_000
+_TRAIL_BANDS = 5
+_TRAIL_VERTICES_MAX = 50_000
 _MARGIN = 1.15
 _MIN_HALF_M = 1.0
+_ELONGATED = 10.0
 _FAILED_WORDS = {"failed", "dead", "lost"}
 
 
@@ -346,6 +350,14 @@ def _closest_pair(p: np.ndarray) -> tuple[int, int, float]:
     return min(i, j), max(i, j), float(dist[i, 1])
 
 
+def _polylines(pts: np.ndarray) -> np.ndarray:
+    """Points (P, M, D) of M polylines as one (M * (P + 1), D) array, NaN rows between them."""
+    P, M, D = pts.shape
+    out = np.full((M, P + 1, D), np.nan)
+    out[:, :P] = pts.transpose(1, 0, 2)
+    return out.reshape(-1, D)
+
+
 def _moving(a: np.ndarray, width: int, how: str) -> np.ndarray:
     """Centred moving mean / max / min along axis 0, edges repeated."""
     from scipy import ndimage
@@ -392,6 +404,8 @@ class Animation:
         Per panel, the index into that result's ``t`` that each frame shows.
     size_px : tuple of int
         (width, height) [pixels].
+    equal_scales : bool
+        Whether the axes have equal scales (module docstring).
     legend_top_px : int
         First pixel row of the legend strip at the bottom of a frame (set by the first
         :meth:`render`): the legend draws a sample of every colour, the highlight's red included.
@@ -522,17 +536,18 @@ class Animation:
         w = max(1, int(round(self.fps)))
         centre = _moving((lo + hi) / 2, w, "mean")
         need = np.maximum(hi - centre, centre - lo)                     # (F, D)
-        if self.view is View.THREE_D:
-            need = np.repeat(need.max(axis=1, keepdims=True), 3, axis=1)  # a cube: equal scales
         half = _moving(_moving(need, w, "max"), w, "mean")
         half = np.maximum(half * _MARGIN, _MIN_HALF_M)
+        spread = half.max(axis=0)
+        self.equal_scales = bool(spread.max() <= _ELONGATED * spread.min())
+        if self.equal_scales and self.view is View.THREE_D:
+            half = np.repeat(half.max(axis=1, keepdims=True), 3, axis=1)  # a cube
         return centre, half
 
     # ------------------------------------------------------------ drawing
     def _build(self) -> None:
         from matplotlib.figure import Figure
         from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.collections import LineCollection
 
         w, h = self.size_px
         fig = Figure(figsize=(w / _DPI, h / _DPI), dpi=_DPI)
@@ -543,7 +558,7 @@ class Animation:
         max_level = max(int(np.max(r.level)) for r in self.results)
         for p, r in enumerate(self.results):
             left = p / n_panels
-            rect = ((left + 0.07 / n_panels, 0.12, 0.86 / n_panels, 0.76) if three_d
+            rect = ((left + 0.07 / n_panels, 0.15, 0.86 / n_panels, 0.73) if three_d
                     else (left + 0.11 / n_panels, 0.19, 0.84 / n_panels, 0.68))
             if three_d:
                 ax = fig.add_axes(rect, projection="3d", computed_zorder=False)
@@ -562,26 +577,24 @@ class Animation:
 
             for axis in ([ax.xaxis, ax.yaxis, ax.zaxis] if three_d else [ax.xaxis, ax.yaxis]):
                 axis.set_major_locator(MaxNLocator(5))
-            ax.set_title(self.titles[p] if p < len(self.titles) else "", fontsize=10)
+            title = self.titles[p] if p < len(self.titles) else ""
+            if not self.equal_scales:
+                title += "\n(axis scales unequal: the formation is elongated)"
+            ax.set_title(title, fontsize=10 if self.equal_scales else 9)
             n = r.n_drones
             big = n > 50
             colors = np.array(self.drone_colors(p))
             art: dict[str, Any] = {"colors": colors, "big": big}
-            link_kw = {"colors": "0.75" if big else "0.55", "linewidths": 0.3 if big else 0.8,
-                       "zorder": 2}
-            trail_kw = {"linewidths": 0.4 if big else 1.2, "zorder": 1}
-            if three_d:
-                from mpl_toolkits.mplot3d.art3d import Line3DCollection
-
-                art["links"] = Line3DCollection([], **link_kw)
-                art["trail"] = Line3DCollection([], **trail_kw)
-                ax.add_collection3d(art["links"], autolim=False)
-                ax.add_collection3d(art["trail"], autolim=False)
-            else:
-                art["links"] = LineCollection([], **link_kw)
-                art["trail"] = LineCollection([], **trail_kw)
-                ax.add_collection(art["links"], autolim=False)
-                ax.add_collection(art["trail"], autolim=False)
+            # Links and trails are lines broken by NaNs: one line for all links, one per level and
+            # age band for the trails (a line collection makes a path per segment: 20 times slower
+            # for 1,000 drones).
+            empty = [[], [], []] if three_d else [[], []]
+            art["links"], = ax.plot(*empty, "-", color="0.75" if big else "0.55",
+                                    lw=0.3 if big else 0.8, zorder=2)
+            art["levels"] = sorted({int(lv) for lv in r.level})
+            art["trails"] = {lv: [ax.plot(*empty, "-", color=self._level_colors[lv - 1],
+                                          lw=0.4 if big else 1.2, zorder=1)[0]
+                                  for _ in range(_TRAIL_BANDS)] for lv in art["levels"]}
             s0 = self.samples[p][0]
             ref_path = _view_coords(r.setpoint[self.samples[p], self._roots[p]], self.view)
             size = 3.0 if big else 30.0
@@ -677,10 +690,12 @@ class Animation:
                 ax.set_ylim(c[1] - hw[1], c[1] + hw[1])
                 ax.set_zlim(c[2] - hw[2], c[2] + hw[2])
             else:
-                bbox = ax.get_position()
-                aspect = (bbox.width * self.size_px[0]) / (bbox.height * self.size_px[1])
-                hx = max(hw[0], hw[1] * aspect)
-                hy = hx / aspect
+                hx, hy = hw
+                if self.equal_scales:
+                    bbox = ax.get_position()
+                    aspect = (bbox.width * self.size_px[0]) / (bbox.height * self.size_px[1])
+                    hx = max(hw[0], hw[1] * aspect)
+                    hy = hx / aspect
                 ax.set_xlim(c[0] - hx, c[0] + hx)
                 ax.set_ylim(c[1] - hy, c[1] + hy)
 
@@ -708,26 +723,9 @@ class Animation:
             leader = self.leaders(k, p)
             fol = np.flatnonzero((leader >= 0) & ok)
             fol = fol[ok[leader[fol]]]
-            art["links"].set_segments(np.stack([v[leader[fol]], v[fol]], axis=1))
-            # fading trails
-            art["trail"].set_segments([])
-            if self.trail_s > 0 and s > 0:
-                k0 = int(np.searchsorted(r.t, r.t[s] - self.trail_s))
-                n_pts = int(np.clip(_TRAIL_SEGMENTS_MAX // max(r.n_drones, 1) + 1, 2, _TRAIL_POINTS))
-                idx = np.unique(np.linspace(k0, s, n_pts).round().astype(int))
-                if idx.size >= 2:
-                    tr = _view_coords(r.pos_w[idx][:, ok], self.view)              # (P, M, D)
-                    segs = np.stack([tr[:-1], tr[1:]], axis=2)                    # (P-1, M, 2, D)
-                    segs = segs.transpose(1, 0, 2, 3).reshape(-1, 2, tr.shape[-1])
-                    age = (r.t[s] - r.t[idx[1:]]) / max(self.trail_s, 1e-12)      # 0 newest
-                    alpha = np.clip(0.6 * (1.0 - age), 0.05, 0.6)
-                    from matplotlib.colors import to_rgba_array
-
-                    base = to_rgba_array(art["colors"][ok])                        # (M, 4)
-                    rgba = np.repeat(base[:, None, :], idx.size - 1, axis=1)
-                    rgba[..., 3] = alpha[None, :] * (0.6 if art["big"] else 1.0)
-                    art["trail"].set_segments(segs)
-                    art["trail"].set_colors(rgba.reshape(-1, 4))
+            self._set_data(art["links"], _polylines(np.stack([v[leader[fol]], v[fol]])))
+            # fading trails: _TRAIL_BANDS pieces per drone, the older the fainter
+            self._draw_trails(p, s, ok)
             # the reference
             ref = _view_coords(r.setpoint[s, self._roots[p]], self.view)
             self._set_data(art["ref"], ref[None, :])
@@ -770,6 +768,28 @@ class Animation:
             art["note"].set_text("; ".join(lines))
         self._time_text.set_text(f"t = {tk:7.2f} s    ({self.speed:g}x real time)")
         self._current = k
+
+    def _draw_trails(self, p: int, s: int, ok: np.ndarray) -> None:
+        r, art = self.results[p], self._art[p]
+        idx = np.zeros(0, dtype=int)
+        if self.trail_s > 0 and s > 0:
+            k0 = int(np.searchsorted(r.t, r.t[s] - self.trail_s))
+            n_pts = int(np.clip(_TRAIL_VERTICES_MAX // max(r.n_drones, 1), 2 * _TRAIL_BANDS,
+                                _TRAIL_POINTS))
+            idx = np.unique(np.linspace(k0, s, n_pts).round().astype(int))
+        edges = np.linspace(0, idx.size - 1, _TRAIL_BANDS + 1).round().astype(int)
+        level = np.asarray(r.level)
+        tr = _view_coords(r.pos_w[idx], self.view) if idx.size >= 2 else None   # (P, N, D)
+        for lv, lines in art["trails"].items():
+            mask = ok & (level == lv)
+            for b, line in enumerate(lines):
+                lo, hi = edges[b], edges[b + 1]
+                if tr is None or hi <= lo or not mask.any():
+                    self._set_data(line, np.zeros((0, tr.shape[-1] if tr is not None else 3)))
+                    continue
+                age = (r.t[s] - r.t[idx[lo:hi + 1]].mean()) / self.trail_s      # 0: newest
+                line.set_alpha(float(np.clip(0.6 * (1.0 - age), 0.06, 0.6)) * (0.6 if art["big"] else 1))
+                self._set_data(line, _polylines(tr[lo:hi + 1][:, mask]))
 
     def _set_data(self, line, v: np.ndarray) -> None:
         if self.view is View.THREE_D:
