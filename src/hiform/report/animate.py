@@ -558,8 +558,8 @@ class Animation:
         max_level = max(int(np.max(r.level)) for r in self.results)
         for p, r in enumerate(self.results):
             left = p / n_panels
-            rect = ((left + 0.07 / n_panels, 0.15, 0.86 / n_panels, 0.73) if three_d
-                    else (left + 0.11 / n_panels, 0.19, 0.84 / n_panels, 0.68))
+            rect = ((left + 0.07 / n_panels, 0.15, 0.86 / n_panels, 0.72) if three_d
+                    else (left + 0.11 / n_panels, 0.19, 0.84 / n_panels, 0.66))
             if three_d:
                 ax = fig.add_axes(rect, projection="3d", computed_zorder=False)
                 ax.set_box_aspect((1, 1, 1), zoom=1.1)
@@ -631,10 +631,14 @@ class Animation:
                     else:
                         txt = ax.text(0, 0, name, fontsize=7, color="0.25", zorder=4)
                     art["labels"].append(txt)
-            art["close_text"] = fig.text(left + 0.5 / n_panels, 0.885, "", ha="center", va="bottom",
+            art["close_text"] = fig.text(left + 0.5 / n_panels, 0.945, "", ha="center", va="top",
                                          fontsize=8, color=HIGHLIGHT_COLOR)
-            art["note"] = fig.text(left + 0.5 / n_panels, 0.065, "", ha="center", va="top",
-                                   fontsize=8, color="0.2")
+            art["note"] = ax.text2D(0.01, 0.99, "", transform=ax.transAxes, ha="left", va="top",
+                                    fontsize=7, color="0.15", zorder=9,
+                                    bbox={"fc": "white", "ec": "none", "alpha": 0.75, "pad": 1.5}) \
+                if three_d else ax.text(0.01, 0.99, "", transform=ax.transAxes, ha="left", va="top",
+                                        fontsize=7, color="0.15", zorder=9,
+                                        bbox={"fc": "white", "ec": "none", "alpha": 0.75, "pad": 1.5})
             self._axes.append(ax)
             self._art.append(art)
         self._time_text = fig.text(0.5, 0.985, "", ha="center", va="top", fontsize=11)
@@ -765,7 +769,8 @@ class Animation:
             n_failed = int(failed.sum())
             if n_failed:
                 lines.append(f"{n_failed} drone{'s' if n_failed != 1 else ''} failed")
-            art["note"].set_text("; ".join(lines))
+            art["note"].set_text("\n".join(lines))
+            art["note"].set_visible(bool(lines))
         self._time_text.set_text(f"t = {tk:7.2f} s    ({self.speed:g}x real time)")
         self._current = k
 
