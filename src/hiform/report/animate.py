@@ -301,7 +301,7 @@ def _failed_mask(result) -> np.ndarray | None:
         s = np.asarray(status)
         if s.dtype == bool:
             f = ~s
-        elif s.dtype.kind in "US O".replace(" ", ""):
+        elif s.dtype.kind in "USO":
             f = np.isin(np.char.lower(s.astype(str)), list(_FAILED_WORDS))
         else:
             f = None
@@ -444,7 +444,7 @@ class Animation:
             raise AnimationError(f"--window {t0:g}:{t1:g}: must lie inside the results' "
                                  f"{start:g} to {end:g} s, with T0 < T1")
         self.window_s = (t0, t1)
-        spd = parse_speed(speed) if not isinstance(speed, (int, float)) else parse_speed(float(speed))
+        spd = parse_speed(speed)
         self.speed = auto_speed(t1 - t0) if spd is None else spd
         self.trail_s = 2.0 * self.speed if trail_s is None else float(trail_s)
         if not (math.isfinite(self.trail_s) and self.trail_s >= 0):
