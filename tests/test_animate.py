@@ -236,3 +236,16 @@ def test_cli_run_refuses_a_bad_movie_name_before_flying(capsys):
     assert main(["run", "--duration", "1", "--animate", "run.avi"]) == 2
     captured = capsys.readouterr()
     assert "unknown movie format" in captured.err and captured.out == ""
+
+
+def test_a_diverged_run_is_drawn_until_it_ends(tmp_path):
+    base = _crossing_result()
+    x = base.x[:25].copy()
+    x[-1, 2, 9:12] = [np.inf, np.nan, 1e3]  # the sample at which the run blew up
+    import dataclasses
+
+    res = dataclasses.replace(base, t=base.t[:25], x=x, setpoint=base.setpoint[:25],
+                              status=ExitStatus.DIVERGED, message="drone b diverged")
+    anim = Animation([base, res], fps=5, size_px=(480, 200), view="top")
+    assert all(np.isfinite(np.concatenate(anim.view_limits(k))).all() for k in range(anim.n_frames))
+    assert animate([base, res], tmp_path / "d.gif", fps=5, size_px=(480, 200)).n_frames == 21

@@ -325,19 +325,25 @@ def _nearest_samples(t: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 
 def _view_coords(p: np.ndarray, view: View) -> np.ndarray:
-    """World positions (..., 3) to the view's data coordinates: (x, -y, z), (x, -y) or (x, z)."""
+    """World positions (..., 3) to the view's data coordinates: (x, -y, z), (x, -y) or (x, z);
+    non-finite values (a diverged run's last sample) become NaN, which is not drawn."""
     if view is View.THREE_D:
-        return np.stack([p[..., 0], -p[..., 1], p[..., 2]], axis=-1)
-    if view is View.TOP:
-        return np.stack([p[..., 0], -p[..., 1]], axis=-1)
-    return np.stack([p[..., 0], p[..., 2]], axis=-1)
+        v = np.stack([p[..., 0], -p[..., 1], p[..., 2]], axis=-1)
+    elif view is View.TOP:
+        v = np.stack([p[..., 0], -p[..., 1]], axis=-1)
+    else:
+        v = np.stack([p[..., 0], p[..., 2]], axis=-1)
+    return np.where(np.isfinite(v), v, np.nan)
 
 
 def _closest_pair(p: np.ndarray) -> tuple[int, int, float]:
     """Closest pair (i < j) of the points ``p`` (N, 3) and their distance."""
     n = p.shape[0]
+    p = np.where(np.isfinite(p), p, 1e300)  # a blown-up drone is nobody's neighbour
     if n <= 64:
-        d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
+        d[~np.isfinite(d)] = np.inf
         d[np.diag_indices(n)] = np.inf
         k = int(np.argmin(d))
         i, j = divmod(k, n)
@@ -526,13 +532,22 @@ class Animation:
 
     def _plan_camera(self) -> tuple[np.ndarray, np.ndarray]:
         """Per frame, the centre (F, D) and half-widths (F, D) of the view's box (module docstring)."""
+        import warnings
+
         los, his = [], []
         for r, s, root in zip(self.results, self.samples, self._roots):
-            p = _view_coords(r.pos_w[s], self.view)                     # (F, N, D)
-            ref = _view_coords(r.setpoint[s, root], self.view)          # (F, D)
-            los.append(np.minimum(np.nanmin(p, axis=1), ref))
-            his.append(np.maximum(np.nanmax(p, axis=1), ref))
-        lo, hi = np.min(los, axis=0), np.max(his, axis=0)
+            # (F, N + 1, D): the drones and the reference; a diverged run's non-finite samples left out
+            p = _view_coords(np.concatenate([r.pos_w[s], r.setpoint[s, root][:, None]], axis=1),
+                             self.view)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames: filled below
+                los.append(np.nanmin(p, axis=1))
+                his.append(np.nanmax(p, axis=1))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            lo, hi = np.nanmin(los, axis=0), np.nanmax(his, axis=0)
+        lo = np.where(np.isnan(lo), np.nanmin(lo, axis=0) if np.isfinite(lo).any() else 0.0, lo)
+        hi = np.where(np.isnan(hi), np.nanmax(hi, axis=0) if np.isfinite(hi).any() else 0.0, hi)
         w = max(1, int(round(self.fps)))
         centre = _moving((lo + hi) / 2, w, "mean")
         need = np.maximum(hi - centre, centre - lo)                     # (F, D)
