@@ -15,27 +15,29 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import resource  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-
-def _peak_mib() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import CpuMeter, loadavg, peak_rss_mib  # noqa: E402
 
 
 def _movie(label: str, result, path: Path, **options) -> dict:
     from hiform.report.animate import animate
 
-    out = animate(result, path, **options)
+    with CpuMeter() as meter:
+        out = animate(result, path, **options)
     row = {"movie": label, "frames": out.n_frames, "size": f"{out.size_px[0]}x{out.size_px[1]}",
            "fps": out.fps, "speed": out.speed, "wall_s": out.wall_time_s,
            "ms_per_frame": 1e3 * out.wall_time_s / out.n_frames,
-           "file_mib": path.stat().st_size / 2**20, "peak_mib": _peak_mib()}
+           "cpu_ms_per_frame": 1e3 * meter.own_cpus * meter.wall / out.n_frames,
+           "file_mib": path.stat().st_size / 2**20, "peak_mib": peak_rss_mib()}
     print(f"{label}: {row['frames']} frames {row['size']} at {out.fps:g} fps, {out.speed:g}x: "
-          f"{row['wall_s']:.1f} s ({row['ms_per_frame']:.0f} ms a frame), "
-          f"{row['file_mib']:.2f} MiB, peak memory {row['peak_mib']:.0f} MiB", flush=True)
+          f"{row['wall_s']:.1f} s ({row['ms_per_frame']:.0f} ms a frame; Python's CPU "
+          f"{row['cpu_ms_per_frame']:.0f} ms a frame, ffmpeg's not included), "
+          f"{row['file_mib']:.2f} MiB, peak memory {row['peak_mib']:.0f} MiB; {meter}", flush=True)
     return row
 
 
@@ -60,15 +62,21 @@ def main() -> None:
     for view in ("3d", "top", "side"):
         anim = Animation(step, fps=2, view=view)
         anim.render(0)
-        t0 = time.perf_counter()
-        for k in range(1, 21):
-            anim.render(k)
-        print(f"paper step, view {view}: {1e3 * (time.perf_counter() - t0) / 20:.0f} ms a frame "
-              f"(800x600, rendering only)", flush=True)
+        with CpuMeter() as meter:
+            for k in range(1, 21):
+                anim.render(k)
+        print(f"paper step, view {view}: {1e3 * meter.wall / 20:.0f} ms a frame (800x600, "
+              f"rendering only; {meter})", flush=True)
 
-    tree = generate_formation("tree", 1000, branching=3, spacing_m=1.0)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the generated tree's long offsets (over 100 m) are meant
+        tree = generate_formation("tree", 1000, branching=3, spacing_m=1.0)
     t0 = time.perf_counter()
-    big = simulate(tree, "lqr-i", "step", record_every=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the generated tree's long offsets (over 100 m) are meant
+        big = simulate(tree, "lqr-i", "step", record_every=5)
     print(f"1,000-drone tree ({tree.depth} levels), LQR-I step {big.t[-1]:g} s, every 5th sample: "
           f"simulated in {time.perf_counter() - t0:.1f} s", flush=True)
     rows.append(_movie("1,000-drone tree, MP4 (defaults)", big, out_dir / "tree1000.mp4",
@@ -76,11 +84,13 @@ def main() -> None:
     rows.append(_movie("1,000-drone tree, MP4 top view", big, out_dir / "tree1000_top.mp4",
                        view="top", window_s=window))
 
-    print("\n| movie | frames | size | wall time | per frame | file | peak memory |")
+    print(f"\nload average {loadavg()}")
+    print("| movie | frames | size | wall time | per frame (wall / Python CPU) | file | peak memory |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['movie']} | {r['frames']} | {r['size']} | {r['wall_s']:.1f} s | "
-              f"{r['ms_per_frame']:.0f} ms | {r['file_mib']:.2f} MiB | {r['peak_mib']:.0f} MiB |")
+              f"{r['ms_per_frame']:.0f} / {r['cpu_ms_per_frame']:.0f} ms | {r['file_mib']:.2f} MiB | "
+              f"{r['peak_mib']:.0f} MiB |")
     print(f"(movies in {out_dir})")
 
 

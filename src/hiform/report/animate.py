@@ -64,7 +64,7 @@ from hiform.metrics.distances import SAFETY_DISTANCE_M
 
 __all__ = ["View", "AnimationError", "AnimationOutput", "Animation", "animate", "auto_speed",
            "parse_window", "parse_speed", "parse_size", "load_result", "check_out_path",
-           "FORMATS", "add_animate_parser", "cmd_animate"]
+           "describe", "FORMATS", "add_animate_parser", "cmd_animate"]
 
 
 class View(enum.Enum):
