@@ -726,7 +726,6 @@ class Animation:
         three_d = self.view is View.THREE_D
         tk = float(self.frame_times_s[k])
         self._set_camera(k)
-        notes_time = []
         for p, (r, art) in enumerate(zip(self.results, self._art)):
             s = int(self.samples[p][k])
             pos = r.pos_w[s]
@@ -775,7 +774,6 @@ class Animation:
             lines = []
             if tk > r.t[-1] + 1e-9:
                 lines.append(f"ended at {r.t[-1]:.2f} s ({r.status.value})")
-                notes_time.append(r.t[-1])
             if recent:
                 e = recent[-1]
                 old = r.names[e["old"]] if e["old"] is not None else "?"
