@@ -6,18 +6,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import imageio.v3 as iio  # the test extra's: frames are read back as a viewer would
 import numpy as np
 import pytest
 
-iio = pytest.importorskip("imageio.v3")
-
-from hiform import simulate  # noqa: E402
-from hiform.cli import main  # noqa: E402
-from hiform.metrics.distances import SAFETY_DISTANCE_M  # noqa: E402
-from hiform.report.animate import (  # noqa: E402
-    Animation, AnimationError, animate, auto_speed, parse_window,
-)
-from hiform.result import ExitStatus, SimResult  # noqa: E402
+from hiform import simulate
+from hiform.cli import main
+from hiform.metrics.distances import SAFETY_DISTANCE_M
+from hiform.report.animate import Animation, AnimationError, animate, auto_speed, parse_window
+from hiform.result import ExitStatus, SimResult
 
 
 @pytest.fixture(scope="module")

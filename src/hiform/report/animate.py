@@ -40,9 +40,10 @@ fails at a ``"failure"`` event, or where a per-drone ``drone_status`` (attribute
 it is then drawn as a grey cross without links. A result without them is drawn as above.
 
 Large formations stay readable: above 50 drones the drones are small points, the links thin and
-light, no names are written (names up to 12 drones), and the trails keep at most 50,000 points
-in all. The size of a frame is ``size_px`` (default 800 x 600, 1280 x 600 for two panels; MP4
-sizes are rounded up to even numbers, as its yuv420p pixel format needs).
+light, no names are written (names up to 12 drones), and a trail has at most 24 points, fewer when
+the formation has over 2,000 drones (50,000 in all, but at least 10 a drone). The size of a
+frame is ``size_px`` (default 800 x 600, 1280 x 600 for two panels; MP4 sizes are rounded up to
+even numbers, as its yuv420p pixel format needs).
 
 :func:`animate` is the entry point; :class:`Animation` draws single frames and exposes the
 projection from world coordinates to pixels (:meth:`Animation.project`), which the tests use.
