@@ -246,3 +246,19 @@ def test_a_diverged_run_is_drawn_until_it_ends(tmp_path):
     anim = Animation([base, res], fps=5, size_px=(480, 200), view="top")
     assert all(np.isfinite(np.concatenate(anim.view_limits(k))).all() for k in range(anim.n_frames))
     assert animate([base, res], tmp_path / "d.gif", fps=5, size_px=(480, 200)).n_frames == 21
+
+
+def test_the_paper_spiral_highlights_its_close_pair():
+    """The paper's spiral comes within 3.3 cm with LQR-I (f7-f9, README): its frames there say so;
+    the step keeps every pair at least 0.68 m apart and is never highlighted."""
+    from hiform.metrics import min_separation
+
+    spiral = simulate(controller="lqr-i", reference="spiral")
+    closest = min_separation(spiral)
+    anim = Animation(spiral, fps=1, window_s=(closest.time_s - 5, closest.time_s + 5), speed=1)
+    k = int(np.argmin(np.abs(anim.frame_times_s - closest.time_s)))
+    i, j, d = anim.close_pair(k)
+    assert f"{spiral.names[i]}-{spiral.names[j]}" == closest.pair == "f7-f9" and d < 0.05
+    step = simulate(controller="lqr-i", reference="step")
+    anim = Animation(step, fps=2)
+    assert all(anim.close_pair(k) is None for k in range(anim.n_frames))
