@@ -4,7 +4,7 @@ closer than the safety distance, the camera, events, and the command line."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import imageio.v3 as iio  # the test extra's: frames are read back as a viewer would
 import numpy as np
@@ -156,19 +156,19 @@ def test_auto_speed_and_frame_count():
 
 @dataclass(frozen=True, kw_only=True)
 class _NetworkedResult(SimResult):
-    """A result as networked control may make it: events and a per-drone status."""
+    """A result with what networked control records (SimResult's own fields once it has landed)."""
 
-    events: list = field(default_factory=list)
-    drone_status: np.ndarray | None = None
+    events: tuple = ()
+    drone_status: tuple | None = None
+    failed_at_s: np.ndarray | None = None
 
 
 def test_reattachment_and_failure_are_drawn(tmp_path):
     base = _crossing_result()
-    status = np.full((base.t.size, 3), "ok", dtype=object)
-    status[30:, 1] = "failed"
-    res = _NetworkedResult(**{k: getattr(base, k) for k in SimResult.__dataclass_fields__},
-                           events=[{"time_s": 1.0, "drone": "b", "old_leader": "L", "new_leader": "a"}],
-                           drone_status=status)
+    kw = {k: getattr(base, k) for k in SimResult.__dataclass_fields__}
+    kw.update(events=({"time_s": 1.0, "drone": "b", "old_leader": "L", "new_leader": "a"},),
+              drone_status=("ok", "crashed", "ok"), failed_at_s=np.array([np.inf, 3.0, np.inf]))
+    res = _NetworkedResult(**kw)
     out = animate(res, tmp_path / "net.gif", fps=5, size_px=(320, 240), view="top")
     frames = _read(out.path).astype(float)
     assert frames.shape[0] == out.n_frames == 21

@@ -30,14 +30,13 @@ that diverged) stays at its last sample, and its panel says when it ended.
 2, 5, 10, 20, 50, ... times real time that brings the movie to at most 30 s (the paper's step at
 1x: 25 s; the 8 curve at 5x: 30 s; the 250 s spiral at 10x: 25 s).
 
-*Events* (networked control, not yet in :class:`~hiform.result.SimResult`): a result may carry
-``events``, a list of dicts with ``time_s`` (or ``time``), ``drone`` (name or index),
-``old_leader``, ``new_leader`` (name, index, or None) and an optional ``kind``
-(``"reattach"``, ``"failure"``); from its time on, a re-attached drone's link goes to its new
-leader and the drone is ringed in magenta for two seconds of movie with a line of text. A drone
-fails at a ``"failure"`` event, or where a per-drone ``drone_status`` (attribute, or
-``aux["status"]``), shape (T, N) or (N,), is False or one of ``"failed"``, ``"dead"``, ``"lost"``:
-it is then drawn as a grey cross without links. A result without them is drawn as above.
+*Events* (networked control, :mod:`hiform.engine.sampled`): a result's ``events``, dicts with
+``time_s``, ``drone``, ``old_leader`` and ``new_leader`` (names; None: the reference), re-attach
+a drone from their time on: its link goes to its new leader (none when it follows the reference),
+and it is ringed in magenta for two seconds of movie with a line of text. A drone whose
+``failed_at_s`` has passed is drawn as a grey cross without links, named with its final
+``drone_status`` (``crashed``, ``silent``, ``motor-off``). A result without them (a
+continuous-time run, or a result saved before networked control) is drawn as above.
 
 Large formations stay readable: above 50 drones the drones are small points, the links thin and
 light, no names are written (names up to 12 drones), and a trail has at most 24 points, fewer when
@@ -102,7 +101,6 @@ _TRAIL_VERTICES_MAX = 50_000
 _MARGIN = 1.15
 _MIN_HALF_M = 1.0
 _ELONGATED = 10.0
-_FAILED_WORDS = {"failed", "dead", "lost"}
 
 
 class AnimationError(ConfigError):
@@ -275,44 +273,40 @@ def _drone_index(result, who) -> int | None:
 
 
 def _events(result) -> list[dict]:
-    """The result's events, normalised: ``time_s``, ``drone``, ``old``, ``new`` (indices or None),
-    ``kind``; events that name no known drone are left out."""
+    """The result's re-attachments, normalised: ``time_s``, ``drone``, ``old``, ``new`` (indices;
+    None: the reference); events that name no known drone are left out."""
     out = []
     for e in getattr(result, "events", None) or ():
         if not isinstance(e, dict):
             continue
-        t = e.get("time_s", e.get("time"))
+        t = e.get("time_s")
         d = _drone_index(result, e.get("drone"))
         if t is None or d is None:
             continue
-        kind = str(e.get("kind", "reattach"))
         out.append({"time_s": float(t), "drone": d, "old": _drone_index(result, e.get("old_leader")),
-                    "new": _drone_index(result, e.get("new_leader")), "kind": kind})
+                    "new": _drone_index(result, e.get("new_leader"))})
     return sorted(out, key=lambda e: e["time_s"])
 
 
 def _failed_mask(result) -> np.ndarray | None:
-    """(T, N) bool: the drone has failed at that sample; None when the result says nothing."""
+    """(T, N) bool: the drone had failed at that sample (``t >= failed_at_s``, as
+    ``SimResult.live_mask`` counts it); None when no drone failed or the result does not say."""
+    fail_t = getattr(result, "failed_at_s", None)
+    if fail_t is None:
+        return None
+    fail_t = np.asarray(fail_t, dtype=float)
+    if fail_t.shape != (result.n_drones,) or not np.isfinite(fail_t).any():
+        return None
+    return result.t[:, None] >= fail_t[None, :] - 1e-9
+
+
+def _failure_words(result) -> list[str]:
+    """Per drone, the word for its failure: its final ``drone_status`` (``crashed``, ``silent``,
+    ``motor-off``) when the result has one, else ``failed``."""
     status = getattr(result, "drone_status", None)
-    if status is None:
-        status = (getattr(result, "aux", None) or {}).get("status")
-    T, N = result.t.size, result.n_drones
-    failed = None
-    if status is not None:
-        s = np.asarray(status)
-        if s.dtype == bool:
-            f = ~s
-        elif s.dtype.kind in "USO":
-            f = np.isin(np.char.lower(s.astype(str)), list(_FAILED_WORDS))
-        else:
-            f = None
-        if f is not None and f.shape in ((N,), (T, N)):
-            failed = np.broadcast_to(f, (T, N)).copy()
-    for e in _events(result):
-        if e["kind"] == "failure":
-            failed = np.zeros((T, N), bool) if failed is None else failed
-            failed[result.t >= e["time_s"], e["drone"]] = True
-    return failed
+    if status is None or len(status) != result.n_drones:
+        return ["failed"] * result.n_drones
+    return [str(w) if str(w) != "ok" else "failed" for w in status]
 
 
 # ================================================================ the animation
@@ -473,6 +467,7 @@ class Animation:
         self._level_colors = self._colors(max(int(np.max(r.level)) for r in results))
         self._events = [_events(r) for r in results]
         self._failed = [_failed_mask(r) for r in results]
+        self._failure_words = [_failure_words(r) for r in results]
         self._roots = [int(np.flatnonzero(np.asarray(r.leader) < 0)[0])
                        if np.any(np.asarray(r.leader) < 0) else 0 for r in results]
         self._camera = self._plan_camera()
@@ -510,7 +505,7 @@ class Animation:
         t_s = float(r.t[self.samples[panel][k]])
         leader = np.asarray(r.leader, dtype=int).copy()
         for e in self._events[panel]:
-            if e["time_s"] <= t_s and e["kind"] != "failure":
+            if e["time_s"] <= t_s:
                 leader[e["drone"]] = -1 if e["new"] is None else e["new"]
         return leader
 
@@ -750,8 +745,7 @@ class Animation:
             self._set_data(art["ref"], ref[None, :])
             # failures, re-attachments
             self._set_data(art["failed"], v[failed])
-            recent = [e for e in self._events[p] if e["kind"] != "failure"
-                      and 0 <= r.t[s] - e["time_s"] <= 2.0 * self.speed]
+            recent = [e for e in self._events[p] if 0 <= r.t[s] - e["time_s"] <= 2.0 * self.speed]
             self._set_data(art["event"], v[[e["drone"] for e in recent]] if recent else v[:0])
             # the closest pair
             cp = self.close_pair(k, p)
@@ -777,12 +771,15 @@ class Animation:
                 lines.append(f"ended at {r.t[-1]:.2f} s ({r.status.value})")
             if recent:
                 e = recent[-1]
-                old = r.names[e["old"]] if e["old"] is not None else "?"
-                new = r.names[e["new"]] if e["new"] is not None else "none"
+                old = r.names[e["old"]] if e["old"] is not None else "the reference"
+                new = r.names[e["new"]] if e["new"] is not None else "the reference"
                 lines.append(f"{r.names[e['drone']]} re-attached {old} -> {new} at {e['time_s']:.2f} s")
-            n_failed = int(failed.sum())
-            if n_failed:
-                lines.append(f"{n_failed} drone{'s' if n_failed != 1 else ''} failed")
+            down = np.flatnonzero(failed)
+            if down.size:
+                fail_t = np.asarray(r.failed_at_s, dtype=float)
+                named = [f"{r.names[i]} {self._failure_words[p][i]} at {fail_t[i]:.2f} s"
+                         for i in down[np.argsort(fail_t[down])][:3]]
+                lines.append("; ".join(named) + (f" (+{down.size - 3} more)" if down.size > 3 else ""))
             art["note"].set_text("\n".join(lines))
             art["note"].set_visible(bool(lines))
         self._time_text.set_text(f"t = {tk:7.2f} s    ({self.speed:g}x real time)")
