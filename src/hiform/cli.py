@@ -4,6 +4,7 @@ Subcommands each call one library function:
 
 * ``hiform run``: fly one formation with one controller and reference (:func:`hiform.simulate`);
 * ``hiform reproduce``: the paper's whole study and its report (:func:`hiform.paper.reproduce`);
+* ``hiform compare``: that study for any controllers, side by side (:func:`hiform.paper.compare.compare`);
 * ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
 * ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`);
 * ``hiform animate RESULT [RESULT2] --out FILE``: a movie of saved results (:mod:`hiform.report.animate`).
@@ -100,12 +101,19 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     run.add_argument("--animate", type=Path, default=None, metavar="FILE",
                      help="also write a movie of the run, FILE.mp4 or FILE.gif (options: hiform animate)")
+    from hiform.network.cli_args import add_network_arguments
+
+    add_network_arguments(run)
 
     rep = sub.add_parser("reproduce", help="run the paper's whole study and write the report")
     rep.add_argument("--out", type=Path, default=Path("hiform-report"),
                      help="report directory (default hiform-report)")
     rep.add_argument("--only", default=None,
                      help="comma-separated run names to do (see the report's list), default all")
+
+    from hiform.paper import compare_cli
+
+    compare_cli.add_parser(sub, _positive_int)
 
     form = sub.add_parser("formation", help="generate or inspect formation files")
     fsub = form.add_subparsers(dest="formation_command", required=True, parser_class=_Parser)
@@ -205,9 +213,12 @@ def _cmd_run(args) -> int:
     record_every = args.record_every
     if record_every is None:
         record_every = auto_record_every(formation.n_drones, n_out, doubles)
+    from hiform.network.cli_args import network_kwargs, network_summary_lines
+
+    net = network_kwargs(args, formation)
     result = simulate(formation, controller, args.reference, args.duration, dt_s=args.dt,
                       case=args.case, substeps=args.substeps, method=args.method,
-                      record_every=record_every, threads=args.threads)
+                      record_every=record_every, threads=args.threads, **net)
     out = {
         "controller": args.controller, "reference": args.reference, "case": args.case,
         "duration_s": result.settings["duration_s"], "formation": str(args.formation or "paper"),
@@ -219,6 +230,13 @@ def _cmd_run(args) -> int:
     }
     out.update(to_json_metrics(result))
     out["level_error_m"] = {str(k): v for k, v in level_error_stats(result).items()}
+    if net:
+        out["sampled"] = {k: result.settings[k] for k in ("control_rate_hz", "plant_step_s", "network",
+                                                           "faults", "ground", "seed", "clock_phase",
+                                                           "discrete_design")}
+        out["network_stats"] = result.network
+        out["events"] = list(result.events)
+        out["drone_status"] = dict(zip(result.names, result.drone_status))
     out["wall_time_s"] = result.settings["wall_time_s"]
     if args.out is not None:
         from hiform.report.figures import plot_trajectories_3d, save, use_agg
@@ -232,7 +250,11 @@ def _cmd_run(args) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(_summary(out, formation.n_drones, automatic=args.record_every is None))
+        text = _summary(out, formation.n_drones, automatic=args.record_every is None)
+        if net:
+            head, _, tail = text.rpartition("\n")
+            text = "\n".join([head, *network_summary_lines(result), tail])
+        print(text)
     if args.animate is not None:
         from hiform.report.animate import animate, describe
 
@@ -371,6 +393,10 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_run(args)
         if args.command == "reproduce":
             return _cmd_reproduce(args)
+        if args.command == "compare":
+            from hiform.paper.compare_cli import command
+
+            return command(args)
         if args.command == "examples":
             return _cmd_examples(args)
         if args.command == "animate":
