@@ -4,8 +4,6 @@ closer than the safety distance, the camera, events, and the command line."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import imageio.v3 as iio  # the test extra's: frames are read back as a viewer would
 import numpy as np
 import pytest
@@ -154,21 +152,14 @@ def test_auto_speed_and_frame_count():
     assert Animation(res, speed=2.0, fps=10, window_s=(100, 110)).n_frames == 51
 
 
-@dataclass(frozen=True, kw_only=True)
-class _NetworkedResult(SimResult):
-    """A result with what networked control records (SimResult's own fields once it has landed)."""
-
-    events: tuple = ()
-    drone_status: tuple | None = None
-    failed_at_s: np.ndarray | None = None
-
-
 def test_reattachment_and_failure_are_drawn(tmp_path):
-    base = _crossing_result()
-    kw = {k: getattr(base, k) for k in SimResult.__dataclass_fields__}
-    kw.update(events=({"time_s": 1.0, "drone": "b", "old_leader": "L", "new_leader": "a"},),
-              drone_status=("ok", "crashed", "ok"), failed_at_s=np.array([np.inf, 3.0, np.inf]))
-    res = _NetworkedResult(**kw)
+    """As networked control records them: f8-like re-attachment events by name, the failure time
+    and the final status of each drone."""
+    import dataclasses
+
+    res = dataclasses.replace(
+        _crossing_result(), events=({"time_s": 1.0, "drone": "b", "old_leader": "L", "new_leader": "a"},),
+        drone_status=("ok", "crashed", "ok"), failed_at_s=np.array([np.inf, 3.0, np.inf]))
     out = animate(res, tmp_path / "net.gif", fps=5, size_px=(320, 240), view="top")
     frames = _read(out.path).astype(float)
     assert frames.shape[0] == out.n_frames == 21
