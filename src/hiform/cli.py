@@ -7,6 +7,7 @@ Subcommands each call one library function:
 * ``hiform compare``: that study for any controllers, side by side (:func:`hiform.paper.compare.compare`);
 * ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
 * ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`);
+* ``hiform sweep run|show|plot|rerun|params``: studies of many runs (:mod:`hiform.studies`);
 * ``hiform animate RESULT [RESULT2] --out FILE``: a movie of saved results (:mod:`hiform.report.animate`).
 
 Bad input prints one line ``hiform: error: ...`` on stderr and exits with status 2; a run that
@@ -131,6 +132,10 @@ def _build_parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("examples", help="list the example files shipped with hiform, or copy them")
     ex.add_argument("--copy", type=Path, metavar="DIR", default=None,
                     help="copy every example into DIR (files already there are kept)")
+    from hiform.studies.cli import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub, _Parser)
+
     from hiform.report.animate import add_animate_parser
 
     add_animate_parser(sub)
@@ -364,9 +369,10 @@ def _cmd_examples(args) -> int:
 
     if args.copy is None:
         files = example_files()
-        width = max(len(p.name) for p in files)
-        for p in files:
-            print(f"{p.name:<{width}}  {example_summary(p)}")
+        names = [p.relative_to(files[0].parent).as_posix() for p in files]  # studies/... too
+        width = max(len(n) for n in names)
+        for p, name in zip(files, names):
+            print(f"{name:<{width}}  {example_summary(p)}")
         print(f"(in {files[0].parent}; hiform examples --copy DIR copies them)")
         return EXIT_OK
     written = copy_examples(args.copy)
@@ -399,6 +405,10 @@ def main(argv: list[str] | None = None) -> int:
             return command(args)
         if args.command == "examples":
             return _cmd_examples(args)
+        if args.command == "sweep":
+            from hiform.studies.cli import command as sweep_command
+
+            return sweep_command(args)
         if args.command == "animate":
             from hiform.report.animate import cmd_animate
 
