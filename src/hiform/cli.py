@@ -7,7 +7,8 @@ Subcommands each call one library function:
 * ``hiform compare``: that study for any controllers, side by side (:func:`hiform.paper.compare.compare`);
 * ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
 * ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`);
-* ``hiform sweep run|show|plot|rerun|params``: studies of many runs (:mod:`hiform.studies`).
+* ``hiform sweep run|show|plot|rerun|params``: studies of many runs (:mod:`hiform.studies`);
+* ``hiform animate RESULT [RESULT2] --out FILE``: a movie of saved results (:mod:`hiform.report.animate`).
 
 Bad input prints one line ``hiform: error: ...`` on stderr and exits with status 2; a run that
 diverges prints its message on stderr and exits with status 1.
@@ -99,6 +100,8 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None,
                      help="directory for the result file (result.npz), summary.json and a 3-D figure")
     run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    run.add_argument("--animate", type=Path, default=None, metavar="FILE",
+                     help="also write a movie of the run, FILE.mp4 or FILE.gif (options: hiform animate)")
     from hiform.network.cli_args import add_network_arguments
 
     add_network_arguments(run)
@@ -132,6 +135,10 @@ def _build_parser() -> argparse.ArgumentParser:
     from hiform.studies.cli import add_parser as add_sweep_parser
 
     add_sweep_parser(sub, _Parser)
+
+    from hiform.report.animate import add_animate_parser
+
+    add_animate_parser(sub)
     return parser
 
 
@@ -180,6 +187,10 @@ def _cmd_run(args) -> int:
     from hiform.errors import ConfigError
     from hiform.simulation import MAX_OUTPUT_STEPS, default_duration_s, get_controller, simulate
 
+    if args.animate is not None:
+        from hiform.report.animate import check_out_path
+
+        check_out_path(args.animate)  # before the run: a bad name is a one-line error at once
     formation = load_formation(args.formation) if args.formation else paper_formation()
     overridden = sum(1 for g in formation.gains if g)
     if overridden and args.controller != "smc-pd":
@@ -249,6 +260,11 @@ def _cmd_run(args) -> int:
             head, _, tail = text.rpartition("\n")
             text = "\n".join([head, *network_summary_lines(result), tail])
         print(text)
+    if args.animate is not None:
+        from hiform.report.animate import animate, describe
+
+        print(describe(animate(result, args.animate, progress=True)),
+              file=sys.stderr if args.json else sys.stdout)
     if not result.success:
         print(f"hiform: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED
@@ -393,6 +409,10 @@ def main(argv: list[str] | None = None) -> int:
             from hiform.studies.cli import command as sweep_command
 
             return sweep_command(args)
+        if args.command == "animate":
+            from hiform.report.animate import cmd_animate
+
+            return cmd_animate(args)
         return _cmd_formation(args)
     except HiformError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)
