@@ -99,7 +99,7 @@ def test_lqr_i_column_is_reproduce_s(three, tmp_path):
     from hiform.paper.reproduce import reproduce
 
     _, data = three
-    reproduce(tmp_path, only=["lqr-i/step", "lqr-i/step/mass-mismatch"], jobs=1)
+    reproduce(tmp_path, only=["lqr-i/step", "lqr-i/step/mass-mismatch"], jobs=1, animation=False)
     rep = json.loads((tmp_path / "metrics.json").read_text())
     assert rep["comparison"]["table4"]["step"]["KE_max_lqr_int_J"] == \
         data["comparison"]["table4"]["step"]["KE_max_lqr_int_J"]

@@ -18,7 +18,7 @@ RUNS = ["lqr-i/step", "lqr-i/eight", "lqr-i/spiral", "smc-pd/step",
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     out = tmp_path_factory.mktemp("claims")
-    reproduce(out, only=RUNS)
+    reproduce(out, only=RUNS, animation=False)
     return json.loads((out / "metrics.json").read_text())
 
 

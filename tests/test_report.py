@@ -134,7 +134,7 @@ def doc(tmp_path_factory):
     from hiform.paper.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("rep")
-    reproduce(out, only=_SMALL_RUNS, jobs=1)
+    reproduce(out, only=_SMALL_RUNS, jobs=1, animation=False)
     return json.loads((out / "metrics.json").read_text())
 
 

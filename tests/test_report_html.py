@@ -54,7 +54,7 @@ def report_dir(tmp_path_factory):
     from hiform.paper.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("html")
-    reproduce(out, only=["lqr-i/step", "lqr-i/step/disturbance"], jobs=1)
+    reproduce(out, only=["lqr-i/step", "lqr-i/step/disturbance"], jobs=1, animation=True)
     return out
 
 
@@ -92,6 +92,11 @@ def test_report_html_is_self_contained_and_has_every_figure(report_dir):
     page = _parse(text)
     assert text.startswith("<!DOCTYPE html>")
     imgs = page.all("img")
+    gifs = [i for i in imgs if i["data-file"] == "figures/step.gif"]
+    assert len(gifs) == 1  # the step run's animation (hiform.report.animate), embedded
+    gif = base64.b64decode(gifs[0]["src"].split(",", 1)[1])
+    assert gif == (report_dir / "figures" / "step.gif").read_bytes() and gif.startswith(b"GIF8")
+    imgs = [i for i in imgs if i is not gifs[0]]
     assert [i["data-file"] for i in imgs] == [f["file"] for f in data["figures"]] and len(imgs) >= 5
     for img, fig in zip(imgs, data["figures"]):
         assert img["src"].startswith("data:image/png;base64,")
@@ -110,8 +115,10 @@ def test_report_html_is_self_contained_and_has_every_figure(report_dir):
 def test_html_and_markdown_come_from_the_same_blocks(report_dir):
     data = json.loads((report_dir / "metrics.json").read_text())
     md = (report_dir / "report.md").read_text()
-    assert md == render_report(data)
-    blocks = report_blocks(data)
+    line = next(ln for ln in md.splitlines() if ln.startswith("![") and ln.endswith("(figures/step.gif)"))
+    anim = [Animation("figures/step.gif", line[2:line.index("](figures/step.gif)")])]
+    assert md == render_report(data, animations=anim)
+    blocks = report_blocks(data, animations=anim)
     page = _parse((report_dir / "report.html").read_text(encoding="utf-8"))
     md_h2 = [line[3:] for line in md.splitlines() if line.startswith("## ")]
     html_h2 = [t for tag, t in page.headings if tag == "h2"]

@@ -23,7 +23,7 @@ COMPARISON_KEYS = {"table4", "table5", "table6", "table7", "distance_summary", "
 @pytest.fixture(scope="module")
 def lqr_step_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    path = reproduce(out, only=["lqr-i/step"], jobs=1)
+    path = reproduce(out, only=["lqr-i/step"], jobs=1, animation=False)
     return out, path
 
 

@@ -54,10 +54,32 @@ def _document(collected: Collected, names: list[str], do_study: bool, only, out_
     return data
 
 
+def _step_animation(results: dict, fig_dir: Path, progress: bool) -> list:
+    """``figures/step.gif``: the step run of both controllers side by side (10 fps, real time),
+    as the report's Animation block; none when the study flew no step run."""
+    from hiform.control import CONTROLLER_LABELS, CONTROLLERS
+    from hiform.paper.plan import run_name
+    from hiform.report.animate import animate
+    from hiform.report.document import Animation
+
+    names = [c for c in CONTROLLERS if run_name(c, "step") in results]
+    if not names:
+        return []
+    if progress:
+        print("hiform reproduce: drawing the step run's animation", file=sys.stderr)
+    out = animate([results[run_name(c, "step")] for c in names], fig_dir / "step.gif", fps=10,
+                  size_px=(480 * len(names), 360), titles=[CONTROLLER_LABELS[c] for c in names],
+                  progress=progress)
+    who = " and ".join(CONTROLLER_LABELS[c] for c in names) + (" side by side" if len(names) > 1 else "")
+    return [Animation("figures/step.gif", f"The paper's step, {who} ({out.n_frames} frames at {out.fps:g} fps, "
+                      f"{out.speed:g}x real time; hiform animate draws any run)")]
+
+
 def reproduce(out_dir: str | Path = "hiform-report", *, only: Iterable[str] | str | None = None,
-              progress: bool = False, jobs: int | None = None) -> Path:
+              progress: bool = False, jobs: int | None = None, animation: bool = True) -> Path:
     """Run the paper's study and write ``report.md``, ``report.html``, ``metrics.json`` and
-    ``figures/``.
+    ``figures/`` (with ``animation``, also ``figures/step.gif``: the step run of both controllers,
+    embedded in report.html).
 
     The study of :func:`hiform.paper.compare.compare` for the paper's two controllers on the
     paper's formation (same plan, jobs, tables and figures), plus the paper-specific studies:
@@ -111,9 +133,9 @@ def reproduce(out_dir: str | Path = "hiform-report", *, only: Iterable[str] | st
     data["figures"] = draw_paper_figures(collected.results, fig_dir, data)
     data["total_wall_time_s"] = time.perf_counter() - wall0
     data = to_strict_json(data)
-    # The hook for a GIF of the step run (issue 16: hiform.report.animate, not in hiform yet):
-    # pass it as Animation blocks, render_report(data, animations=[...]) and likewise the HTML.
-    report = write_outputs(out_dir, data, render_report, render_report_html)
+    animations = _step_animation(collected.results, fig_dir, progress) if animation else []
+    report = write_outputs(out_dir, data, lambda d: render_report(d, animations=animations),
+                           lambda d, base: render_report_html(d, base, animations=animations))
     if progress:
         n_pass = sum(c["passed"] for c in data["checks"])
         print(f"hiform reproduce: {len(data['runs'])} runs, {len(job_list)} jobs on {workers} "
