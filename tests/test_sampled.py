@@ -217,8 +217,12 @@ def test_silent_leader_is_held_or_extrapolated_with_no_timeout():
 
 
 def test_followers_go_back_to_their_leader_when_it_is_heard_again():
+    from hiform.errors import HiformWarning
+
     net = Network(link=LinkSettings(loss=0.6), timeout_s=0.025)
-    r = simulate(None, "lqr-i", "step", 3.0, control_rate_hz=100, network=net, seed=2)
+    with pytest.warns(HiformWarning, match="only the first 104 are kept"):  # followers hop a lot
+        r = simulate(None, "lqr-i", "step", 3.0, control_rate_hz=100, network=net, seed=2)
+    assert len(r.events) == 104
     f = paper_formation()
     home = {f.names[i]: f.names[f.leader[i]] for i in range(1, f.n_drones)}
     away = [e for e in r.events if e["new_leader"] != home[e["drone"]]]
