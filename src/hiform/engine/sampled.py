@@ -85,10 +85,14 @@ and ``age`` (N, 2; sum and max of the age of the leader samples used [s]); the a
 their count ``n_events`` (1,)."""
 
 
-def net_state(n: int, nc: int, na: int, cap: int, leader: np.ndarray) -> NetState:
-    """A fresh :data:`NetState` for ``n`` drones."""
+def net_state(n: int, nc: int, na: int, cap: int, leader: np.ndarray, cfg: np.ndarray | None = None) -> NetState:
+    """A fresh :data:`NetState` for ``n`` drones; with the links' ``cfg``, each follower's link is
+    last heard at its worst delay (latency + jitter): nothing can arrive before, so the timeout
+    counts from then."""
     qf = np.zeros((n, 2, 3))
     qf[:, :, F_LAST] = -np.inf
+    if cfg is not None:
+        qf[:, 0, F_HEARD] = cfg[:, C_LAT] + cfg[:, C_JIT]
     return NetState(
         np.zeros((n, cap)), np.zeros((n, cap), dtype=np.int64), np.zeros((n, cap, 6)),
         np.zeros(n, dtype=np.int64), np.zeros((n, 2, 5), dtype=np.int64), qf, np.zeros((n, 2, 6)),
@@ -315,7 +319,6 @@ def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
     worst = np.zeros(n)
     for i in range(n):
         worst[i] = cfg[i, C_LAT] + cfg[i, C_JIT]
-        qf[i, 0, F_HEARD] = worst[i]  # nothing can arrive before: the timeout counts from then
     period = h * ticks
     rec = 0
     for tick in range(n_ticks + 1):

@@ -237,7 +237,7 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
                    int(n_ticks), int(record_every))
     flt = Faults(np.ascontiguousarray(fault_time, dtype=float), np.ascontiguousarray(fault_kind, dtype=np.int64),
                  bool(ground))
-    st = net_state(n, nc, max(aux_size(ctrl), 1), cap, prob.leader)
+    st = net_state(n, nc, max(aux_size(ctrl), 1), cap, prob.leader, cfg)
     stats = new_stats(n, n // n_local)
     out = Record(np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),
                  np.zeros((n_rec, n, na)))
