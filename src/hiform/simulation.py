@@ -301,17 +301,41 @@ def _simulate_sampled(formation, controller, reference, duration_s, *, dt_s, cas
                       method, record_every, model, plant_mass_kg, threads, control_rate_hz,
                       network, faults, ground, seed, clock_phase, discrete_design, wall0):
     """:func:`simulate` in the sampled-data mode (its parameters)."""
-    from hiform.engine.sampling import STATUS_NAMES, fault_arrays, integrate_sampled, sampled_timing
+    from hiform.engine.sampling import integrate_sampled
+
+    for name, value in (("method", method), ("substeps", substeps), ("threads", threads)):
+        if value is not None and not (name == "threads" and value == 1) and control_rate_hz is not None:
+            raise ConfigError(f"{name} is for the continuous loop; the sampled-data loop integrates "
+                              f"the held plant by RK4 (control_rate_hz = {control_rate_hz:g})")
+    run = sampled_setup(formation, controller, reference, duration_s, dt_s=dt_s, case=case,
+                        record_every=record_every, model=model, plant_mass_kg=plant_mass_kg,
+                        control_rate_hz=control_rate_hz, network=network, faults=faults, ground=ground,
+                        seed=seed, clock_phase=clock_phase, discrete_design=discrete_design)
+    n = run.prob.z0.shape[0]
+    status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
+        run.prob, run.timing, run.n_out, int(record_every), run.network, run.f_time, run.f_kind,
+        bool(ground), np.full(n, run.seed, dtype=np.int64), bool(clock_phase))
+    return sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0)
+
+
+def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, case="nominal",
+                  record_every=1, model=PAPER_PARAMS, plant_mass_kg=None, control_rate_hz=None,
+                  network=None, faults=None, ground=False, seed=0, clock_phase=False,
+                  discrete_design=True):
+    """The checked inputs of a sampled-data run (the keywords of :func:`simulate`) as a namespace:
+    ``prob`` (the :class:`ClosedLoopProblem` with the sampled design), ``timing``, ``n_out``,
+    ``network``, ``faults``, ``f_time``, ``f_kind``, ``seed`` and the arguments; shared by
+    :func:`simulate` and the distributed runtime (:mod:`hiform.runtime`)."""
+    from types import SimpleNamespace
+
+    from hiform.engine.sampling import fault_arrays, sampled_timing
     from hiform.formation import Formation, load_formation, paper_formation
     from hiform.network import Network
 
     if control_rate_hz is None:
         raise ConfigError("network, faults, ground and clock_phase need sampled-data control: "
                           "give control_rate_hz (e.g. 100)")
-    for name, value in (("method", method), ("substeps", substeps), ("threads", threads)):
-        if value is not None and not (name == "threads" and value == 1):
-            raise ConfigError(f"{name} is for the continuous loop; the sampled-data loop integrates "
-                              f"the held plant by RK4 (control_rate_hz = {control_rate_hz:g})")
+    case = get_case(case)
     seed = _checked_seed(seed)
     if not (isinstance(dt_s, (int, float, np.floating)) and np.isfinite(dt_s) and dt_s > 0):
         raise ConfigError(f"dt_s must be a positive number of seconds, got {shown(dt_s)}")
@@ -334,13 +358,29 @@ def _simulate_sampled(formation, controller, reference, duration_s, *, dt_s, cas
         ctrl, duration_s if duration_s is not None
         else default_duration_s(prob.reference, case, int(np.max(prob.level))),
         dt_s, "rk4", 1, record_every)
-    f_time, f_kind = fault_arrays(prob, _checked_faults(faults))
-    n = prob.z0.shape[0]
-    status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
-        prob, timing, n_out, int(record_every), network, f_time, f_kind, bool(ground),
-        np.full(n, seed, dtype=np.int64), bool(clock_phase))
+    faults = _checked_faults(faults)
+    f_time, f_kind = fault_arrays(prob, faults)
+    return SimpleNamespace(prob=prob, ctrl=ctrl, timing=timing, n_out=n_out, network=network, faults=faults,
+                           f_time=f_time, f_kind=f_kind, seed=seed, case=case, duration_s=duration_s,
+                           dt_s=float(dt_s), record_every=int(record_every), model=model,
+                           control_rate_hz=control_rate_hz, ground=bool(ground),
+                           clock_phase=bool(clock_phase), discrete_design=bool(discrete_design))
+
+
+def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0, *,
+                   exit_status=None, message=None, drone_status=None) -> SimResult:
+    """The :class:`SimResult` of a sampled-data run from its :func:`sampled_setup` ``run`` and the
+    loop's outputs (those of :func:`hiform.engine.sampling.integrate_sampled`); ``exit_status``,
+    ``message`` and ``drone_status`` override what the loop's status says (the runtime's
+    interrupted runs and killed drones)."""
+    from hiform.engine.sampling import STATUS_NAMES
+
+    prob, ctrl, dt_s, n_out = run.prob, run.ctrl, run.dt_s, run.n_out
+    record_every = run.record_every
     na = len(ctrl.aux_names)
-    if status == STATUS_OK:
+    if exit_status is not None:
+        pass
+    elif status == STATUS_OK:
         exit_status, message = ExitStatus.SUCCESS, f"reached t = {n_out * dt_s:g} s"
     else:
         exit_status = ExitStatus.DIVERGED
@@ -348,22 +388,22 @@ def _simulate_sampled(formation, controller, reference, duration_s, *, dt_s, cas
     t = np.arange(rec) * (dt_s * record_every)
     settings = {
         "controller": ctrl.name, "controller_settings": ctrl.settings(),
-        "reference": prob.reference.name, "case": case.name, "duration_s": float(duration_s),
-        "dt_s": float(dt_s), "method": "sampled", "control_rate_hz": float(control_rate_hz),
-        "plant_step_s": float(timing.h), "record_every": int(record_every),
-        "network": network.as_dict(), "faults": [f.text() for f in _checked_faults(faults)],
-        "ground": bool(ground), "seed": seed, "clock_phase": bool(clock_phase),
-        "discrete_design": bool(discrete_design), "hiform_version": hiform.__version__,
+        "reference": prob.reference.name, "case": run.case.name, "duration_s": float(run.duration_s),
+        "dt_s": float(dt_s), "method": "sampled", "control_rate_hz": float(run.control_rate_hz),
+        "plant_step_s": float(run.timing.h), "record_every": int(record_every),
+        "network": run.network.as_dict(), "faults": [f.text() for f in run.faults],
+        "ground": run.ground, "seed": run.seed, "clock_phase": run.clock_phase,
+        "discrete_design": run.discrete_design, "hiform_version": hiform.__version__,
         "wall_time_s": time.perf_counter() - wall0, "compiled": prob.kernel != "python",
     }
     p = prob.plant
     return SimResult(
         t=t, x=out.z[:rec, :, :12], u=out.u[:rec], setpoint=out.sp[:rec], names=prob.names,
         leader=prob.leader, level=prob.level, offset_m=prob.offset, mass_kg=p.mass_kg.copy(),
-        g=float(model.g), status=exit_status, message=message, settings=settings,
+        g=float(run.model.g), status=exit_status, message=message, settings=settings,
         aux={name: out.aux[:rec, :, k] for k, name in enumerate(ctrl.aux_names)} if na else {},
         events=tuple(event_list(prob, stats)),
-        drone_status=tuple(STATUS_NAMES[int(c)] for c in st.status),
+        drone_status=drone_status or tuple(STATUS_NAMES[int(c)] for c in st.status),
         failed_at_s=np.where(np.isfinite(st.fail_t), st.fail_t, np.inf),
-        network=network_statistics(prob, st, stats, timing.h),
+        network=network_statistics(prob, st, stats, run.timing.h),
     )

@@ -28,7 +28,7 @@ from hiform.dynamics import X, Z, derivatives_into, world_velocity_into
 from hiform.engine.rhs import STATUS_OK, check
 from hiform.network.keyed import BURST, JITTER, LOSS, keyed_uniform
 
-__all__ = ["Sampling", "Links", "Faults", "NetState", "Stats", "run_sampled", "net_state", "new_stats",
+__all__ = ["Sampling", "Links", "Faults", "NetState", "Stats", "run_sampled", "run_window", "net_state", "new_stats",
            "ALIVE", "SILENT", "MOTOR_OFF", "CRASHED", "AGE_BINS"]
 
 ALIVE, SILENT, MOTOR_OFF, CRASHED = 0, 1, 2, 3
@@ -288,6 +288,17 @@ def _plant_step(z, i, u, p, gain, amp, onset, t, h, x, k1, k2, k3, k4, ub):
 def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
     """The sampled-data loop (module docstring) over ``smp.n_ticks`` ticks; ``z`` (N, ns) advances
     in place. Returns ``(status, n_recorded, drone, output_step, component)``."""
+    return run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, -1, 0, smp.n_ticks + 1)
+
+
+@njit(nogil=True)
+def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick_lo, tick_hi):
+    """:func:`run_sampled`'s loop over the ticks ``tick_lo .. tick_hi - 1``, recording from row 0
+    of ``out``; ``only >= 0`` visits and advances that drone alone (the distributed runtime,
+    :mod:`hiform.runtime.node`: the other drones' publications and status are what the caller
+    wrote into ``st`` from the messages it received; leaders are then not visited, so a
+    follower sees only the publications written before the call). Returns ``(status,
+    n_recorded, drone, output_step, component)``."""
     n, ns = z.shape
     nc = ns - 12
     # Every bundle taken apart once (see the note above the helpers).
@@ -315,11 +326,11 @@ def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
         worst[i] = cfg[i, C_LAT] + cfg[i, C_JIT]
     period = h * ticks
     rec = 0
-    for tick in range(n_ticks + 1):
+    for tick in range(tick_lo, min(tick_hi, n_ticks + 1)):
         t = tick * h
         for jj in range(n):
             i = order[jj]
-            if frozen[i]:
+            if frozen[i] or (only >= 0 and i != only):
                 continue
             if status[i] == ALIVE and t >= f_time[i] - 1e-9:
                 status[i] = f_kind[i]
@@ -448,7 +459,7 @@ def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
         if tick == n_ticks:
             break
         for i in range(n):
-            if frozen[i]:
+            if frozen[i] or (only >= 0 and i != only):
                 continue
             _plant_step(z, i, u, params, gain, amp, onset, t, h, px, k1, k2, k3, k4, ubuf)
             if ground and z[i, Z] < 0.0:  # on the ground: stopped, crashed
@@ -458,4 +469,4 @@ def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
                 status[i] = CRASHED
                 fail_t[i] = min(fail_t[i], t + h)
                 frozen[i] = True
-    return STATUS_OK, rec, -1, n_ticks // tpo, -1
+    return STATUS_OK, rec, -1, min(tick_hi - 1, n_ticks) // tpo, -1

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -22,7 +23,7 @@ from hiform.errors import ConfigError, shown
 from hiform.network.keyed import PHASE, keyed_uniform
 from hiform.network.settings import Fault, Network
 
-__all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "link_rows", "fault_arrays", "MAX_PLANT_STEP_S",
+__all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "link_rows", "fault_arrays", "sampled_bundles", "MAX_PLANT_STEP_S",
            "PHASE_TICKS", "STATUS_NAMES", "memory_update"]
 
 MAX_PLANT_STEP_S = 0.01
@@ -192,8 +193,24 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
     ``seeds`` (N,) is each drone's seed (its sample's, in a batch); ``n_local`` the size of one
     formation in a batch (keys are drone indices within their own formation), ``network`` one
     :class:`~hiform.network.Network` or one per sample."""
-    from hiform.engine.sampled import C_JIT, C_LAT, Faults, Links, Sampling, net_state, new_stats
     from hiform.engine.threads import kernel_variant
+
+    b = sampled_bundles(prob, timing, n_out, record_every, network, fault_time, fault_kind, ground, seeds,
+                        clock_phase, n_local)
+    kernel = kernel_variant(prob.kernel)
+    result = kernel.sampled.run_sampled(b.law, b.smp, b.z, b.drones, b.refs, b.links, b.flt, b.st, b.stats,
+                                        b.out, b.s)
+    return (*result, b.z, b.out, b.st, b.stats)
+
+
+def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
+                    network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground: bool,
+                    seeds: np.ndarray, clock_phase: bool, n_local: int | None = None,
+                    record: bool = True) -> SimpleNamespace:
+    """The arguments of :func:`~hiform.engine.sampled.run_sampled` for ``prob`` (those of
+    :func:`integrate_sampled`), as a namespace ``law, smp, z, drones, refs, links, flt, st, stats,
+    out, s``; ``record=False`` leaves ``out`` None (the distributed runtime records per drone)."""
+    from hiform.engine.sampled import C_JIT, C_LAT, Faults, Links, Sampling, net_state, new_stats
 
     n, ns = prob.z0.shape
     nc = ns - 12
@@ -203,7 +220,8 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
     law = law_argument(ctrl.law)
     n_ticks = n_out * timing.tpo
     n_rec = n_out // record_every + 1
-    check_memory(n_rec, n, ns, na, 0, 1, 0)
+    if record:
+        check_memory(n_rec, n, ns, na, 0, 1, 0)
     keys = np.ascontiguousarray(np.arange(n, dtype=np.int64) % n_local)
     seeds = np.ascontiguousarray(np.asarray(seeds, dtype=np.int64))
     rate = 1.0 / timing.period_s
@@ -230,10 +248,9 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
     st = net_state(n, nc, max(aux_size(ctrl), 1), cap, prob.leader)
     stats = new_stats(n)
     out = Record(np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),
-                 np.zeros((n_rec, n, na)))
+                 np.zeros((n_rec, n, na))) if record else None
     z = prob.z0.copy()
     drones = prob.drones(ref_id)
     s = make_scratch(ns, max(aux_size(ctrl), 1))
-    kernel = kernel_variant(prob.kernel)
-    result = kernel.sampled.run_sampled(law, smp, z, drones, (ref_r, ref_rd), links, flt, st, stats, out, s)
-    return (*result, z, out, st, stats)
+    return SimpleNamespace(law=law, smp=smp, z=z, drones=drones, refs=(ref_r, ref_rd), links=links, flt=flt,
+                           st=st, stats=stats, out=out, s=s)
