@@ -5,6 +5,7 @@ Subcommands each call one library function:
 * ``hiform run``: fly one formation with one controller and reference (:func:`hiform.simulate`);
 * ``hiform reproduce``: the paper's whole study and its report (:func:`hiform.paper.reproduce`);
 * ``hiform compare``: that study for any controllers, side by side (:func:`hiform.paper.compare.compare`);
+* ``hiform fly``: every drone its own process over Zenoh (:func:`hiform.runtime.fly`);
 * ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
 * ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`).
 
@@ -111,6 +112,9 @@ def _build_parser() -> argparse.ArgumentParser:
     from hiform.paper import compare_cli
 
     compare_cli.add_parser(sub, _positive_int)
+    from hiform.runtime import cli as fly_cli
+
+    fly_cli.add_parser(sub, _positive_float, _positive_int)
 
     form = sub.add_parser("formation", help="generate or inspect formation files")
     fsub = form.add_subparsers(dest="formation_command", required=True, parser_class=_Parser)
@@ -384,6 +388,10 @@ def main(argv: list[str] | None = None) -> int:
             return command(args)
         if args.command == "examples":
             return _cmd_examples(args)
+        if args.command == "fly":
+            from hiform.runtime.cli import command as fly_command
+
+            return fly_command(args)
         return _cmd_formation(args)
     except HiformError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)

@@ -27,6 +27,8 @@ class ExitStatus(enum.Enum):
     """The run reached its duration."""
     DIVERGED = "diverged"
     """A state became non-finite or left the plausible range; the samples so far are kept."""
+    INTERRUPTED = "interrupted"
+    """Stopped by the user (Ctrl-C, SIGTERM) in ``hiform fly``; the samples so far are kept."""
 
 
 @dataclass(frozen=True, kw_only=True)

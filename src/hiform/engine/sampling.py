@@ -23,8 +23,8 @@ from hiform.errors import ConfigError, shown
 from hiform.network.keyed import PHASE, keyed_uniform
 from hiform.network.settings import Fault, Network
 
-__all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "link_rows", "fault_arrays", "sampled_bundles", "MAX_PLANT_STEP_S",
-           "PHASE_TICKS", "STATUS_NAMES", "memory_update"]
+__all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "link_rows", "fault_arrays", "sampled_bundles",
+           "MAX_PLANT_STEP_S", "PHASE_TICKS", "STATUS_NAMES", "memory_update"]
 
 MAX_PLANT_STEP_S = 0.01
 """Longest RK4 step of a plant with its input held [s]: the held plant is not stiff, and at

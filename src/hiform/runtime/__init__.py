@@ -1,0 +1,17 @@
+"""``hiform fly``: every drone its own process, exchanging states over Zenoh.
+
+* :mod:`hiform.runtime.wire`: the versioned binary layout of a state message;
+* :mod:`hiform.runtime.node`: drone nodes (plant + sampled law + Zenoh pub/sub + liveliness), several
+  per process with ``drones_per_process``;
+* :mod:`hiform.runtime.coordinator`: :func:`fly`: spawns the nodes, paces the run (lockstep barrier
+  or real time), injects faults, stops everything;
+* :mod:`hiform.runtime.recorder`: the :class:`~hiform.result.SimResult` and runtime statistics.
+
+Each node runs the simulator's own compiled loop for its drone
+(:func:`hiform.engine.sampled.run_window` with ``only`` = the drone), so a lockstep run equals
+:func:`hiform.simulate` with the same settings.
+"""
+
+from hiform.runtime.coordinator import FlyError, fly
+
+__all__ = ["fly", "FlyError"]

@@ -1,0 +1,303 @@
+"""Drone nodes: one drone's plant and sampled-data law, talking over Zenoh.
+
+A node is one drone. It builds the very arrays :func:`hiform.simulate` builds for the run
+(:func:`hiform.simulation.sampled_setup`, :func:`hiform.engine.sampling.sampled_bundles`) and
+advances its own drone with the simulator's loop, :func:`hiform.engine.sampled.run_window` with
+``only`` = its drone: the same law (:func:`hiform._laws.call_law`), memory update, RK4 plant steps,
+tick grid and link semantics (keyed loss, jitter and bursts drawn at the receiver, first in first
+out, hold or extrapolate, timeout re-attachment by the simulator's rule). What the simulator reads
+from the other drones' rows, a node reads from the messages it received:
+
+* its own samples are published on ``hiform/<swarm>/<drone>/state`` (:mod:`hiform.runtime.wire`),
+  every sample (a link at a lower rate drops the others at the receiver, as in the simulator);
+* it subscribes to its ancestors' topics and to the first drones of its tree by (level, name) (the
+  successor roots when the root fails), so that a re-attachment reads the new leader's messages in
+  flight "as if subscribed all along";
+* a liveliness token ``hiform/<swarm>/<drone>/alive`` while it flies; in real time, a token that
+  vanishes marks its drone failed for the re-attachment rule (in lockstep the coordinator's barrier
+  message says which drones failed, so that the run is deterministic).
+
+:func:`serve` is a process's entry (started with ``spawn``; one Zenoh session per process) hosting
+one or more nodes; the coordinator talks to it through a pipe (:mod:`hiform.runtime.coordinator`).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+
+__all__ = ["serve", "Node", "SUCCESSORS_SUBSCRIBED"]
+
+SUCCESSORS_SUBSCRIBED = 3
+"""First drones of a tree by (level, name) every node of it subscribes to, besides its ancestors:
+the successor roots when the root fails (a deeper succession is not heard)."""
+
+WAIT_S = 5.0
+"""Longest wait of a lockstep node for a message the barrier says was sent [s]."""
+
+
+class Node:
+    """One drone of a process: its arrays (a private copy of the simulator's), Zenoh entities,
+    inbox and statistics."""
+
+    def __init__(self, run, i: int, bundles):
+        self.i = i
+        self.name = run.prob.names[i]
+        self.b = bundles
+        self.lock = threading.Lock()
+        self.inbox: list = []
+        self.got = np.zeros(run.prob.z0.shape[0], dtype=np.int64)  # messages received per source
+        self.sent = 0
+        self.received = 0
+        self.lat: list[float] = []
+        self.misses = 0
+        self.late_waits = 0
+        self.pub = None
+        self.subs: list = []
+        self.token = None
+        self.sources: list[int] = []
+
+    def on_sample(self, sample):
+        from hiform.runtime.wire import unpack_row
+
+        try:
+            a, k, t, d, sent = unpack_row(bytes(sample.payload.to_bytes()))
+        except Exception:
+            return
+        now = time.time()
+        with self.lock:
+            self.inbox.append((a, k, t, d))
+            self.received += 1
+            self.got[a] = max(self.got[a], k + 1)
+            if len(self.lat) < 1_000_000:
+                self.lat.append(now - sent)
+
+    def drain(self, limit=None):
+        """Write the received messages into the loop's publication rings (in sample order; a
+        gap, which TCP does not make, is filled with the newer message)."""
+        st = self.b.st
+        cap = self.b.links.cap
+        with self.lock:
+            msgs, self.inbox = self.inbox, []
+        keep = []
+        for a, k, t, d in msgs:
+            if limit is not None and k + 1 > limit[a]:
+                keep.append((a, k, t, d))
+                continue
+            for j in range(int(st.npub[a]), k + 1):
+                q = j % cap
+                st.pub_t[a, q] = t
+                st.pub_k[a, q] = k
+                st.pub_d[a, q, :] = d
+            if k + 1 > st.npub[a]:
+                st.npub[a] = k + 1
+        if keep:
+            with self.lock:
+                self.inbox = keep + self.inbox
+
+
+def _sources(prob, links, i):
+    out = []
+    a = prob.leader[i]
+    while a >= 0:
+        out.append(int(a))
+        a = prob.leader[a]
+    r = links.root_of[i]
+    k = links.succ_lo[i]
+    m = 0
+    while k < len(links.succ) and links.root_of[links.succ[k]] == r and m < SUCCESSORS_SUBSCRIBED + 1:
+        d = int(links.succ[k])
+        if d != i and d not in out:
+            out.append(d)
+        k += 1
+        m += 1
+    return out
+
+
+def serve(spec: dict, conn) -> None:
+    """A process of drone nodes (``spec['drones']``): open one Zenoh session, declare every node's
+    publisher, subscribers and liveliness token, then obey the coordinator on ``conn``. Never
+    outlives the coordinator: every wait is bounded and the pipe closing stops it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the coordinator's to handle
+    try:
+        _serve(spec, conn)
+    except Exception as exc:  # reported, then the process ends
+        try:
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        except Exception:
+            pass
+
+
+def _serve(spec: dict, conn) -> None:
+    from hiform.engine.sampled import ALIVE, SILENT, run_window
+    from hiform.engine.bundles import Record
+    from hiform.engine.sampling import sampled_bundles
+    from hiform.runtime.wire import alive_key, pack_state, state_key
+    from hiform.runtime.zsession import close_session, open_session
+    from hiform.simulation import sampled_setup
+
+    run = sampled_setup(**spec["setup"])
+    prob, timing = run.prob, run.timing
+    n = prob.z0.shape[0]
+    names = list(prob.names)
+    seeds = np.full(n, run.seed, dtype=np.int64)
+    order_pos = {int(d): k for k, d in enumerate(prob.order)}
+    order_rank = np.array([order_pos[j] for j in range(n)])
+    mine = sorted((names.index(d) for d in spec["drones"]), key=lambda i: order_pos[i])
+    nodes = []
+    for i in mine:
+        b = sampled_bundles(prob, timing, run.n_out, run.record_every, run.network, run.f_time, run.f_kind,
+                            run.ground, seeds, False, record=False)
+        nodes.append(Node(run, i, b))
+    ns = prob.z0.shape[1]
+    na = len(run.ctrl.aux_names)
+    per = timing.ticks // timing.tpo + 2
+    rec = Record(np.zeros((per, n, ns)), np.zeros((per, n, 4)), np.zeros((per, n, 3)), np.zeros((per, n, na)))
+    # Compile (or load) before t = 0: a window of no ticks.
+    nd0 = nodes[0]
+    run_window(nd0.b.law, nd0.b.smp, nd0.b.z, nd0.b.drones, nd0.b.refs, nd0.b.links, nd0.b.flt, nd0.b.st,
+               nd0.b.stats, rec, nd0.b.s, nd0.i, 0, 0)
+    session = open_session("client", connect=spec["connect"], lease_ms=spec.get("lease_ms", 1000))
+    swarm = spec["swarm"]
+    entities = []
+    dead = set()
+    status_lock = threading.Lock()
+
+    def on_alive(sample):
+        import zenoh
+
+        name = str(sample.key_expr).split("/")[-2]
+        if name in names:
+            with status_lock:
+                if sample.kind == zenoh.SampleKind.DELETE:
+                    dead.add(names.index(name))
+                else:
+                    dead.discard(names.index(name))
+
+    import zenoh
+
+    for nd in nodes:
+        nd.pub = session.declare_publisher(state_key(swarm, nd.name), express=True,
+                                           congestion_control=zenoh.CongestionControl.BLOCK)
+        nd.sources = _sources(prob, nd.b.links, nd.i)
+        for a in nd.sources:
+            nd.subs.append(session.declare_subscriber(state_key(swarm, names[a]), nd.on_sample))
+        nd.token = session.liveliness().declare_token(alive_key(swarm, nd.name))
+        entities += [nd.pub, *nd.subs]
+    live_sub = session.liveliness().declare_subscriber(f"hiform/{swarm}/*/alive", on_alive)
+    entities.append(live_sub)
+    conn.send(("ready", os.getpid(), [nd.name for nd in nodes]))
+    ticks = timing.ticks
+    n_ticks = run.n_out * timing.tpo
+    n_periods = n_ticks // ticks + 1
+
+    def period(nd, k, wait_for=None):
+        """Node ``nd`` over period ``k``: messages in, the loop's window, its sample out."""
+        st = nd.b.st
+        if wait_for is not None:
+            t_end = time.monotonic() + WAIT_S
+            need = [a for a in nd.sources if wait_for[a] > 0]
+            while any(nd.got[a] < wait_for[a] for a in need):
+                if time.monotonic() > t_end:
+                    nd.late_waits += 1
+                    break
+                time.sleep(2e-5)
+            nd.drain(wait_for)
+        else:
+            nd.drain()
+        before = int(st.npub[nd.i])
+        code, m, _, _, _ = run_window(nd.b.law, nd.b.smp, nd.b.z, nd.b.drones, nd.b.refs, nd.b.links,
+                                      nd.b.flt, st, nd.b.stats, rec, nd.b.s, nd.i, k * ticks, (k + 1) * ticks)
+        if st.npub[nd.i] > before:
+            q = before % nd.b.links.cap
+            nd.pub.put(pack_state(nd.i, int(st.pub_k[nd.i, q]), float(st.pub_t[nd.i, q]), st.pub_d[nd.i, q, :3],
+                                  st.pub_d[nd.i, q, 3:], time.time()))
+            nd.sent += 1
+        if st.status[nd.i] != ALIVE and nd.token is not None:
+            nd.token.undeclare()  # a failed drone is no longer alive
+            nd.token = None
+        rows = (rec.z[:m, nd.i].copy(), rec.u[:m, nd.i].copy(), rec.sp[:m, nd.i].copy(), rec.aux[:m, nd.i].copy())
+        return rows, int(st.status[nd.i]), int(st.npub[nd.i])
+
+    try:
+        msg = _recv(conn, 120.0)
+        if msg is None or msg[0] != "start":
+            return
+        mode = msg[1]
+        if mode == "lockstep":
+            while True:
+                msg = _recv(conn, 120.0)
+                if msg is None or msg[0] != "go":
+                    break
+                _, k, status_vec, before, expected = msg
+                out = {}
+                for nd in nodes:
+                    st = nd.b.st
+                    for a in range(n):
+                        if a != nd.i:
+                            st.status[a] = status_vec[a]
+                    # the simulator visits leaders first: a drone sees the samples of this instant of
+                    # the drones visited before it, and the earlier ones of the others
+                    seen = np.where(order_rank < order_rank[nd.i], expected, before)
+                    out[nd.name] = period(nd, k, seen)
+                conn.send(("done", k, out))
+        else:
+            t0 = msg[2]
+            period_s = timing.period_s
+            batch = {}
+            for k in range(n_periods):
+                wake = t0 + k * period_s
+                delay = wake - time.time()
+                if delay > 0:
+                    time.sleep(delay)
+                if conn.poll():
+                    m = conn.recv()
+                    if m[0] == "stop":
+                        break
+                with status_lock:
+                    gone = set(dead)
+                for nd in nodes:
+                    st = nd.b.st
+                    for a in range(n):
+                        if a != nd.i and st.status[a] in (ALIVE, SILENT):
+                            st.status[a] = SILENT if a in gone else ALIVE
+                    batch.setdefault(nd.name, []).append((k, *period(nd, k)))
+                if time.time() > wake + period_s:
+                    for nd in nodes:
+                        nd.misses += 1
+                if len(next(iter(batch.values()))) >= 10 or k == n_periods - 1:
+                    conn.send(("rows", batch))
+                    batch = {}
+        final = {}
+        for nd in nodes:
+            st, stats = nd.b.st, nd.b.stats
+            ne = min(int(stats.n_events[0]), stats.events.shape[0])
+            lat = np.array(nd.lat) if nd.lat else np.zeros(0)
+            final[nd.name] = {
+                "counts": stats.counts[nd.i].copy(), "age": stats.age[nd.i].copy(), "hist": stats.hist.copy(),
+                "events": stats.events[:ne].copy(), "status": int(st.status[nd.i]), "fail_t": float(st.fail_t[nd.i]),
+                "runtime": {"pid": os.getpid(), "sent": nd.sent, "received": nd.received,
+                            "subscribed_to": [names[a] for a in nd.sources],
+                            "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else None,
+                            "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat.size else None,
+                            "latency_max_ms": float(lat.max() * 1e3) if lat.size else None,
+                            "deadline_misses": nd.misses, "late_waits": nd.late_waits},
+            }
+        conn.send(("final", final))
+        _recv(conn, 10.0)  # "bye"
+    finally:
+        close_session(session, entities + [nd.token for nd in nodes if nd.token is not None])
+
+
+def _recv(conn, timeout_s: float):
+    """The coordinator's next message, or None after ``timeout_s`` or when the pipe closed."""
+    try:
+        if not conn.poll(timeout_s):
+            return None
+        return conn.recv()
+    except (EOFError, OSError):
+        return None

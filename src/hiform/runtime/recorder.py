@@ -1,0 +1,129 @@
+"""The recorder of ``hiform fly``: every drone's samples into one :class:`~hiform.result.SimResult`.
+
+Rows arrive per drone (a node's recorded output samples, in order); the result is built with the
+simulator's own :func:`hiform.simulation.sampled_result`, so that the metrics and ``--json`` are
+those of ``hiform run``. A drone that was killed or frozen keeps its last recorded state from
+then on (as the simulator records a motor-off drone without ground) and leaves the metrics from
+its failure time. Runtime statistics per drone: process id, messages sent and received through
+Zenoh, end-to-end latency (receive wall time minus the sender's stamp) p50/p99/max, deadline
+misses (real time) and lockstep waits that timed out.
+"""
+
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+
+import numpy as np
+
+__all__ = ["Recorder"]
+
+
+class Recorder:
+    """Collects rows, final statistics and failures of a distributed run (``run``: the
+    :func:`~hiform.simulation.sampled_setup` namespace)."""
+
+    def __init__(self, run, names):
+        n = len(names)
+        self.run = run
+        self.names = names
+        ns = run.prob.z0.shape[1]
+        na = len(run.ctrl.aux_names)
+        n_rec = run.n_out // run.record_every + 1
+        self.z = np.zeros((n_rec, n, ns))
+        self.u = np.zeros((n_rec, n, 4))
+        self.sp = np.zeros((n_rec, n, 3))
+        self.aux = np.zeros((n_rec, n, na))
+        self.count = np.zeros(n, dtype=np.int64)
+        self.stopped = {}  # drone -> (time, how)
+        self.finals = {}
+        self.pids = {}
+        self.closed = False
+        self.wall_s = 0.0
+
+    def add(self, j, rows):
+        zr, ur, spr, auxr = rows
+        m = zr.shape[0]
+        c = int(self.count[j])
+        m = min(m, self.z.shape[0] - c)
+        if m <= 0:
+            return
+        self.z[c:c + m, j] = zr[:m]
+        self.u[c:c + m, j] = ur[:m]
+        self.sp[c:c + m, j] = spr[:m]
+        if self.aux.shape[2]:
+            self.aux[c:c + m, j] = auxr[:m]
+        self.count[j] = c + m
+
+    def stop_drone(self, j, t, how):
+        self.stopped.setdefault(j, (float(t), how))
+
+    def final(self, info: dict):
+        self.finals.update(info)
+
+    def finish(self, *, interrupted: bool, mode: str, groups, wall0: float):
+        from hiform.engine.sampled import AGE_BINS
+        from hiform.result import ExitStatus
+        from hiform.simulation import sampled_result
+        from hiform.engine.sampling import STATUS_NAMES
+        from hiform.engine.rhs import STATUS_OK
+
+        self.closed = True
+        run = self.run
+        n = len(self.names)
+        live = [j for j in range(n) if j not in self.stopped]
+        n_rec = int(min((self.count[j] for j in live), default=self.z.shape[0]))
+        for j, (t, _) in self.stopped.items():  # its last state held
+            c = int(self.count[j])
+            if c == 0:
+                self.z[:, j] = run.prob.z0[j]
+                c = 1
+            self.z[c:, j] = self.z[c - 1, j]
+            self.u[c:, j] = 0.0
+            self.sp[c:, j] = self.sp[c - 1, j]
+        status = np.zeros(n, dtype=np.int64)
+        fail_t = np.full(n, np.inf)
+        counts = np.zeros((n, 4), dtype=np.int64)
+        age = np.zeros((n, 2))
+        hist = np.zeros(AGE_BINS, dtype=np.int64)
+        events = []
+        order_pos = {int(d): k for k, d in enumerate(run.prob.order)}
+        drone_status = []
+        per_drone = {}
+        for j, name in enumerate(self.names):
+            f = self.finals.get(name)
+            if f is not None:
+                counts[j], age[j] = f["counts"], f["age"]
+                hist += f["hist"]
+                status[j], fail_t[j] = f["status"], f["fail_t"]
+                events += [tuple(e) for e in f["events"]]
+                per_drone[name] = dict(f["runtime"])
+            else:
+                per_drone[name] = {"pid": self.pids.get(name)}
+            if j in self.stopped:
+                fail_t[j] = min(fail_t[j], self.stopped[j][0])
+                drone_status.append(self.stopped[j][1])
+            else:
+                drone_status.append(STATUS_NAMES[int(status[j])])
+            per_drone[name]["pid"] = self.pids.get(name)
+        events.sort(key=lambda e: (e[0], order_pos[int(e[1])]))
+        ev = np.array(events, dtype=float).reshape(-1, 4)
+        stats = SimpleNamespace(counts=counts, age=age, hist=hist, events=ev, n_events=np.array([len(ev)]))
+        st = SimpleNamespace(status=status, fail_t=fail_t)
+        out = SimpleNamespace(z=self.z, u=self.u, sp=self.sp, aux=self.aux)
+        kw = {}
+        if interrupted:
+            kw = dict(exit_status=ExitStatus.INTERRUPTED,
+                      message=f"interrupted at t = {(max(n_rec, 1) - 1) * run.dt_s * run.record_every:g} s")
+        res = sampled_result(run, STATUS_OK, max(n_rec, 1), -1, 0, 0, self.z[max(n_rec, 1) - 1], out, st, stats,
+                             wall0, drone_status=tuple(drone_status), **kw)
+        from hiform.runtime.coordinator import FlyRun
+
+        runtime = {"mode": mode, "processes": len(groups), "drones_per_process": max(len(g) for g in groups),
+                   "pids": sorted(set(p for p in self.pids.values() if p is not None)),
+                   "periods": int(n_rec), "wall_time_s": time.perf_counter() - wall0,
+                   "messages_sent": int(sum(d.get("sent", 0) or 0 for d in per_drone.values())),
+                   "messages_received": int(sum(d.get("received", 0) or 0 for d in per_drone.values())),
+                   "deadline_misses": int(sum(d.get("deadline_misses", 0) or 0 for d in per_drone.values())),
+                   "per_drone": per_drone}
+        return FlyRun(res, runtime)

@@ -1,0 +1,166 @@
+"""hiform fly: drone processes over Zenoh on loopback, against the simulator (issue 13)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("zenoh")
+
+from hiform import simulate  # noqa: E402
+from hiform.network import LinkSettings, Network  # noqa: E402
+from hiform.runtime import fly  # noqa: E402
+from hiform.runtime.wire import STATE_SIZE, WireError, pack_state, unpack_state  # noqa: E402
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+def _gone(pid: int) -> bool:
+    """True when ``pid`` is not in the process table (or only a zombie of another parent)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def _no_children_left(pids):
+    import multiprocessing
+
+    assert multiprocessing.active_children() == []
+    left = [p for p in pids if not _gone(p)]
+    assert left == [], f"processes left: {left}"
+
+
+def test_wire_round_trip_and_refusals():
+    b = pack_state(7, 123, 1.23, (1.0, -2.0, 3.5), (0.1, 0.2, -0.3), 99.5)
+    assert len(b) == STATE_SIZE == 80
+    m = unpack_state(b)
+    assert (m.drone, m.k, m.t_s, m.pos_w, m.vel_w, m.sent_wall_s) == (7, 123, 1.23, (1.0, -2.0, 3.5),
+                                                                      (0.1, 0.2, -0.3), 99.5)
+    with pytest.raises(WireError, match="version"):
+        unpack_state(bytes([2]) + b[1:])
+    with pytest.raises(WireError, match="bytes"):
+        unpack_state(b[:-1])
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.1])
+@pytest.mark.parametrize("controller", ["lqr-i", "smc-pd"])
+def test_lockstep_equals_simulate(controller, loss):
+    """Done when: 10 drone processes, 5 s of flight, equal to the sampled-data simulator."""
+    net = Network(link=LinkSettings(loss=loss))
+    run = fly(controller=controller, reference="step", duration_s=5.0, control_rate_hz=100, network=net, seed=4)
+    ref = simulate(controller=controller, reference="step", duration_s=5.0, control_rate_hz=100, network=net,
+                   seed=4)
+    res = run.result
+    assert res.status.value == "success"
+    np.testing.assert_allclose(res.x, ref.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.u, ref.u, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(res.setpoint, ref.setpoint, rtol=0, atol=1e-12)
+    assert res.network["sent"] == ref.network["sent"] and res.network["lost"] == ref.network["lost"]
+    rt = run.runtime
+    assert len(rt["pids"]) == 10 and rt["processes"] == 10
+    periods = 501
+    assert rt["messages_sent"] == 10 * periods  # every sample of every drone through Zenoh
+    for name, d in rt["per_drone"].items():
+        assert d["sent"] == periods
+        # every message of every subscribed source received through Zenoh
+        assert d["received"] == periods * len(d["subscribed_to"])
+    _no_children_left(rt["pids"])
+
+
+@pytest.mark.parametrize("kind", ["kill", "freeze"])
+def test_fault_reattaches_and_leaves_no_process(kind):
+    """f4 killed (or frozen) at 1 s: f8 re-attaches to f1 after the timeout, the run completes,
+    and for the others it is the simulator's silent fault."""
+    net = Network(link=LinkSettings(), timeout_s=0.3)
+    run = fly(controller="lqr-i", duration_s=2.0, control_rate_hz=100, network=net, faults=[f"f4@1:{kind}"],
+              lease_ms=500)
+    res = run.result
+    assert res.status.value == "success"
+    assert {"drone": "f8", "old_leader": "f4", "new_leader": "f1"}.items() <= res.events[0].items()
+    assert res.events[0]["time_s"] == pytest.approx(1.3, abs=0.011)
+    assert dict(zip(res.names, res.drone_status))["f4"] == ("killed" if kind == "kill" else "frozen")
+    ref = simulate(controller="lqr-i", duration_s=2.0, control_rate_hz=100, network=net, faults=["f4@1"])
+    others = [k for k, n in enumerate(res.names) if n != "f4"]
+    np.testing.assert_allclose(res.x[:, others], ref.x[:, others], rtol=0, atol=1e-12)
+    _no_children_left(run.runtime["pids"])
+
+
+def test_realtime_paces_and_counts_deadlines():
+    t0 = time.perf_counter()
+    run = fly(controller="lqr-i", duration_s=1.0, control_rate_hz=100, mode="realtime", drones_per_process=5,
+              network=Network(link=LinkSettings(latency_s=0.02, loss=0.1)), seed=1)
+    res = run.result
+    assert res.status.value == "success" and res.x.shape[0] == 101
+    assert time.perf_counter() - t0 > 1.0  # paced on the wall clock
+    assert isinstance(run.runtime["deadline_misses"], int) and run.runtime["processes"] == 2
+    assert np.all(np.isfinite(res.x))
+    _no_children_left(run.runtime["pids"])
+
+
+def _cli(*args, timeout=60):
+    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-c", "import sys; from hiform.cli import main; sys.exit(main())",
+                           *args], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def _child_pids(pid):
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().split(")")[-1].split()[1]) == pid:
+                        out.append(int(d))
+            except (FileNotFoundError, ProcessLookupError, IndexError):
+                pass
+    return out
+
+
+def test_bad_input_one_line_exit_2():
+    t0 = time.perf_counter()
+    r = _cli("fly", "--duration", "1", "--fault", "f42@1:kill")
+    assert r.returncode == 2 and r.stderr.strip().startswith("hiform: error:") and "f42" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = _cli("fly", "--duration", "1", "--listen", f"tcp/127.0.0.1:{port}")
+        assert r.returncode == 2 and r.stderr.strip().startswith("hiform: error: zenoh"), r.stderr
+        s.close()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    r = _cli("fly", "--duration", "1", "--endpoint", f"tcp/127.0.0.1:{port}")
+    assert r.returncode == 2 and r.stderr.strip().startswith("hiform: error: zenoh"), r.stderr
+    assert time.perf_counter() - t0 < 45
+
+
+def test_sigint_keeps_the_result_so_far_interrupted():
+    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.Popen([sys.executable, "-c", "import sys; from hiform.cli import main; sys.exit(main())",
+                          "fly", "--duration", "60", "--mode", "realtime", "--drones-per-process", "5", "--json"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        time.sleep(12)
+        kids = _child_pids(p.pid)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err
+    doc = json.loads(out)
+    assert doc["status"] == "interrupted"
+    assert kids and all(_gone(k) for k in kids)
