@@ -163,4 +163,9 @@ def test_sigint_keeps_the_result_so_far_interrupted():
     assert p.returncode == 130, err
     doc = json.loads(out)
     assert doc["status"] == "interrupted"
-    assert kids and all(_gone(k) for k in kids)
+    assert kids
+    end = time.monotonic() + 10  # orphans are reaped by init a moment after their parent ended
+    while time.monotonic() < end and not all(_gone(k) for k in kids):
+        time.sleep(0.1)
+    left = [(k, open(f"/proc/{k}/cmdline").read()) for k in kids if not _gone(k)]
+    assert left == []
