@@ -178,6 +178,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         t0 = time.time() + 0.5
         for c in conns:
             c.send(("start", mode, t0))
+        rec.flight_start = time.perf_counter()
         status = np.zeros(n, dtype=np.int64)
         npub = np.zeros(n, dtype=np.int64)
         f_time = run.f_time
@@ -253,6 +254,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
                         elif msg[0] == "error":
                             raise FlyError(f"node process of {', '.join(groups[gi])}: {msg[1]}")
                 time.sleep(0.005)
+        rec.flight_s = time.perf_counter() - rec.flight_start
     except KeyboardInterrupt:
         interrupted = True
     finally:

@@ -40,6 +40,8 @@ class Recorder:
         self.pids = {}
         self.closed = False
         self.wall_s = 0.0
+        self.flight_start = None
+        self.flight_s = None  # wall time from the start signal to the last period [s]
 
     def add(self, j, rows):
         zr, ur, spr, auxr = rows
@@ -121,9 +123,12 @@ class Recorder:
 
         runtime = {"mode": mode, "processes": len(groups), "drones_per_process": max(len(g) for g in groups),
                    "pids": sorted(set(p for p in self.pids.values() if p is not None)),
-                   "periods": int(n_rec), "wall_time_s": time.perf_counter() - wall0,
+                   "records": int(n_rec), "wall_time_s": time.perf_counter() - wall0,
+                   "flight_wall_s": self.flight_s,
+                   "control_periods": int(run.n_out * run.timing.tpo // run.timing.ticks + 1),
                    "messages_sent": int(sum(d.get("sent", 0) or 0 for d in per_drone.values())),
                    "messages_received": int(sum(d.get("received", 0) or 0 for d in per_drone.values())),
                    "deadline_misses": int(sum(d.get("deadline_misses", 0) or 0 for d in per_drone.values())),
+                   "late_waits": int(sum(d.get("late_waits", 0) or 0 for d in per_drone.values())),
                    "per_drone": per_drone}
         return FlyRun(res, runtime)
