@@ -88,6 +88,27 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     ``endpoint`` (a Zenoh router to connect to instead of the coordinator's own), ``listen`` (the
     coordinator router's endpoint, default ``tcp/127.0.0.1:<free port>``) and ``lease_ms`` (Zenoh's
     link lease: how soon a frozen process's token vanishes).
+
+    Returns
+    -------
+    FlyRun
+        ``result``: the :class:`~hiform.result.SimResult` (status success, diverged or
+        interrupted; ``drone_status`` ``killed`` / ``frozen`` for the runtime's faults);
+        ``runtime``: the statistics of :mod:`hiform.runtime.recorder`.
+
+    Raises
+    ------
+    FlyError
+        Bad input (an unknown drone in a fault, ``mode``), a node process that fails or does not
+        start, an unanswered barrier; :class:`~hiform.runtime.zsession.ZenohError` when the
+        router cannot listen (port in use) or the endpoint cannot be reached.
+
+    Examples
+    --------
+    >>> from hiform.runtime import fly                                   # doctest: +SKIP
+    >>> run = fly(controller="lqr-i", duration_s=1.0, control_rate_hz=100)  # doctest: +SKIP
+    >>> len(run.runtime["pids"]), run.result.status.value               # doctest: +SKIP
+    (10, 'success')
     """
     from hiform.runtime.node import serve
     from hiform.runtime.recorder import Recorder

@@ -11,8 +11,8 @@ from the other drones' rows, a node reads from the messages it received:
 * its own samples are published on ``hiform/<swarm>/<drone>/state`` (:mod:`hiform.runtime.wire`),
   every sample (a link at a lower rate drops the others at the receiver, as in the simulator);
 * it subscribes to its ancestors' topics and to the first drones of its tree by (level, name) (the
-  successor roots when the root fails), so that a re-attachment reads the new leader's messages in
-  flight "as if subscribed all along";
+  successor roots when the root fails; :data:`SUCCESSORS_SUBSCRIBED`), so that a re-attachment
+  reads the new leader's messages in flight "as if subscribed all along";
 * a liveliness token ``hiform/<swarm>/<drone>/alive`` while it flies; in real time, a token that
   vanishes marks its drone failed for the re-attachment rule (in lockstep the coordinator's barrier
   message says which drones failed, so that the run is deterministic).
@@ -33,8 +33,8 @@ import numpy as np
 __all__ = ["serve", "Node", "SUCCESSORS_SUBSCRIBED"]
 
 SUCCESSORS_SUBSCRIBED = 3
-"""First drones of a tree by (level, name) every node of it subscribes to, besides its ancestors:
-the successor roots when the root fails (a deeper succession is not heard)."""
+"""Besides its ancestors, a node subscribes to the root and the next this many drones of its tree
+by (level, name): the successor roots when the root fails (a deeper succession is not heard)."""
 
 WAIT_S = 5.0
 """Longest wait of a lockstep node for a message the barrier says was sent [s]."""
