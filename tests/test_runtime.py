@@ -169,3 +169,38 @@ def test_sigint_keeps_the_result_so_far_interrupted():
         time.sleep(0.1)
     left = [(k, open(f"/proc/{k}/cmdline").read()) for k in kids if not _gone(k)]
     assert left == []
+
+
+def test_external_nodes_equal_simulate(tmp_path):
+    """hiform node per drone (as one per host), coordinated by hiform fly --external."""
+    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    head = [sys.executable, "-c", "import sys; from hiform.cli import main; sys.exit(main())"]
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    common = ["--duration", "2", "--loss", "0.1", "--seed", "3"]
+    coord = subprocess.Popen([*head, "fly", "--external", "--swarm", "t1", "--listen", f"tcp/127.0.0.1:{port}",
+                              "--out", str(tmp_path), "--json", *common], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, env=env)
+    nodes = [subprocess.Popen([*head, "node", "--swarm", "t1", "--drone", d, "--endpoint",
+                               f"tcp/127.0.0.1:{port}", "--wait-s", "40", *common],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+             for d in ["L", *(f"f{k}" for k in range(1, 10))]]
+    try:
+        out, err = coord.communicate(timeout=55)
+        for p in nodes:
+            p.wait(timeout=15)
+    finally:
+        for p in [coord, *nodes]:
+            if p.poll() is None:
+                p.kill()
+    assert coord.returncode == 0, err
+    assert all(p.returncode == 0 for p in nodes)
+    doc = json.loads(out)
+    assert len(doc["runtime"]["pids"]) == 10
+    from hiform.result import SimResult
+
+    res = SimResult.load(tmp_path / "result.npz")
+    ref = simulate(controller="lqr-i", duration_s=2.0, control_rate_hz=100,
+                   network=Network(link=LinkSettings(loss=0.1)), seed=3)
+    np.testing.assert_allclose(res.x, ref.x, rtol=0, atol=1e-12)

@@ -5,7 +5,8 @@ Subcommands each call one library function:
 * ``hiform run``: fly one formation with one controller and reference (:func:`hiform.simulate`);
 * ``hiform reproduce``: the paper's whole study and its report (:func:`hiform.paper.reproduce`);
 * ``hiform compare``: that study for any controllers, side by side (:func:`hiform.paper.compare.compare`);
-* ``hiform fly``: every drone its own process over Zenoh (:func:`hiform.runtime.fly`);
+* ``hiform fly``: every drone its own process over Zenoh (:func:`hiform.runtime.fly`); ``hiform node``:
+  one drone on its own, for ``hiform fly --external``;
 * ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
 * ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`).
 
@@ -388,10 +389,10 @@ def main(argv: list[str] | None = None) -> int:
             return command(args)
         if args.command == "examples":
             return _cmd_examples(args)
-        if args.command == "fly":
-            from hiform.runtime.cli import command as fly_command
+        if args.command in ("fly", "node"):
+            from hiform.runtime import cli as fly_cli
 
-            return fly_command(args)
+            return fly_cli.command(args) if args.command == "fly" else fly_cli.command_node(args)
         return _cmd_formation(args)
     except HiformError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)

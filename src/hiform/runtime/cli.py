@@ -1,4 +1,4 @@
-"""``hiform fly``: the command line of the distributed runtime (:func:`hiform.runtime.fly`)."""
+"""``hiform fly`` and ``hiform node``: the command line of the distributed runtime (:func:`hiform.runtime.fly`)."""
 
 from __future__ import annotations
 
@@ -6,22 +6,27 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["add_parser", "command"]
+__all__ = ["add_parser", "command", "command_node"]
 
 
-def add_parser(sub, positive_float, positive_int) -> None:
-    """Register ``hiform fly`` on the ``hiform`` subparsers ``sub``."""
-    from hiform.network.cli_args import add_network_arguments
+def _add_flight_options(p, positive_float) -> None:
     from hiform.references import REFERENCES
-    from hiform.runtime.coordinator import MODES
     from hiform.simulation import CONTROLLERS
 
-    p = sub.add_parser("fly", help="fly a formation with every drone its own process, over Zenoh")
     p.add_argument("--controller", choices=list(CONTROLLERS), default="lqr-i")
     p.add_argument("--reference", choices=list(REFERENCES), default="step")
     p.add_argument("--formation", type=Path, default=None, help="formation TOML file (default: the paper's)")
     p.add_argument("--duration", type=positive_float, default=None, help="run length [s]")
     p.add_argument("--dt", type=positive_float, default=0.01, help="output step [s] (default 0.01)")
+
+
+def add_parser(sub, positive_float, positive_int) -> None:
+    """Register ``hiform fly`` and ``hiform node`` on the ``hiform`` subparsers ``sub``."""
+    from hiform.network.cli_args import add_network_arguments
+    from hiform.runtime.coordinator import MODES
+
+    p = sub.add_parser("fly", help="fly a formation with every drone its own process, over Zenoh")
+    _add_flight_options(p, positive_float)
     p.add_argument("--mode", choices=list(MODES), default="lockstep",
                    help="lockstep: a barrier per control period, equal to hiform run; realtime: wall-clock "
                         "pacing, deadline misses counted (default lockstep)")
@@ -35,35 +40,74 @@ def add_parser(sub, positive_float, positive_int) -> None:
                    help="the coordinator router's endpoint (default tcp/127.0.0.1:<free port>)")
     p.add_argument("--lease-ms", type=positive_int, default=1000,
                    help="Zenoh link lease [ms]: how soon a frozen process's liveliness token vanishes")
+    p.add_argument("--external", action="store_true",
+                   help="spawn nothing: coordinate the drones started with hiform node (same options, "
+                        "same --swarm)")
     p.add_argument("--out", type=Path, default=None, help="directory for result.npz and summary.json")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     add_network_arguments(p)
+    q = sub.add_parser("node", help="one drone of a hiform fly --external swarm, on its own (one per host)")
+    _add_flight_options(q, positive_float)
+    q.add_argument("--swarm", required=True, help="the swarm's name, as given to hiform fly --external")
+    q.add_argument("--drone", required=True, help="the drone this node flies (a name of the formation)")
+    q.add_argument("--endpoint", required=True, metavar="ENDPOINT",
+                   help="the Zenoh router to connect to (hiform fly --external's --listen, or a shared router)")
+    q.add_argument("--lease-ms", type=positive_int, default=1000, help="Zenoh link lease [ms]")
+    q.add_argument("--wait-s", type=positive_float, default=120.0,
+                   help="longest wait for the coordinator [s] (default 120)")
+    add_network_arguments(q)
 
 
-def command(args) -> int:
-    """Run ``hiform fly``; exit status as ``hiform run``'s."""
+def _setup(args, formation):
     from hiform.errors import ConfigError
-    from hiform.formation import load_formation, paper_formation
-    from hiform.metrics import level_error_stats, to_json_metrics
-    from hiform.network.cli_args import network_kwargs, network_summary_lines
-    from hiform.runtime.coordinator import fly, parse_fly_fault
+    from hiform.network.cli_args import network_kwargs
+    from hiform.runtime.coordinator import parse_fly_fault, run_setup
 
     if args.clock_phase:
-        raise ConfigError("hiform fly: --clock-phase is not supported (lockstep runs the drones on one clock)")
+        raise ConfigError(f"hiform {args.command}: --clock-phase is not supported (lockstep runs the drones "
+                          f"on one clock)")
     if args.ground:
-        raise ConfigError("hiform fly: --ground is not supported")
-    formation = load_formation(args.formation) if args.formation else paper_formation()
+        raise ConfigError(f"hiform {args.command}: --ground is not supported")
     faults, args.fault = list(args.fault), []
     for f in faults:
         parse_fly_fault(f)
     if args.rate_hz is None:
         args.rate_hz = 100.0
     net = network_kwargs(args, formation)
+    return faults, net, run_setup(formation, args.controller, args.reference, args.duration, dt_s=args.dt,
+                                  control_rate_hz=net["control_rate_hz"], network=net["network"], faults=faults,
+                                  seed=net["seed"], discrete_design=net["discrete_design"])
+
+
+def command_node(args) -> int:
+    """Run ``hiform node``: one drone until its coordinator ends the run."""
+    from hiform.errors import ConfigError
+    from hiform.formation import load_formation, paper_formation
+    from hiform.runtime.node import run_node
+
+    formation = load_formation(args.formation) if args.formation else paper_formation()
+    if args.drone not in formation.names:
+        raise ConfigError(f"--drone {args.drone!r}: no drone of that name in the formation")
+    _, _, setup = _setup(args, formation)
+    print(f"hiform node: {args.drone} of swarm {args.swarm!r}, connecting to {args.endpoint}", file=sys.stderr)
+    return run_node({"setup": setup, "drones": [args.drone], "swarm": args.swarm, "connect": args.endpoint,
+                     "lease_ms": args.lease_ms, "wait_s": args.wait_s})
+
+
+def command(args) -> int:
+    """Run ``hiform fly``; exit status as ``hiform run``'s."""
+    from hiform.formation import load_formation, paper_formation
+    from hiform.metrics import level_error_stats, to_json_metrics
+    from hiform.network.cli_args import network_summary_lines
+    from hiform.runtime.coordinator import fly
+
+    formation = load_formation(args.formation) if args.formation else paper_formation()
+    faults, net, _ = _setup(args, formation)
     run = fly(formation, args.controller, args.reference, args.duration, mode=args.mode,
               control_rate_hz=net["control_rate_hz"], dt_s=args.dt, network=net["network"], faults=faults,
               seed=net["seed"], discrete_design=net["discrete_design"],
               drones_per_process=args.drones_per_process, swarm=args.swarm, endpoint=args.endpoint,
-              listen=args.listen, lease_ms=args.lease_ms,
+              listen=args.listen, lease_ms=args.lease_ms, external=args.external,
               progress=None if args.json else (lambda m: print(f"hiform fly: {m}", file=sys.stderr)))
     result = run.result
     out = {"controller": args.controller, "reference": args.reference, "case": "nominal",

@@ -32,7 +32,7 @@ import numpy as np
 
 from hiform.errors import ConfigError, shown
 
-__all__ = ["fly", "FlyRun", "FlyError", "parse_fly_fault", "MODES", "RUNTIME_KINDS"]
+__all__ = ["fly", "FlyRun", "FlyError", "parse_fly_fault", "run_setup", "MODES", "RUNTIME_KINDS"]
 
 MODES = ("lockstep", "realtime")
 RUNTIME_KINDS = ("kill", "freeze")
@@ -79,15 +79,17 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         *, mode: str = "lockstep", control_rate_hz: float = 100.0, dt_s: float = 0.01, network=None,
         faults=(), seed: int = 0, discrete_design: bool = True, drones_per_process: int = 1,
         swarm: str | None = None, endpoint: str | None = None, listen: str | None = None,
-        lease_ms: int = 1000, progress=None) -> FlyRun:
+        lease_ms: int = 1000, external: bool = False, progress=None) -> FlyRun:
     """Fly a formation with every drone its own process (module docstring).
 
     Parameters are :func:`hiform.simulate`'s sampled-data ones, plus ``mode`` ("lockstep" or
     "realtime"), ``faults`` as ``NAME@SECONDS[:KIND]`` strings (kinds silent, motor-off, kill,
     freeze), ``drones_per_process``, ``swarm`` (the key prefix's name, default ``run<pid>``),
     ``endpoint`` (a Zenoh router to connect to instead of the coordinator's own), ``listen`` (the
-    coordinator router's endpoint, default ``tcp/127.0.0.1:<free port>``) and ``lease_ms`` (Zenoh's
-    link lease: how soon a frozen process's token vanishes).
+    coordinator router's endpoint, default ``tcp/127.0.0.1:<free port>``), ``lease_ms`` (Zenoh's
+    link lease: how soon a frozen process's token vanishes) and ``external``: no process is
+    spawned, the drones are nodes started on their own (``hiform node``, one drone each, the same
+    settings and ``swarm``), coordinated over Zenoh (:mod:`hiform.runtime.control`).
 
     Returns
     -------
@@ -110,7 +112,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     >>> len(run.runtime["pids"]), run.result.status.value               # doctest: +SKIP
     (10, 'success')
     """
-    from hiform.runtime.node import serve
+    from hiform.runtime.node import serve, settings_fingerprint
     from hiform.runtime.recorder import Recorder
     from hiform.runtime.zsession import close_session, free_port, open_session
     from hiform.simulation import sampled_setup
@@ -123,10 +125,12 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     if int(drones_per_process) < 1:
         raise FlyError(f"drones_per_process must be >= 1, got {shown(drones_per_process)}")
     parsed = [parse_fly_fault(f) for f in (faults or [])]
-    sim_faults = [f"{d}@{t!r}:{k}" for d, t, k in parsed if k not in RUNTIME_KINDS]
-    setup = dict(formation=formation, controller=controller, reference=reference, duration_s=duration_s,
-                 dt_s=dt_s, control_rate_hz=control_rate_hz, network=network, faults=sim_faults, seed=seed,
-                 discrete_design=discrete_design)
+    setup = run_setup(formation, controller, reference, duration_s, dt_s=dt_s, control_rate_hz=control_rate_hz,
+                      network=network, faults=faults, seed=seed, discrete_design=discrete_design)
+    if external and any(k in RUNTIME_KINDS for _, _, k in parsed):
+        raise FlyError("--fault ...:kill and :freeze need the drones' processes: not with --external")
+    if external and not swarm:
+        raise FlyError("--external needs --swarm NAME, the one given to every hiform node")
     run = sampled_setup(**setup)
     prob, timing = run.prob, run.timing
     names = list(prob.names)
@@ -137,7 +141,8 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
             raise FlyError(f"fault {d}@{t:g}:{k}: no drone named {shown(d)} in the formation")
         if k in RUNTIME_KINDS:
             proc_faults.setdefault(d, (t, k))
-    _warm_up(run)
+    if not external:
+        _warm_up(run)
     swarm = swarm or f"run{os.getpid()}"
     order = [int(i) for i in prob.order]
     k_per = int(drones_per_process)
@@ -165,15 +170,28 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     frozen = []
     try:
         signal.signal(signal.SIGTERM, on_term)
-        for g in groups:
-            a, b = ctx.Pipe()
-            spec = {"setup": setup, "drones": g, "swarm": swarm, "connect": connect, "lease_ms": lease_ms}
-            p = ctx.Process(target=serve, args=(spec, b), daemon=True, name=f"hiform-node-{g[0]}")
-            p.start()
-            b.close()
-            procs.append(p)
-            conns.append(a)
+        if external:
+            from hiform.runtime.control import ZenohConn, down_key, up_key
+
+            groups[:] = [[names[i]] for i in order]
+            group_of.clear()
+            group_of.update({g[0]: gi for gi, g in enumerate(groups)})
+            for g in groups:
+                conns.append(ZenohConn(session, down_key(swarm, g[0]), up_key(swarm, g[0])))
+                procs.append(_Remote())
+        else:
+            for g in groups:
+                a, b = ctx.Pipe()
+                spec = {"setup": setup, "drones": g, "swarm": swarm, "connect": connect, "lease_ms": lease_ms}
+                p = ctx.Process(target=serve, args=(spec, b), daemon=True, name=f"hiform-node-{g[0]}")
+                p.start()
+                b.close()
+                procs.append(p)
+                conns.append(a)
+        if progress and external:
+            progress(f"waiting for {n} nodes of swarm {swarm!r} on {connect}")
         pids = {}
+        fingerprint = settings_fingerprint(setup)
         deadline = time.monotonic() + READY_TIMEOUT_S
         for gi, c in enumerate(conns):
             left = deadline - time.monotonic()
@@ -186,8 +204,14 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
                 msg = ("error", "its process ended")
             if msg[0] != "ready":
                 raise FlyError(f"the node process of {', '.join(groups[gi])} failed at start: {msg[1]}")
+            if msg[3] != fingerprint:
+                raise FlyError(f"the node of {', '.join(groups[gi])} was started with other settings "
+                               f"(give hiform node the same options as hiform fly)")
             for d in msg[2]:
                 pids[d] = msg[1]
+            if external:
+                while c.poll(0):  # its repeated announcements
+                    c.recv()
         _await_tokens(session, swarm, names, 20.0)
         rec.pids = pids
         if progress:
@@ -284,6 +308,29 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         close_session(session)
         rec.wall_s = time.perf_counter() - wall0
     return rec.finish(interrupted=interrupted, mode=mode, groups=groups, wall0=wall0)
+
+
+class _Remote:
+    """Stands for the process of a node started on its own: nothing to join or kill here."""
+
+    pid = None
+
+    def is_alive(self):
+        return True
+
+    def join(self, timeout=None):
+        return None
+
+
+def run_setup(formation, controller, reference, duration_s, *, dt_s, control_rate_hz, network, faults, seed,
+              discrete_design) -> dict:
+    """The keywords of :func:`hiform.simulation.sampled_setup` for a flight, as every node builds
+    its arrays from them (the simulator's faults only; kill and freeze are the coordinator's)."""
+    parsed = [parse_fly_fault(f) for f in (faults or [])]
+    sim_faults = [f"{d}@{t!r}:{k}" for d, t, k in parsed if k not in RUNTIME_KINDS]
+    return dict(formation=formation, controller=controller, reference=reference, duration_s=duration_s,
+                dt_s=dt_s, control_rate_hz=control_rate_hz, network=network, faults=sim_faults, seed=seed,
+                discrete_design=discrete_design)
 
 
 def _warm_up(run):

@@ -30,7 +30,9 @@ import time
 
 import numpy as np
 
-__all__ = ["serve", "Node", "SUCCESSORS_SUBSCRIBED"]
+from hiform.errors import HiformError
+
+__all__ = ["serve", "run_node", "Node", "NodeError", "settings_fingerprint", "SUCCESSORS_SUBSCRIBED"]
 
 SUCCESSORS_SUBSCRIBED = 3
 """Besides its ancestors, a node subscribes to the root and the next this many drones of its tree
@@ -190,7 +192,23 @@ def _serve(spec: dict, conn) -> None:
         entities += [nd.pub, *nd.subs]
     live_sub = session.liveliness().declare_subscriber(f"hiform/{swarm}/*/alive", on_alive)
     entities.append(live_sub)
-    conn.send(("ready", os.getpid(), [nd.name for nd in nodes]))
+    ready = ("ready", os.getpid(), [nd.name for nd in nodes], settings_fingerprint(spec["setup"]))
+    first = None
+    if conn is None:  # started on its own (hiform node): the control channel over Zenoh
+        from hiform.runtime.control import ZenohConn, down_key, up_key
+
+        conn = ZenohConn(session, up_key(swarm, nodes[0].name), down_key(swarm, nodes[0].name))
+        entities += conn.entities()
+        end = time.monotonic() + spec.get("wait_s", 120.0)
+        while first is None and time.monotonic() < end:
+            conn.send(ready)  # again until the coordinator answers: it may start later
+            m = _recv(conn, 1.0)
+            if m is not None and m[0] == "start":
+                first = m
+        if first is None:
+            raise NodeError(f"no coordinator of swarm {swarm!r} answered within {spec.get('wait_s', 120.0):g} s")
+    else:
+        conn.send(ready)
     ticks = timing.ticks
     n_ticks = run.n_out * timing.tpo
     n_periods = n_ticks // ticks + 1
@@ -224,7 +242,7 @@ def _serve(spec: dict, conn) -> None:
         return rows, int(st.status[nd.i]), int(st.npub[nd.i])
 
     try:
-        msg = _recv(conn, 120.0)
+        msg = first or _recv(conn, 120.0)
         if msg is None or msg[0] != "start":
             return
         mode = msg[1]
@@ -291,6 +309,36 @@ def _serve(spec: dict, conn) -> None:
         _recv(conn, 10.0)  # "bye"
     finally:
         close_session(session, entities + [nd.token for nd in nodes if nd.token is not None])
+
+
+class NodeError(HiformError):
+    """A node started on its own could not join its swarm."""
+
+
+def settings_fingerprint(setup: dict) -> str:
+    """A short digest of a run's settings: the coordinator refuses nodes started with others."""
+    import hashlib
+    import json
+
+    from hiform.formation import Formation, formation_toml
+
+    def plain(v):
+        if isinstance(v, Formation):
+            return formation_toml(v)
+        if hasattr(v, "as_dict"):
+            return v.as_dict()
+        return v
+
+    text = json.dumps({k: plain(v) for k, v in sorted(setup.items())}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def run_node(spec: dict) -> int:
+    """``hiform node``: the nodes of ``spec['drones']`` in this process, the control channel over
+    Zenoh (``spec['connect']``: the coordinator's router or a shared one); returns 0 when the run
+    ended normally."""
+    _serve(spec, None)
+    return 0
 
 
 def _recv(conn, timeout_s: float):
