@@ -304,6 +304,8 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         interrupted = True
     finally:
         signal.signal(signal.SIGTERM, old_term)
+        for p in frozen:  # stopped processes answer nothing: killed now, not waited for
+            _kill(p)
         _shutdown(procs, conns, stopped | finished, rec, interrupted or mode == "lockstep")
         close_session(session)
         rec.wall_s = time.perf_counter() - wall0
