@@ -87,7 +87,7 @@ class Recorder:
         fail_t = np.full(n, np.inf)
         counts = np.zeros((n, 4), dtype=np.int64)
         age = np.zeros((n, 2))
-        hist = np.zeros(AGE_BINS, dtype=np.int64)
+        hist = None  # the age histogram, of the shape the loop keeps it in
         events = []
         order_pos = {int(d): k for k, d in enumerate(run.prob.order)}
         drone_status = []
@@ -96,7 +96,7 @@ class Recorder:
             f = self.finals.get(name)
             if f is not None:
                 counts[j], age[j] = f["counts"], f["age"]
-                hist += f["hist"]
+                hist = f["hist"].copy() if hist is None else hist + f["hist"]
                 status[j], fail_t[j] = f["status"], f["fail_t"]
                 events += [tuple(e) for e in f["events"]]
                 per_drone[name] = dict(f["runtime"])
@@ -108,6 +108,8 @@ class Recorder:
             else:
                 drone_status.append(STATUS_NAMES[int(status[j])])
             per_drone[name]["pid"] = self.pids.get(name)
+        if hist is None:
+            hist = np.zeros(AGE_BINS, dtype=np.int64)
         events.sort(key=lambda e: (e[0], order_pos[int(e[1])]))
         ev = np.array(events, dtype=float).reshape(-1, 4)
         stats = SimpleNamespace(counts=counts, age=age, hist=hist, events=ev, n_events=np.array([len(ev)]))
