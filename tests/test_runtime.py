@@ -204,3 +204,30 @@ def test_external_nodes_equal_simulate(tmp_path):
     ref = simulate(controller="lqr-i", duration_s=2.0, control_rate_hz=100,
                    network=Network(link=LinkSettings(loss=0.1)), seed=3)
     np.testing.assert_allclose(res.x, ref.x, rtol=0, atol=1e-12)
+
+
+def test_a_killed_coordinator_keeps_the_record_and_its_nodes_end(tmp_path):
+    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.Popen([sys.executable, "-c", "import sys; from hiform.cli import main; sys.exit(main())",
+                          "fly", "--duration", "60", "--drones-per-process", "5", "--out", str(tmp_path)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    try:
+        end = time.monotonic() + 40
+        counts = tmp_path / "record_counts.npy"
+        while time.monotonic() < end and not (counts.exists() and np.load(counts).min() > 50):
+            time.sleep(0.2)
+        kids = _child_pids(p.pid)
+        p.kill()
+        p.wait(timeout=10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    c = np.load(tmp_path / "record_counts.npy")
+    z = np.load(tmp_path / "record_z.npy", mmap_mode="r")
+    assert c.min() > 50 and np.all(np.isfinite(z[: c.min()]))
+    ref = simulate(controller="lqr-i", duration_s=0.5, control_rate_hz=100)
+    np.testing.assert_allclose(z[:51, :, :12], ref.x, rtol=0, atol=1e-12)
+    end = time.monotonic() + 15  # the nodes see their pipe close and end
+    while time.monotonic() < end and not all(_gone(k) for k in kids):
+        time.sleep(0.2)
+    assert kids and all(_gone(k) for k in kids)

@@ -43,7 +43,8 @@ def add_parser(sub, positive_float, positive_int) -> None:
     p.add_argument("--external", action="store_true",
                    help="spawn nothing: coordinate the drones started with hiform node (same options, "
                         "same --swarm)")
-    p.add_argument("--out", type=Path, default=None, help="directory for result.npz and summary.json")
+    p.add_argument("--out", type=Path, default=None, help="directory for result.npz and summary.json, and the record "
+                   "written as it comes (record_*.npy)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     add_network_arguments(p)
     q = sub.add_parser("node", help="one drone of a hiform fly --external swarm, on its own (one per host)")
@@ -107,7 +108,7 @@ def command(args) -> int:
               control_rate_hz=net["control_rate_hz"], dt_s=args.dt, network=net["network"], faults=faults,
               seed=net["seed"], discrete_design=net["discrete_design"],
               drones_per_process=args.drones_per_process, swarm=args.swarm, endpoint=args.endpoint,
-              listen=args.listen, lease_ms=args.lease_ms, external=args.external,
+              listen=args.listen, lease_ms=args.lease_ms, external=args.external, record_dir=args.out,
               progress=None if args.json else (lambda m: print(f"hiform fly: {m}", file=sys.stderr)))
     result = run.result
     out = {"controller": args.controller, "reference": args.reference, "case": "nominal",

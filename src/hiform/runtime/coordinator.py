@@ -79,7 +79,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         *, mode: str = "lockstep", control_rate_hz: float = 100.0, dt_s: float = 0.01, network=None,
         faults=(), seed: int = 0, discrete_design: bool = True, drones_per_process: int = 1,
         swarm: str | None = None, endpoint: str | None = None, listen: str | None = None,
-        lease_ms: int = 1000, external: bool = False, progress=None) -> FlyRun:
+        lease_ms: int = 1000, external: bool = False, record_dir=None, progress=None) -> FlyRun:
     """Fly a formation with every drone its own process (module docstring).
 
     Parameters are :func:`hiform.simulate`'s sampled-data ones, plus ``mode`` ("lockstep" or
@@ -89,7 +89,8 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     coordinator router's endpoint, default ``tcp/127.0.0.1:<free port>``), ``lease_ms`` (Zenoh's
     link lease: how soon a frozen process's token vanishes) and ``external``: no process is
     spawned, the drones are nodes started on their own (``hiform node``, one drone each, the same
-    settings and ``swarm``), coordinated over Zenoh (:mod:`hiform.runtime.control`).
+    settings and ``swarm``), coordinated over Zenoh (:mod:`hiform.runtime.control`);
+    ``record_dir``: write the samples there as they arrive (:mod:`hiform.runtime.recorder`).
 
     Returns
     -------
@@ -158,7 +159,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         connect = endpoint
     ctx = multiprocessing.get_context("spawn")
     procs, conns = [], []
-    rec = Recorder(run, names)
+    rec = Recorder(run, names, record_dir)
     interrupted = False
     old_term = signal.getsignal(signal.SIGTERM)
 
@@ -266,6 +267,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
                         rec.add(j, rows)
                         status[j] = max(status[j], st_code)
                         npub[j] = np_i
+                rec.checkpoint()
         else:
             end = t0 + n_periods * timing.period_s + 10.0
             done = set()
@@ -298,6 +300,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
                             break
                         elif msg[0] == "error":
                             raise FlyError(f"node process of {', '.join(groups[gi])}: {msg[1]}")
+                rec.checkpoint()
                 time.sleep(0.005)
         rec.flight_s = time.perf_counter() - rec.flight_start
     except KeyboardInterrupt:

@@ -7,11 +7,19 @@ then on (as the simulator records a motor-off drone without ground) and leaves t
 its failure time. Runtime statistics per drone: process id, messages sent and received through
 Zenoh, end-to-end latency (receive wall time minus the sender's stamp) p50/p99/max, deadline
 misses (real time) and lockstep waits that timed out.
+
+With a record directory the samples are written as they arrive into ``record_z.npy``,
+``record_u.npy``, ``record_sp.npy``, ``record_aux.npy`` (memory-mapped, axes (time, drone,
+component), drones in ``record_names.json``) and ``record_counts.npy`` says how many samples of
+each drone are in (rewritten twice a second): a crash of the coordinator keeps what was recorded.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import time
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -23,17 +31,25 @@ class Recorder:
     """Collects rows, final statistics and failures of a distributed run (``run``: the
     :func:`~hiform.simulation.sampled_setup` namespace)."""
 
-    def __init__(self, run, names):
+    def __init__(self, run, names, record_dir=None):
         n = len(names)
         self.run = run
         self.names = names
         ns = run.prob.z0.shape[1]
         na = len(run.ctrl.aux_names)
         n_rec = run.n_out // run.record_every + 1
-        self.z = np.zeros((n_rec, n, ns))
-        self.u = np.zeros((n_rec, n, 4))
-        self.sp = np.zeros((n_rec, n, 3))
-        self.aux = np.zeros((n_rec, n, na))
+        shapes = {"z": (n_rec, n, ns), "u": (n_rec, n, 4), "sp": (n_rec, n, 3), "aux": (n_rec, n, na)}
+        self.dir = None if record_dir is None else Path(record_dir)
+        if self.dir is None:
+            for k, shape in shapes.items():
+                setattr(self, k, np.zeros(shape))
+        else:  # written as it comes: a crash of the coordinator keeps what was recorded
+            self.dir.mkdir(parents=True, exist_ok=True)
+            for k, shape in shapes.items():
+                setattr(self, k, np.lib.format.open_memmap(self.dir / f"record_{k}.npy", mode="w+",
+                                                           dtype=float, shape=shape))
+            (self.dir / "record_names.json").write_text(json.dumps(list(names)) + "\n")
+        self._last_checkpoint = 0.0
         self.count = np.zeros(n, dtype=np.int64)
         self.stopped = {}  # drone -> (time, how)
         self.finals = {}
@@ -57,6 +73,18 @@ class Recorder:
             self.aux[c:c + m, j] = auxr[:m]
         self.count[j] = c + m
 
+    def checkpoint(self, force: bool = False):
+        """With a record directory: flush the samples and write ``record_counts.npy`` (samples
+        recorded per drone), at most twice a second unless ``force``."""
+        if self.dir is None or (not force and time.monotonic() - self._last_checkpoint < 0.5):
+            return
+        self._last_checkpoint = time.monotonic()
+        for a in (self.z, self.u, self.sp, self.aux):
+            a.flush()
+        tmp = self.dir / "record_counts.tmp.npy"
+        np.save(tmp, self.count)
+        os.replace(tmp, self.dir / "record_counts.npy")
+
     def stop_drone(self, j, t, how):
         self.stopped.setdefault(j, (float(t), how))
 
@@ -71,6 +99,7 @@ class Recorder:
         from hiform.engine.rhs import STATUS_OK
 
         self.closed = True
+        self.checkpoint(force=True)
         run = self.run
         n = len(self.names)
         live = [j for j in range(n) if j not in self.stopped]
