@@ -5,6 +5,8 @@ Subcommands each call one library function:
 * ``hiform run``: fly one formation with one controller and reference (:func:`hiform.simulate`);
 * ``hiform reproduce``: the paper's whole study and its report (:func:`hiform.paper.reproduce`);
 * ``hiform compare``: that study for any controllers, side by side (:func:`hiform.paper.compare.compare`);
+* ``hiform fly``: every drone its own process over Zenoh (:func:`hiform.runtime.fly`); ``hiform node``:
+  one drone on its own, for ``hiform fly --external``;
 * ``hiform formation new|show``: generate or inspect formation files (:mod:`hiform.formation`);
 * ``hiform examples [--copy DIR]``: list or copy the shipped examples (:mod:`hiform.examples`);
 * ``hiform sweep run|show|plot|rerun|params``: studies of many runs (:mod:`hiform.studies`);
@@ -117,6 +119,9 @@ def _build_parser() -> argparse.ArgumentParser:
     from hiform.paper import compare_cli
 
     compare_cli.add_parser(sub, _positive_int)
+    from hiform.runtime import cli as fly_cli
+
+    fly_cli.add_parser(sub, _positive_float, _positive_int)
 
     form = sub.add_parser("formation", help="generate or inspect formation files")
     fsub = form.add_subparsers(dest="formation_command", required=True, parser_class=_Parser)
@@ -415,6 +420,10 @@ def main(argv: list[str] | None = None) -> int:
             from hiform.report.animate import cmd_animate
 
             return cmd_animate(args)
+        if args.command in ("fly", "node"):
+            from hiform.runtime import cli as fly_cli
+
+            return fly_cli.command(args) if args.command == "fly" else fly_cli.command_node(args)
         return _cmd_formation(args)
     except HiformError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)
