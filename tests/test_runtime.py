@@ -212,9 +212,16 @@ def test_a_killed_coordinator_keeps_the_record_and_its_nodes_end(tmp_path):
                           "fly", "--duration", "60", "--drones-per-process", "5", "--out", str(tmp_path)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     try:
-        end = time.monotonic() + 40
+        end = time.monotonic() + 120  # spawning and loading ten drones takes long on a busy machine
         counts = tmp_path / "record_counts.npy"
-        while time.monotonic() < end and not (counts.exists() and np.load(counts).min() > 50):
+
+        def recorded() -> int:
+            try:
+                return int(np.load(counts).min()) if counts.exists() else 0
+            except (OSError, ValueError, EOFError):  # caught while being rewritten
+                return 0
+
+        while time.monotonic() < end and not recorded() > 50:
             time.sleep(0.2)
         kids = _child_pids(p.pid)
         p.kill()
