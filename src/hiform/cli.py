@@ -137,6 +137,9 @@ def _build_parser() -> argparse.ArgumentParser:
     from hiform.studies.cli import add_parser as add_sweep_parser
 
     add_sweep_parser(sub, _Parser)
+    from hiform.studies.tune_cli import add_parser as add_tune_parser
+
+    add_tune_parser(sub)
 
     from hiform.report.animate import add_animate_parser
 
@@ -411,6 +414,10 @@ def main(argv: list[str] | None = None) -> int:
             from hiform.studies.cli import command as sweep_command
 
             return sweep_command(args)
+        if args.command == "tune":
+            from hiform.studies.tune_cli import command as tune_command
+
+            return tune_command(args)
         if args.command == "animate":
             from hiform.report.animate import cmd_animate
 

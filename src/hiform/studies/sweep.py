@@ -168,15 +168,18 @@ _BUFFERS: dict = {}   # the record of a worker's batches, reused chunk after chu
 _SAMPLE = re.compile(r"^sample (\d+): ")
 
 
-def _fly(args, threads: int) -> list[dict]:
+def _fly(args, threads: int, row_metrics=None) -> list[dict]:
     """Fly a batch; a divergence stops a batch, so the diverged run is set aside (its message
-    kept) and the others flown again, until the batch succeeds."""
+    kept) and the others flown again, until the batch succeeds. ``row_metrics(batch, onsets)``
+    gives the rows of a successful batch (default :func:`chunk_metrics`; ``hiform tune`` adds
+    its own metrics)."""
     from hiform.result import ExitStatus
 
+    row_metrics = chunk_metrics if row_metrics is None else row_metrics
     batch = args.fly(threads=threads, buffers=_BUFFERS)
     if batch.status == ExitStatus.SUCCESS and len(batch.t) >= 2:
         onsets = [_first_onset(c) for c in args.cases]
-        return [dict(r, status="success", message=batch.message) for r in chunk_metrics(batch, onsets)]
+        return [dict(r, status="success", message=batch.message) for r in row_metrics(batch, onsets)]
     m = _SAMPLE.match(batch.message)
     n = len(args.controllers)
     if batch.status == ExitStatus.DIVERGED and m and int(m.group(1)) < n:
@@ -185,13 +188,13 @@ def _fly(args, threads: int) -> list[dict]:
         rows[bad] = {"status": "diverged", "message": batch.message[m.end():], "settled": False}
         rest = [j for j in range(n) if j != bad]
         if rest:
-            for j, r in zip(rest, _fly(args.select(rest), threads)):
+            for j, r in zip(rest, _fly(args.select(rest), threads, row_metrics)):
                 rows[j] = r
         return rows  # type: ignore[return-value]
     if n > 1:  # no sample named: halve the batch
         half = n // 2
         parts = [list(range(half)), list(range(half, n))]
-        return [r for part in parts for r in _fly(args.select(part), threads)]
+        return [r for part in parts for r in _fly(args.select(part), threads, row_metrics)]
     return [{"status": "diverged", "message": batch.message, "settled": False}]
 
 

@@ -1,0 +1,74 @@
+"""Figures of a tuning study: the history (objective per trial, best so far) and, for several
+objectives, the Pareto front."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+__all__ = ["plot_history", "plot_pareto"]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_history(spec, study, path: Path) -> Path:
+    """One panel per objective: each complete trial's value (pruned trials as ticks at the
+    bottom) and the best so far."""
+    plt = _plt()
+    trials = study.get_trials(deepcopy=False)
+    n = len(spec.objectives)
+    fig, axes = plt.subplots(n, 1, figsize=(7, 2.6 * n + 0.4), squeeze=False)
+    for k, (obj, ax) in enumerate(zip(spec.objectives, axes[:, 0])):
+        xs = [t.number for t in trials if t.state.name == "COMPLETE"]
+        ys = [t.values[k] for t in trials if t.state.name == "COMPLETE"]
+        ax.plot(xs, ys, "o", ms=3, color="tab:blue", label="trial")
+        best, run = [], math.inf if obj.direction == "minimize" else -math.inf
+        for y in ys:
+            run = min(run, y) if obj.direction == "minimize" else max(run, y)
+            best.append(run)
+        if xs:
+            ax.step(xs, best, where="post", color="tab:red", label="best so far")
+        pruned = [t.number for t in trials if t.state.name == "PRUNED"]
+        if pruned:
+            ax.plot(pruned, [min(ys) if ys else 0.0] * len(pruned), "|", color="grey",
+                    label=f"pruned ({len(pruned)})")
+        if ys and min(ys) > 0 and max(ys) / min(ys) > 100:
+            ax.set_yscale("log")
+        ax.set_ylabel(obj.name)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1, 0].set_xlabel("trial")
+    fig.suptitle(spec.description or "hiform tune", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_pareto(spec, study, path: Path) -> Path:
+    """The first two objectives of every complete trial, the Pareto front highlighted."""
+    plt = _plt()
+    done = [t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
+    front = {t.number for t in study.best_trials}
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    a, b = spec.objectives[0].name, spec.objectives[1].name
+    ax.plot([t.values[0] for t in done], [t.values[1] for t in done], "o", ms=3, color="tab:blue",
+            alpha=0.5, label="trial")
+    f = sorted((t for t in done if t.number in front), key=lambda t: t.values[0])
+    ax.plot([t.values[0] for t in f], [t.values[1] for t in f], "o-", color="tab:red",
+            label=f"Pareto front ({len(f)})")
+    ax.set_xlabel(a)
+    ax.set_ylabel(b)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
