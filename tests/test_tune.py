@@ -1,0 +1,194 @@
+"""hiform tune: gains recovered from targets hiform made itself, resume after a SIGKILL, the
+same seed giving the same trials, spec errors, outputs."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("optuna")
+
+from hiform.cli import main  # noqa: E402
+from hiform.studies.tune import evaluate_round, tune  # noqa: E402
+from hiform.studies.tune_spec import tune_spec_from_dict  # noqa: E402
+
+CHAIN = {"controller": "lqr-i", "reference": "step", "duration_s": 10.0,
+         "formation.shape": "chain", "formation.n_drones": 3}
+Z_WEIGHT = {"key": "lqr-i.q_diag.11", "low": 100.0, "high": 30000.0, "log": True}
+
+
+def _spec(**kw):
+    d = {"seed": 1, "base": dict(CHAIN), "param": [dict(Z_WEIGHT)],
+         "objective": [{"metric": "t_PE_s"}]}
+    d.update(kw)
+    return d
+
+
+def _trials(out_dir: Path):
+    """(round, slot) -> (params, values) of the finished trials of a study folder."""
+    import optuna
+
+    from hiform.studies.tune import STUDY_NAME, storage_of
+
+    study = optuna.load_study(study_name=STUDY_NAME, storage=storage_of(out_dir))
+    return {(t.user_attrs["round"], t.user_attrs["slot"]): (t.params, t.values, t.state.name)
+            for t in study.get_trials() if t.state.name in ("COMPLETE", "PRUNED")}
+
+
+def test_gain_recovered_from_its_own_metrics(tmp_path):
+    """Fly q_Z = 3000, take its KE_max, t_PE and deepest-level error as targets, start the tuner
+    at the default q_Z = 1000 (trial 0): it lands within 10 % of 3000 (TPE, 32 trials)."""
+    true_q = 3000.0
+    row = evaluate_round(tune_spec_from_dict(_spec()), [[true_q]])[0][0]
+    terms = [{"metric": m, "target": row[m], "relative": True}
+             for m in ("KE_max_J", "t_PE_s", "deepest_level_mean_error_m")]
+    spec = tune_spec_from_dict(_spec(objective=[{"name": "loss", "term": terms}]))
+    assert spec.params[0].default == 1000.0
+    s = tune(spec, tmp_path / "rec", trials=32, batch=8, outputs=False)
+    assert s.n_trials == 32
+    got = s.best_params["lqr-i.q_diag.11"]
+    assert abs(got / true_q - 1) < 0.10, got
+    trials = _trials(tmp_path / "rec")
+    assert trials[(0, 0)][0] == {"lqr-i.q_diag.11": 1000.0}     # the defaults are trial 0
+    assert s.best_values[0] < trials[(0, 0)][1][0] * 1e-2
+
+
+def test_same_seed_same_trials_other_seed_others(tmp_path):
+    spec = tune_spec_from_dict(_spec(startup_trials=3))
+    tune(spec, tmp_path / "a", trials=10, batch=4, outputs=False)
+    tune(spec, tmp_path / "b", trials=10, batch=4, outputs=False)
+    tune(spec, tmp_path / "c", trials=10, batch=4, seed=2, outputs=False)
+    a, b, c = (_trials(tmp_path / n) for n in "abc")
+    assert len(a) == 10 and a == b
+    assert [a[k][0] for k in sorted(a)][1:] != [c[k][0] for k in sorted(c)][1:]
+    # a different batch size refuses to resume the study
+    from hiform.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="batch"):
+        tune(spec, tmp_path / "a", trials=12, batch=3, resume=True, outputs=False)
+
+
+SLOW = dict(CHAIN, **{"duration_s": 25.0, "formation.shape": "tree", "formation.n_drones": 40})
+
+
+def test_killed_study_resumes_and_finishes(tmp_path):
+    """SIGKILL the tuner while its second round flies; --resume flies the trials it left
+    running again and ends with the trials of an uninterrupted study."""
+    d = _spec(base=dict(SLOW), startup_trials=3)
+    spec_file = tmp_path / "spec.toml"
+    import tomli_w
+
+    spec_file.write_text(tomli_w.dumps(d), encoding="utf-8")
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"),
+               OPENBLAS_NUM_THREADS="1")
+    code = "import sys; from hiform.cli import main; sys.exit(main())"
+    proc = subprocess.Popen([sys.executable, "-c", code, "tune", str(spec_file), "--out", str(out),
+                             "--trials", "12", "--batch", "4"], env=env, stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        line = ""
+        while not line.startswith("round 0") and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            if not line and proc.poll() is not None:
+                break
+        assert line.startswith("round 0"), line
+        time.sleep(0.2)           # round 1 is flying: its trials are RUNNING in the journal
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+    before = _trials(out)
+    assert 4 <= len(before) < 12
+    s = tune(tune_spec_from_dict(d, root=tmp_path), out, trials=12, batch=4, resume=True, outputs=False)
+    assert s.n_resumed >= 1 and s.n_trials == 12
+    resumed = _trials(out)
+    whole = tune(tune_spec_from_dict(d, root=tmp_path), tmp_path / "whole", trials=12, batch=4,
+                 outputs=False)
+    assert whole.n_resumed == 0
+    assert resumed == _trials(tmp_path / "whole")
+
+
+def test_cli_writes_gains_that_run_accepts(tmp_path, capsys):
+    """Two objectives (NSGA-II): the best gains file flies with hiform run --gains and gives
+    the re-flown trial's metrics; best.json has the control cost; both figures are written."""
+    import tomli_w
+
+    base = {"controller": "lqr-i", "reference": "step", "duration_s": 6.0}
+    d = {"seed": 4, "sampler": "nsga2", "base": base, "param": [dict(Z_WEIGHT)],
+         "objective": [{"name": "settling", "metric": "t_PE_s"},
+                       {"name": "cost", "metric": "control_cost"}]}
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(tomli_w.dumps(d), encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["tune", str(spec_file), "--out", str(out), "--trials", "6", "--batch", "3"]) == 0
+    for name in ("best_gains.toml", "best.json", "trials.csv", "history.png", "pareto.png"):
+        assert (out / name).stat().st_size > 0
+    best = json.loads((out / "best.json").read_text())
+    step = best["scenarios"]["step"]
+    assert step["control_cost"]["total"] > 0 and step["status"] == "success"
+    capsys.readouterr()
+    assert main(["run", "--controller", "lqr-i", "--duration", "6", "--gains",
+                 str(out / "best_gains.toml"), "--json"]) == 0
+    ran = json.loads(capsys.readouterr().out)
+    assert ran["KE_max_J"] == pytest.approx(step["KE_max_J"], rel=1e-12, abs=0.0)
+    assert best["values"]["cost"] == pytest.approx(step["control_cost"]["total"], rel=1e-9, abs=0.0)
+
+
+def test_constraint_violations_are_pruned(tmp_path, capsys):
+    import tomli_w
+
+    d = _spec(constraints={"min_separation_m": 50.0})
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(tomli_w.dumps(d), encoding="utf-8")
+    assert main(["tune", str(spec_file), "--out", str(tmp_path / "o"), "--trials", "3"]) == 1
+    assert "no trial met the constraints" in capsys.readouterr().out
+    trials = _trials(tmp_path / "o")
+    assert {s for _, _, s in trials.values()} == {"PRUNED"}
+
+
+BAD = {
+    "metric": ({"objective": [{"metric": "speed"}]}, "metric: expected one of"),
+    "range": ({"param": [dict(Z_WEIGHT, low=5000.0, high=100.0)]}, "must be below high"),
+    "key": ({"param": [dict(Z_WEIGHT, key="lqr-i.q_diag.99")]}, "q_diag"),
+    "default": ({"param": [dict(Z_WEIGHT, low=2000.0)]}, "outside"),
+    "paper": ({"objective": [{"metric": "KE_max_J", "target": "paper"}]}, "paper's formation"),
+    "cmaes": ({"sampler": "cmaes", "objective": [{"metric": "t_PE_s"}, {"metric": "KE_max_J"}]},
+              "one objective"),
+    "owner": ({"param": [{"key": "smc-pd.k_factors.0", "low": 1.0, "high": 90.0}]}, "setting of smc-pd"),
+    "top": ({"trails": 4}, "unknown key"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_bad_spec_is_one_line_exit_2(tmp_path, capsys, name):
+    import tomli_w
+
+    change, match = BAD[name]
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(tomli_w.dumps(_spec(**change)), encoding="utf-8")
+    assert main(["tune", str(spec_file), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and match in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_dask_rounds_equal_in_process(tmp_path):
+    """A round flown on a LocalCluster (two scenarios: one chunk per reference) gives the
+    trials flown in this process."""
+    pytest.importorskip("distributed")
+    d = _spec(scenario=[{"name": "step", "reference": "step"}, {"name": "eight", "reference": "eight"}])
+    spec = tune_spec_from_dict(d)
+    tune(spec, tmp_path / "here", trials=4, batch=2, outputs=False)
+    tune(spec, tmp_path / "dask", trials=4, batch=2, workers=1, outputs=False)
+    assert _trials(tmp_path / "here") == _trials(tmp_path / "dask")
