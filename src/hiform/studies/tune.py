@@ -13,11 +13,14 @@ Layout of the output folder ``DIR``:
 * ``best_gains.toml``: the best trial's controller settings as a gains file (``hiform run
   --gains``, a sweep's ``gains =``); ``best.json``: the best trial re-flown in every scenario
   with its full metrics (``hiform run --json``'s, the control cost included);
-* ``trials.csv``; ``history.png`` (objective per trial, best so far); ``pareto.png`` with
-  several objectives.
+  (and the defaults' trial 0 as ``defaults_scenarios``);
+* ``trials.csv``; ``history.png`` (objective per trial, best so far); ``before_after.png``
+  (potential and kinetic energy and the closest distance over time, trial 0 against the best,
+  first scenario); ``pareto.png`` with several objectives.
 
 **Constraints.** A trial that diverges in any scenario (a divergence stops its flight at once),
-comes closer than ``min_separation_m`` or (``settled = true``) does not end settled is told as
+comes closer than ``min_separation_m``, exceeds a bound of ``max`` or (``settled = true``) does
+not end settled is told as
 *pruned*, with the reason in its ``violation`` user attribute.
 
 **Determinism and resume.** Round ``r``'s sampler is made afresh with the seed
@@ -217,6 +220,10 @@ def trial_values(spec: TuneSpec, rows: list[dict]) -> tuple[list[float] | None, 
                           f"({r.get('min_separation_pair')})")
         if spec.require_settled and not r.get("settled"):
             return None, f"{name}: did not end settled"
+        for m, bound in spec.max_metrics.items():
+            v = _metric(r, m)
+            if not v <= bound:
+                return None, f"{name}: {m} {v:.6g} > {bound:g}"
     values = [sum(term_value(spec, t, rows) for t in o.terms) for o in spec.objectives]
     if not all(math.isfinite(v) for v in values):
         return None, "an objective is not finite (a metric without a value)"
@@ -458,9 +465,10 @@ def best_gains(spec: TuneSpec, params: dict) -> dict:
     return {spec.controller: out}
 
 
-def refly(spec: TuneSpec, params: dict) -> dict:
+def refly(spec: TuneSpec, params: dict, results: dict | None = None) -> dict:
     """The trial ``params`` flown again in every scenario, with ``hiform run --json``'s metrics
-    and the control cost (total and per level)."""
+    and the control cost (total and per level); ``results`` (a dict) receives each scenario's
+    :class:`~hiform.result.SimResult`."""
     from hiform import metrics
     from hiform.metrics.summary import to_json_metrics
     from hiform.studies.build import batch_args
@@ -471,9 +479,12 @@ def refly(spec: TuneSpec, params: dict) -> dict:
         args = batch_args(study, [j])
         batch = args.fly(threads=1)
         res = batch.result(0)
+        if results is not None:
+            results[name] = res
         row: dict[str, Any] = {"reference": args.references[0], "status": res.status.value,
                                "message": res.message}
         row.update(to_json_metrics(res))
+        row["PE_overshoot_pct"] = float(metrics.stepinfo(res.t, metrics.potential_energy(res)).overshoot)
         cost = metrics.control_cost(res)
         row["control_cost"] = {"total": cost.swarm_total(),
                                "per_level": {str(lv): v for lv, v in cost.per_level().items()}}
@@ -495,7 +506,7 @@ def write_outputs(spec: TuneSpec, study, out_dir: Path) -> dict:
     objectives) ``pareto.png``; returns the best trial's summary (empty without one)."""
     import tomli_w
 
-    from hiform.studies.tune_plot import plot_history, plot_pareto
+    from hiform.studies.tune_plot import plot_before_after, plot_history, plot_pareto
 
     rows = []
     for t in study.get_trials(deepcopy=False):
@@ -518,13 +529,22 @@ def write_outputs(spec: TuneSpec, study, out_dir: Path) -> dict:
     gains = best_gains(spec, dict(best.params))
     (out_dir / "best_gains.toml").write_text(
         f"# hiform tune: trial {best.number} of {out_dir}\n" + tomli_w.dumps(gains), encoding="utf-8")
+    flown: dict = {}
     summary = {"trial": best.number, "values": dict(zip([o.name for o in spec.objectives], best.values)),
                "params": dict(best.params),
                "other_params": {k: v for k, v in best.params.items() if not k.startswith(spec.controller + ".")},
-               "defaults_values": None, "scenarios": refly(spec, dict(best.params))}
+               "defaults_values": None, "defaults_state": None,
+               "scenarios": refly(spec, dict(best.params), flown)}
     t0 = next((t for t in study.get_trials(deepcopy=False) if t.user_attrs.get("defaults")), None)
-    if t0 is not None and t0.values is not None:
-        summary["defaults_values"] = dict(zip([o.name for o in spec.objectives], t0.values))
+    if t0 is not None:
+        summary["defaults_state"] = t0.state.name
+        if t0.values is not None:
+            summary["defaults_values"] = dict(zip([o.name for o in spec.objectives], t0.values))
+        before: dict = {}
+        summary["defaults_scenarios"] = refly(spec, dict(t0.params), before)
+        first = spec.scenarios[0][0]
+        plot_before_after(before[first], flown[first], out_dir / "before_after.png",
+                          f"{first}: trial 0 (defaults) and trial {best.number} (best)")
     (out_dir / "best.json").write_text(json.dumps(summary, indent=1, default=_json_default),
                                        encoding="utf-8")
     return summary

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-__all__ = ["plot_history", "plot_pareto"]
+__all__ = ["plot_history", "plot_pareto", "plot_before_after"]
 
 
 def _plt():
@@ -68,6 +68,41 @@ def plot_pareto(spec, study, path: Path) -> Path:
     ax.set_ylabel(b)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_before_after(before, after, path: Path, title: str = "") -> Path:
+    """Potential and kinetic energy of the swarm over time and the closest distance between
+    two drones, of two flights (trial 0 and the best)."""
+    import numpy as np
+
+    from hiform import metrics
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    for res, label, color in ((before, "trial 0 (defaults)", "tab:grey"), (after, "best", "tab:red")):
+        pe = metrics.potential_energy(res)
+        t_pe = metrics.t_pe(res)
+        axes[0].plot(res.t, pe, color=color, label=f"{label}: t_PE {t_pe:.2f} s")
+        ke = metrics.kinetic_energy(res)
+        axes[1].plot(res.t, ke, color=color, label=f"{label}: KE_max {np.max(ke):.0f} J")
+        p = res.pos_w                                   # (T, N, 3)
+        step = max(1, len(res.t) // 400)
+        d = np.linalg.norm(p[::step, :, None, :] - p[::step, None, :, :], axis=-1)
+        n = d.shape[1]
+        d[:, np.arange(n), np.arange(n)] = np.inf
+        dmin = d.reshape(d.shape[0], -1).min(axis=1)
+        axes[2].plot(res.t[::step], dmin, color=color, label=f"{label}: {dmin.min():.2f} m")
+    axes[2].axhline(0.5, color="k", ls=":", lw=1)
+    for ax, ylabel in zip(axes, ("potential energy [J]", "kinetic energy [J]", "closest pair [m]")):
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -39,6 +39,7 @@ A spec is a TOML file:
     [constraints]
     min_separation_m = 0.5            # default 0.5; a trial closer than this is pruned
     settled = false                   # true: a trial that does not end settled is pruned
+    max = { KE_max_J = 200.0 }        # upper bounds of metrics, in every scenario
 
 A term is ``metric`` (:data:`METRICS`), optionally ``scenario`` (one scenario's value instead of
 the aggregate ``over`` all), ``target`` (a number, or ``"paper"``: the paper's Table 4 value of
@@ -141,6 +142,7 @@ class TuneSpec:
     startup_trials: int | None = None
     min_separation_m: float = 0.5
     require_settled: bool = False
+    max_metrics: dict = field(default_factory=dict)
     description: str = ""
     root: Path = Path(".")
     source: dict = field(default_factory=dict, compare=False)
@@ -155,7 +157,8 @@ class TuneSpec:
 
     @property
     def needs_cost(self) -> bool:
-        return any(t.metric == "control_cost" for o in self.objectives for t in o.terms)
+        return ("control_cost" in self.max_metrics
+                or any(t.metric == "control_cost" for o in self.objectives for t in o.terms))
 
 
 def load_tune_spec(path: str | Path) -> TuneSpec:
@@ -401,8 +404,17 @@ def tune_spec_from_dict(d: dict, *, source: str = "<spec>", root: Path | str = "
         raise ConfigError(f"{source}: sampler cmaes tunes numbers only (not choices)")
 
     cons = d.get("constraints", {})
-    if not isinstance(cons, dict) or set(cons) - {"min_separation_m", "settled"}:
-        raise ConfigError(f"{source}: constraints: a table of min_separation_m and settled")
+    if not isinstance(cons, dict) or set(cons) - {"min_separation_m", "settled", "max"}:
+        raise ConfigError(f"{source}: constraints: a table of min_separation_m, settled and max")
+    max_in = cons.get("max", {})
+    if not isinstance(max_in, dict):
+        raise ConfigError(f"{source}: constraints.max: a table of metric = upper bound")
+    bounds = {}
+    for m, v in max_in.items():
+        if m not in METRICS or m == "d_min":
+            raise ConfigError(f"{source}: constraints.max.{m}: expected a metric of "
+                              f"{', '.join(k for k in METRICS if k != 'd_min')}")
+        bounds[m] = _num(v, f"{source}: constraints.max.{m}")
     min_sep = _num(cons.get("min_separation_m", 0.5), f"{source}: constraints.min_separation_m")
     settled = cons.get("settled", False)
     if not isinstance(settled, bool):
@@ -411,6 +423,7 @@ def tune_spec_from_dict(d: dict, *, source: str = "<spec>", root: Path | str = "
     spec = TuneSpec(base=base, params=tuple(params), objectives=tuple(objectives),
                     scenarios=scenarios, seed=seed, sampler=sampler, trials=trials, batch=batch,
                     startup_trials=startup, min_separation_m=min_sep, require_settled=settled,
+                    max_metrics=bounds,
                     description=description, root=root, source=dict(d))
     # paper targets need a paper reference and the paper's formation
     for o in objectives:
