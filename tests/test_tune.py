@@ -192,3 +192,13 @@ def test_dask_rounds_equal_in_process(tmp_path):
     tune(spec, tmp_path / "here", trials=4, batch=2, outputs=False)
     tune(spec, tmp_path / "dask", trials=4, batch=2, workers=1, outputs=False)
     assert _trials(tmp_path / "here") == _trials(tmp_path / "dask")
+
+
+@pytest.mark.parametrize("name", ["lqr_tree50.toml", "smc_paper_calibration.toml"])
+def test_shipped_tuning_specs_validate(name):
+    from hiform.examples import example_files
+    from hiform.studies.tune_spec import load_tune_spec
+
+    path = next(p for p in example_files() if p.name == name and p.parent.name == "tune")
+    spec = load_tune_spec(path)
+    assert spec.seed is not None and spec.params and spec.objectives

@@ -1,5 +1,6 @@
 """hiform's examples, shipped with the package: formation files (one per feature of the format),
-a user-defined controller (``custom_pd.py``) and study specs (``studies/*.toml``, ``hiform sweep``).
+a user-defined controller (``custom_pd.py``), study specs (``studies/*.toml``, ``hiform sweep``)
+and tuning specs (``tune/*.toml``, ``hiform tune``).
 ``hiform examples`` lists them and ``hiform examples --copy DIR`` copies them out, to read, edit
 and fly."""
 
@@ -14,10 +15,10 @@ __all__ = ["example_files", "example_summary", "copy_examples"]
 
 def example_files() -> list[Path]:
     """The example files, sorted by name (``.toml`` formation files and ``.py`` scripts), then the
-    study specs of ``studies/``."""
+    study specs of ``studies/`` and the tuning specs of ``tune/``."""
     root = Path(str(resources.files(__name__)))
     files = sorted(p for p in root.iterdir() if p.suffix in (".toml", ".py") and p.name != "__init__.py")
-    return files + sorted((root / "studies").glob("*.toml"))
+    return files + sorted((root / "studies").glob("*.toml")) + sorted((root / "tune").glob("*.toml"))
 
 
 def copy_examples(directory: str | Path) -> list[Path]:
@@ -28,7 +29,7 @@ def copy_examples(directory: str | Path) -> list[Path]:
     written = []
     root = Path(str(resources.files(__name__)))
     for src in example_files():
-        dst = out / src.relative_to(root)   # studies/ keep their folder
+        dst = out / src.relative_to(root)   # studies/ and tune/ keep their folder
         if not dst.exists():
             dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(src, dst)

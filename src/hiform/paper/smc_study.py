@@ -38,7 +38,7 @@ from hiform.control.smc_pd import SmcPd
 from hiform.paper import published
 from hiform.paper.convergence import CONVERGENCE_TOL_S, halved_step_substeps, t_pe_converged
 
-__all__ = ["READINGS", "DEFAULT_READING", "reading", "calibrate_k_t", "evaluate", "run_study",
+__all__ = ["READINGS", "DEFAULT_READING", "reading", "calibrate_k_t", "evaluate", "run_study", "table_residuals",
            "CONVERGENCE_TOL_S"]
 
 _APPENDIX_C = (0.25, 4.0, 8.0, 0.5)
@@ -229,3 +229,30 @@ def run_study(readings: Iterable[dict] = READINGS, *,
         if progress is not None:
             progress(row)
     return rows
+
+
+def table_residuals(settings: dict, *, substeps: int | None = None) -> dict:
+    """Residuals of SMC-PD with ``settings`` (:class:`SmcPd` keywords) against every SMC-PD
+    number of the paper: Table 4's six entries and Tables 5-7's reliable distances.
+
+    Returns ``{"table4": {"rms_rel": ..., "entries": {"step.KE_max_J": (ours, paper), ...}},
+    "table5": {"mean_abs_m": ..., "rms_m": ..., "worst_m": ...}, "table6": ..., "table7": ...}``:
+    ``rms_rel`` is the root mean square of the relative deviations of Table 4's entries, the
+    distance residuals are over the pairs :data:`published.UNRELIABLE_PAIRS` leaves. Each
+    reference flies at its default duration (``hiform run``'s).
+    """
+    out: dict = {"table4": {"entries": {}}}
+    rel = []
+    for ref in published.PAPER_REFERENCES:
+        r = _run(settings, ref, substeps)
+        row = published.table4(ref)
+        for metric, key, ours in (("KE_max_J", "KE_max_smc_pd_J", metrics.ke_max(r)),
+                                  ("t_PE_s", "t_PE_smc_pd_s", metrics.t_pe(r))):
+            out["table4"]["entries"][f"{ref}.{metric}"] = (float(ours), float(row[key]))
+            rel.append((ours - row[key]) / row[key])
+        dev = np.abs(list(_deviations(metrics.min_distances(r), ref).values()))
+        out[f"table{published.DISTANCE_TABLE_NUMBER[ref]}"] = {
+            "mean_abs_m": float(dev.mean()), "rms_m": float(np.sqrt(np.mean(dev ** 2))),
+            "worst_m": float(dev.max()), "pairs": int(dev.size)}
+    out["table4"]["rms_rel"] = float(np.sqrt(np.mean(np.square(rel))))
+    return out

@@ -64,6 +64,13 @@ def plot_pareto(spec, study, path: Path) -> Path:
     f = sorted((t for t in done if t.number in front), key=lambda t: t.values[0])
     ax.plot([t.values[0] for t in f], [t.values[1] for t in f], "o-", color="tab:red",
             label=f"Pareto front ({len(f)})")
+    t0 = next((t for t in done if t.user_attrs.get("defaults")), None)
+    if t0 is not None:
+        ax.plot([t0.values[0]], [t0.values[1]], "s", color="k", label="trial 0 (defaults)")
+    for k, setter in enumerate((ax.set_xscale, ax.set_yscale)):
+        vals = [t.values[k] for t in done]
+        if vals and min(vals) > 0 and max(vals) / min(vals) > 100:
+            setter("log")
     ax.set_xlabel(a)
     ax.set_ylabel(b)
     ax.grid(alpha=0.3)
