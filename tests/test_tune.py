@@ -58,8 +58,13 @@ def test_gain_recovered_from_its_own_metrics(tmp_path):
     assert s.best_values[0] < trials[(0, 0)][1][0] * 1e-2
 
 
-def test_same_seed_same_trials_other_seed_others(tmp_path):
-    spec = tune_spec_from_dict(_spec(startup_trials=3))
+Z_INTEGRAL = {"key": "lqr-i.q_diag.14", "low": 3000.0, "high": 1e6, "log": True}
+
+
+@pytest.mark.parametrize("sampler", ["tpe", "cmaes", "nsga2"])
+def test_same_seed_same_trials_other_seed_others(tmp_path, sampler):
+    spec = tune_spec_from_dict(_spec(startup_trials=3, sampler=sampler,
+                                     param=[dict(Z_WEIGHT), dict(Z_INTEGRAL)]))
     tune(spec, tmp_path / "a", trials=10, batch=4, outputs=False)
     tune(spec, tmp_path / "b", trials=10, batch=4, outputs=False)
     tune(spec, tmp_path / "c", trials=10, batch=4, seed=2, outputs=False)

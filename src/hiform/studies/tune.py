@@ -77,7 +77,7 @@ def _round_seed(seed: int, r: int) -> int:
     return int(np.random.SeedSequence(seed, spawn_key=(2, r)).generate_state(1, np.uint32)[0])
 
 
-def _sampler(spec: TuneSpec, seed: int, r: int):
+def _sampler(spec: TuneSpec, seed: int, r: int, batch: int):
     import optuna
 
     s = _round_seed(seed, r)
@@ -88,9 +88,9 @@ def _sampler(spec: TuneSpec, seed: int, r: int):
             import cmaes  # noqa: F401
         except ImportError:
             raise ConfigError("sampler cmaes needs the cmaes package: pip install 'hiform[tune]'") from None
-        return optuna.samplers.CmaEsSampler(seed=s, popsize=max(spec.batch, 2), n_startup_trials=1)
+        return optuna.samplers.CmaEsSampler(seed=s, popsize=max(batch, 2), n_startup_trials=1)
     if spec.sampler == "nsga2":
-        return optuna.samplers.NSGAIISampler(seed=s, population_size=max(spec.batch, 2))
+        return optuna.samplers.NSGAIISampler(seed=s, population_size=max(batch, 2))
     kw = {} if spec.startup_trials is None else {"n_startup_trials": spec.startup_trials}
     with warnings.catch_warnings():   # multivariate TPE is "experimental"
         warnings.simplefilter("ignore")
@@ -373,7 +373,7 @@ def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None
             n_ask = min(k - in_round, total - len(done))
             if n_ask <= 0:
                 break
-            study.sampler = _sampler(spec, seed, r)
+            study.sampler = _sampler(spec, seed, r, k)
             asked = [study.ask(dists) for _ in range(n_ask)]
             for j, t in enumerate(asked):
                 if t.user_attrs.get("slot") is None:

@@ -7,10 +7,11 @@ A spec is a TOML file:
 
     description = "LQR-I: shortest settling of a 50-drone tree"
     seed = 1                          # sampler seed (--seed overrides it)
-    sampler = "tpe"                   # tpe | cmaes | nsga2 | random
+    sampler = "tpe"                   # tpe | cmaes | nsga2 | random (CMA-ES's population and
+                                      # NSGA-II's are the batch)
     trials = 40                       # total trials, the defaults' trial 0 included (--trials)
     batch = 8                         # trials asked and told per round (--batch)
-    startup_trials = 8                # TPE / NSGA-II: random trials before the model takes over
+    startup_trials = 8                # TPE: random trials before its model takes over (default 10)
 
     [base]                            # the scenario, as a sweep's [base] (gains = FILE too)
     controller = "lqr-i"
