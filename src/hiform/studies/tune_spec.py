@@ -167,6 +167,8 @@ def load_tune_spec(path: str | Path) -> TuneSpec:
     from hiform.studies.spec import _read_toml
 
     path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: cannot read the tuning spec: no such file")
     return tune_spec_from_dict(_read_toml(path), source=str(path), root=path.resolve().parent)
 
 
