@@ -108,10 +108,11 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
 
     Examples
     --------
-    >>> from hiform.runtime import fly                                   # doctest: +SKIP
-    >>> run = fly(controller="lqr-i", duration_s=1.0, control_rate_hz=100)  # doctest: +SKIP
-    >>> len(run.runtime["pids"]), run.result.status.value               # doctest: +SKIP
-    (10, 'success')
+    Ten drone processes for one second (``tests/test_runtime.py`` runs this and checks it)::
+
+        from hiform.runtime import fly
+        run = fly(controller="lqr-i", duration_s=1.0, control_rate_hz=100)
+        len(run.runtime["pids"]), run.result.status.value   # (10, 'success')
     """
     from hiform.runtime.node import serve, settings_fingerprint
     from hiform.runtime.recorder import Recorder
