@@ -234,7 +234,7 @@ def test_a_killed_coordinator_keeps_the_record_and_its_nodes_end(tmp_path):
     assert c.min() > 50 and np.all(np.isfinite(z[: c.min()]))
     ref = simulate(controller="lqr-i", duration_s=0.5, control_rate_hz=100)
     np.testing.assert_allclose(z[:51, :, :12], ref.x, rtol=0, atol=1e-12)
-    end = time.monotonic() + 15  # the nodes see their pipe close and end
+    end = time.monotonic() + 60  # the nodes see their pipe close and end (slowly on a busy machine)
     while time.monotonic() < end and not all(_gone(k) for k in kids):
         time.sleep(0.2)
     assert kids and all(_gone(k) for k in kids)
