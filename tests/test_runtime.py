@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("zenoh")
+import zenoh  # noqa: E402,F401  (the test extra installs it: missing, these tests fail, never skip)
 
 from hiform import simulate  # noqa: E402
 from hiform.network import LinkSettings, Network  # noqa: E402

@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-pytest.importorskip("distributed")  # the cluster extra; the test extra includes it
+import distributed  # noqa: E402,F401  (the cluster extra; the test extra installs it: no skip)
 
 from hiform.cli import main  # noqa: E402
 from hiform.studies import read_results, run_study  # noqa: E402

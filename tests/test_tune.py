@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("optuna")
+import optuna  # noqa: E402,F401  (the test extra installs it: missing, these tests fail, never skip)
 
 from hiform.cli import main  # noqa: E402
 from hiform.studies.tune import evaluate_round, tune  # noqa: E402
@@ -191,7 +191,6 @@ def test_bad_spec_is_one_line_exit_2(tmp_path, capsys, name):
 def test_dask_rounds_equal_in_process(tmp_path):
     """A round flown on a LocalCluster (two scenarios: one chunk per reference) gives the
     trials flown in this process."""
-    pytest.importorskip("distributed")
     d = _spec(scenario=[{"name": "step", "reference": "step"}, {"name": "eight", "reference": "eight"}])
     spec = tune_spec_from_dict(d)
     tune(spec, tmp_path / "here", trials=4, batch=2, outputs=False)
