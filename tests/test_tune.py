@@ -31,8 +31,6 @@ def _spec(**kw):
 
 def _trials(out_dir: Path):
     """(round, slot) -> (params, values) of the finished trials of a study folder."""
-    import optuna
-
     from hiform.studies.tune import STUDY_NAME, storage_of
 
     study = optuna.load_study(study_name=STUDY_NAME, storage=storage_of(out_dir))
