@@ -193,7 +193,7 @@ def validate_gains(gains: Any, where: str, *,
     return checked
 
 
-@njit(inline="always")
+@njit
 def _sat(v, linear):
     if linear:
         return v
@@ -204,7 +204,7 @@ def _sat(v, linear):
     return v
 
 
-@njit(inline="always")
+@njit
 def _outer_loop(e, edot, kp, kd, lead_on, p_path, q, la, lb, lc, ld):
     """PD on one position error, with the lead compensator state ``q`` in series with the PD or
     on its P path only; returns the angle reference and ``q'``."""

@@ -9,7 +9,7 @@
 * :mod:`~hiform.engine.loop` -- the time loops, one entry point per way of stepping, so that a
   run compiles only what it uses.
 * :mod:`~hiform.engine.dispatch` -- the dispatcher (:func:`integrate`); :mod:`~hiform.engine.threads` -- the
-  session-compiled variants (threads, user laws, plain Python).
+  session-compiled variants (threads, user laws without a cache key, plain Python).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hiform._laws import law_argument
+from hiform._laws import law_argument, outlined
 from hiform.control.base import aux_size
 from hiform.engine.bundles import Chunks, Grid, Linear, Modes, Record, Refs, Timing
 from hiform.engine.loop import METHOD_CODES, Redo
@@ -90,7 +90,7 @@ def _rosw_redo(prob: ClosedLoopProblem, kernel, law, h: float) -> Redo:
     stable on the tree's fastest thrust loop (16 for the paper's drones at h = 10 ms)."""
     n, ns = prob.z0.shape
     p = prob.plant
-    rates = kernel.rosw.stiff_rates(law, prob.cp, p.params, p.thrust_gain, ns,
+    rates = kernel.rosw.stiff_rates(outlined(law), prob.cp, p.params, p.thrust_gain, ns,
                                     aux_size(prob.controller))
     tree = kernel.rosw.tree_ids(prob.order, prob.leader)
     tree_rate = np.zeros(n)

@@ -24,6 +24,7 @@ from collections import namedtuple
 import numpy as np
 
 from hiform._jit import njit
+from hiform._laws import outlined
 from hiform.engine.bundles import Eval, make_eval, make_scratch
 from hiform.engine.etd2 import CORRECT, PREDICT, etd2_buffers, etd2_step
 from hiform.engine.rhs import EVAL, STATUS_OK, check, eval_all, record
@@ -78,7 +79,7 @@ def run_etd2(law, timing, z, drones, refs, lin, modes, out):
     return STATUS_OK, rec, -1, timing.n_out, -1
 
 
-@njit
+@njit(inline="always")
 def _redo_flagged(law, t, gi, h, z, drones, grid, rw, redo, chunks, rk, s):
     """Redo the step from ``t`` with RK4 for the drones whose law changed mode within it (and
     their followers): ``redo.mtree[drone]`` substeps, a power of two dividing ``redo.mfb``;
@@ -145,8 +146,8 @@ def run_rosw(law, timing, z, drones, refs, modes, redo, chunks, out):
             gs = k * timing.substeps + sub
             r = _sample(k, sub, timing, rec)
             if rosw_step(law, gs, h, r, z, drones, refs, modes, ev, rw, out, s):
-                _redo_flagged(law, gs * h, gs * refs.steps.per_step, h, z, drones, refs.steps,
-                              rw, redo, chunks, rk, s)
+                _redo_flagged(outlined(law), gs * h, gs * refs.steps.per_step, h, z, drones,
+                              refs.steps, rw, redo, chunks, rk, s)
             else:
                 _take_new_states(z, rw.D)
             if r >= 0:
@@ -155,7 +156,7 @@ def run_rosw(law, timing, z, drones, refs, modes, redo, chunks, out):
         if status != STATUS_OK:
             return status, rec, drone, k + 1, comp
     if timing.n_out % timing.record_every == 0:
-        eval_all(law, timing.n_out * timing.substeps * h, timing.n_out * timing.substeps
+        eval_all(outlined(law), timing.n_out * timing.substeps * h, timing.n_out * timing.substeps
                  * refs.steps.per_step, z, drones, refs.steps, ev, s)
         record(rec, z, ev, out)
         rec += 1
@@ -248,7 +249,8 @@ def run_staged(law, method, timing, z, drones, refs, lin, modes, redo, chunks, o
                 rk4_steps(law, t, gi, 1, 1, h, z, drones.tree.order, chunks, drones, refs.steps,
                           rk, s)
             elif _rosw_staged_step(law, gs, h, z, drones, refs, modes, chunks, ev, rk, rw, s):
-                _redo_flagged(law, t, gi, h, z, drones, refs.steps, rw, redo, chunks, rk, s)
+                _redo_flagged(outlined(law), t, gi, h, z, drones, refs.steps, rw, redo, chunks, rk,
+                              s)
             else:
                 _take_new_states(z, rw.D)
         if k == timing.n_out:

@@ -8,12 +8,14 @@
 
 from __future__ import annotations
 
+import sys
+
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from hiform._laws import law_argument
+from hiform._laws import is_cacheable, law_argument
 from hiform.cases import Case, PlantArrays, get_case
 from hiform.control.base import Controller, aux_size, validate_controller
 from hiform.engine.bundles import Disturbance, Drones, Plant, Tree, make_eval, make_scratch
@@ -72,11 +74,16 @@ def controller_from_reference(ref: str):
         path = Path(where)
         if not path.is_file():
             raise ConfigError(f"controller {shown(ref, 120)}: no file {shown(where)}")
-        spec = importlib.util.spec_from_file_location(f"hiform_user_{path.stem}", path)
+        # Registered in sys.modules (importlib's recipe for a file import): a compiled law of
+        # the module is found again by name when its cached kernel is loaded (hiform._laws).
+        name = f"hiform_user_{path.stem}"
+        spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
         try:
             spec.loader.exec_module(module)
         except Exception as exc:  # the user's code: any error, reported in one line
+            del sys.modules[name]
             raise ConfigError(f"controller {shown(ref, 120)}: {where} failed to load: "
                               f"{_brief(exc)}") from None
     else:
@@ -106,8 +113,9 @@ def _is_compiled(fn) -> bool:
 
 def kernel_kind(law) -> str:
     """Which kernel variant runs ``law`` (:func:`hiform.engine.threads.kernel_variant`): the
-    cached one for the built-in laws, else one compiled in the session, or plain Python."""
-    if isinstance(law_argument(law), np.integer):
+    cached one for the built-in laws and keyed user laws (:func:`hiform._laws.law_argument`),
+    else one compiled in the session, or plain Python."""
+    if is_cacheable(law):
         return "cached"
     return "threaded" if _is_compiled(law) else "python"
 

@@ -100,7 +100,7 @@ def eval_range(law, t, gi, z, lo, hi, wv, use_wv, drones, grid, ev, s):
             AUX[i, k] = ab[k]
 
 
-@njit
+@njit(inline="always")
 def eval_all(law, t, gi, z, drones, grid, ev, s):
     """Closed-loop derivative ``ev.F`` (N, ns) of all drones at time ``t``, on one thread."""
     eval_range(law, t, gi, z, 0, z.shape[0], ev.F, False, drones, grid, ev, s)
@@ -144,7 +144,7 @@ def eval_threaded(law, t, gi, z, chunks, drones, grid, ev, s):
         _eval_chunks(law, t, gi, z, chunks, drones, grid, ev)
 
 
-@njit
+@njit(inline="always")
 def eval_serial(law, t, gi, z, chunks, drones, grid, ev, s):
     """:func:`eval_all` with :func:`eval_threaded`'s signature (``chunks`` ignored)."""
     eval_all(law, t, gi, z, drones, grid, ev, s)

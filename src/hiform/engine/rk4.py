@@ -14,7 +14,7 @@ from hiform.engine.rhs import EVAL, eval_range
 __all__ = ["rk4_steps"]
 
 
-@njit
+@njit(inline="always")
 def _eval_sel(law, t, gi, z, sel, chunks, drones, grid, ev, s):
     """:data:`EVAL` on all drones (``sel`` is then ``order``), else serially on ``sel``
     (whole trees, leaders first)."""
@@ -36,7 +36,7 @@ def _axpy_sel(sel, out, z, F, a):
             out[i, r] = z[i, r] + a * F[i, r]
 
 
-@njit
+@njit(inline="always")
 def rk4_steps(law, t, gq, m, stride, h, z, sel, chunks, drones, grid, work, s):
     """``m`` RK4 steps of size ``h`` from time ``t`` for the drones ``sel``, on the reference
     grid from index ``gq``, ``2 stride`` indices per step.

@@ -158,7 +158,7 @@ def _solve_row(i, ld, RA, RG, RC, gh, K):
         K[i, VZ] += gh * a * acc / (1.0 - gh * a * RG[i, VZ])
 
 
-@njit(inline="always")
+@njit
 def _solve_drone(i, ld, RA, RG, RC, gh, v, K):
     """:func:`_solve_row` from drone ``i``'s right-hand side ``v`` (ns,)."""
     for r in range(v.shape[0]):

@@ -7,8 +7,10 @@ imports of each other redirected to the copies:
 
 * ``"threaded"``: compiled in the session, not cached, with the threaded stage functions
   (:func:`hiform.engine.rhs.eval_threaded`, :func:`hiform.engine.etd2.etd2_predict_threaded`,
-  ...); for one formation split over threads, and for user laws compiled with Numba (a kernel
-  specialised on a user function cannot be cached, numba issue #6264).
+  ...); for one formation split over threads, and for the user laws compiled with Numba that
+  have no cache key (:func:`hiform._laws.user_law_key`: a kernel specialised on the function
+  object itself cannot be cached, numba issue #6264). A user law with a key runs in the cached
+  kernel like the built-in ones.
 * ``"python"``: plain Python (the decorators do nothing), for user laws that are not Numba
   functions.
 """

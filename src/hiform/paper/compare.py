@@ -178,8 +178,9 @@ def compare(controllers: Iterable[str], *, formation: str | Path | None = None,
         Show a progress bar on stderr and print the total time.
     jobs : int, optional
         Worker processes (default: up to 2, at most the CPUs; 1 runs everything here). A
-        controller by reference is made again in each worker; a user law compiles its kernel
-        once per process (about a minute on a busy 2-core machine).
+        controller by reference is made again in each worker; a user law's kernel is compiled
+        once (tens of seconds) and then loaded from Numba's disk cache by every later process
+        (:mod:`hiform._laws`).
 
     Returns
     -------
