@@ -22,7 +22,7 @@ from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.result import ExitStatus, SimResult
 from hiform.engine import STATUS_OK, ClosedLoopProblem, closed_loop_problem, integrate
 from hiform.engine.dispatch import check_memory, checked_threads
-from hiform.simulation import _divergence_message, default_duration_s, resolve_timing
+from hiform.simulation import _exit_of_run, _run_duration_s, resolve_timing
 
 __all__ = ["BatchResult", "simulate_batch", "monte_carlo"]
 
@@ -209,6 +209,41 @@ PARALLEL_MIN_DRONES = 256
 """Batches with at least this many drones in all are split over threads by sample."""
 
 
+def _stacked_problems(formation, ctrls, refs, cases, masses, model):
+    """The samples' problems and their forest: ``(probs, forest, drones per sample)``."""
+    probs = [closed_loop_problem(formation, c, r, case=k, model=model, plant_mass_kg=m)
+             for c, r, k, m in zip(ctrls, refs, cases, masses)]
+    return probs, _stack(probs), probs[0].z0.shape[0]
+
+
+def _batch_exit(prob, n, n_out, dt_s, status, drone, step, comp, z) -> tuple[ExitStatus, str]:
+    """The batch's status and message from the loop's; a divergence's message names the sample."""
+    exit_status, message = _exit_of_run(prob, n_out, dt_s, status, drone, step, comp, z)
+    if exit_status is ExitStatus.DIVERGED:
+        message = f"sample {drone // n}: " + message
+    return exit_status, message
+
+
+def _batch_result(probs, prob, b, rec, record_dt_s, outs, model, status, message, settings,
+                  **sampled) -> BatchResult:
+    """A :class:`BatchResult` of the first ``rec`` records ``outs = (z, u, setpoint, aux)`` of a
+    forest of ``b`` samples, split by sample; ``sampled``: the sampled-data fields."""
+    n = probs[0].z0.shape[0]
+    out_z, out_u, out_sp, out_aux = outs
+
+    def split(a):
+        return np.moveaxis(a[:rec].reshape(rec, b, n, *a.shape[2:]), 1, 0)
+
+    return BatchResult(
+        t=np.arange(rec) * record_dt_s, x=split(out_z)[..., :12], u=split(out_u),
+        setpoint=split(out_sp), mass_kg=prob.plant.mass_kg.reshape(b, n).copy(),
+        names=probs[0].names, leader=probs[0].leader, level=probs[0].level,
+        offset_m=probs[0].offset, g=float(model.g), status=status, message=message,
+        settings=settings,
+        aux={name: split(out_aux[..., k]) for k, name in enumerate(prob.controller.aux_names)},
+        **sampled)
+
+
 def simulate_batch(formation=None, controller="lqr-i", reference="step",
                    duration_s: float | None = None, *, n_samples: int | None = None,
                    case="nominal", plant_mass_kg: np.ndarray | None = None, dt_s: float = 0.01,
@@ -306,27 +341,13 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
                               faults=faults if per_sample_faults else [faults or []] * b, ground=ground,
                               seed=seed, clock_phase=clock_phase, discrete_design=discrete_design,
                               wall0=wall0)
-    probs = [closed_loop_problem(formation, c, r, case=k, model=model, plant_mass_kg=m)
-             for c, r, k, m in zip(ctrls, refs, cases, masses)]
-    prob = _stack(probs)
-    n = probs[0].z0.shape[0]
-    if duration_s is None:
-        duration_s = default_duration_s(probs[0].reference, cases[0], int(np.max(probs[0].level)))
-    duration_s, n_out, method, substeps, h = resolve_timing(
-        prob.controller, duration_s, dt_s, method, substeps, record_every)
+    probs, prob, n = _stacked_problems(formation, ctrls, refs, cases, masses, model)
+    duration_s, n_out, method, substeps, h = resolve_timing(  # the first sample's default duration
+        prob.controller, _run_duration_s(duration_s, probs[0], cases[0]), dt_s, method, substeps,
+        record_every)
     status, rec, drone, step, comp, z, outs = _integrate_samples(
         prob, n, b, n_out, h, substeps, method, int(record_every), model, threads, _buffers)
-    out_z, out_u, out_sp, out_aux = outs
-    if status == STATUS_OK:
-        exit_status, message = ExitStatus.SUCCESS, f"reached t = {n_out * dt_s:g} s"
-    else:
-        exit_status = ExitStatus.DIVERGED
-        message = f"sample {drone // n}: " + _divergence_message(prob, status, drone, step, comp,
-                                                                 z, dt_s)
-
-    def split(a):
-        return np.moveaxis(a[:rec].reshape(rec, b, n, *a.shape[2:]), 1, 0)
-
+    exit_status, message = _batch_exit(prob, n, n_out, dt_s, status, drone, step, comp, z)
     ctrl = prob.controller
     settings = {"controller": ctrl.name,
                 "reference": [r.name for r in prob.references], "case": [c.name for c in cases],
@@ -334,13 +355,8 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
                 "method": method, "record_every": int(record_every),
                 "hiform_version": hiform.__version__, "n_samples": b,
                 "wall_time_s": time.perf_counter() - wall0}
-    return BatchResult(
-        t=np.arange(rec) * (dt_s * record_every), x=split(out_z)[..., :12], u=split(out_u),
-        setpoint=split(out_sp), mass_kg=prob.plant.mass_kg.reshape(b, n).copy(),
-        names=probs[0].names, leader=probs[0].leader, level=probs[0].level,
-        offset_m=probs[0].offset, g=float(model.g), status=exit_status, message=message,
-        settings=settings,
-        aux={name: split(out_aux[..., k]) for k, name in enumerate(ctrl.aux_names)})
+    return _batch_result(probs, prob, b, rec, dt_s * record_every, outs, model, exit_status, message,
+                         settings)
 
 
 def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s, method, substeps,
@@ -360,13 +376,9 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
     ctrls = [get_controller(c) for c in ctrls]
     if discrete_design:
         ctrls = [c.sampled(timing.period_s) if hasattr(c, "sampled") else c for c in ctrls]
-    probs = [closed_loop_problem(formation, c, r, case=k, model=model, plant_mass_kg=m)
-             for c, r, k, m in zip(ctrls, refs, cases, masses)]
-    prob = _stack(probs)
-    n = probs[0].z0.shape[0]
-    if duration_s is None:
-        duration_s = default_duration_s(probs[0].reference, cases[0], int(np.max(probs[0].level)))
-    duration_s, n_out, _, _, _ = resolve_timing(prob.controller, duration_s, dt_s, "rk4", 1, record_every)
+    probs, prob, n = _stacked_problems(formation, ctrls, refs, cases, masses, model)
+    duration_s, n_out, _, _, _ = resolve_timing(
+        prob.controller, _run_duration_s(duration_s, probs[0], cases[0]), dt_s, "rk4", 1, record_every)
     default_net = getattr(formation, "network", None) or Network()
     nets = _per_sample(default_net if network is None else network, b, "network")
     seeds = [_checked_seed(s) for s in _per_sample(list(seed) if isinstance(seed, np.ndarray) else seed,
@@ -376,15 +388,7 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
     status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
         prob, timing, n_out, int(record_every), nets, f_time, f_kind, bool(ground),
         np.repeat(np.array(seeds, dtype=np.int64), n), bool(clock_phase), n)
-    if status == STATUS_OK:
-        exit_status, message = ExitStatus.SUCCESS, f"reached t = {n_out * dt_s:g} s"
-    else:
-        exit_status = ExitStatus.DIVERGED
-        message = f"sample {drone // n}: " + _divergence_message(prob, status, drone, step, comp, z, dt_s)
-
-    def split(a):
-        return np.moveaxis(a[:rec].reshape(rec, b, n, *a.shape[2:]), 1, 0)
-
+    exit_status, message = _batch_exit(prob, n, n_out, dt_s, status, drone, step, comp, z)
     ctrl = prob.controller
     events, net_stats = [], []
     all_events = event_list(prob, stats)
@@ -405,14 +409,9 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
                 "hiform_version": hiform.__version__, "n_samples": b,
                 "wall_time_s": time.perf_counter() - wall0}
     fail = np.where(np.isfinite(st.fail_t), st.fail_t, np.inf).reshape(b, n)
-    return BatchResult(
-        t=np.arange(rec) * (dt_s * record_every), x=split(out.z)[..., :12], u=split(out.u),
-        setpoint=split(out.sp), mass_kg=prob.plant.mass_kg.reshape(b, n).copy(),
-        names=probs[0].names, leader=probs[0].leader, level=probs[0].level,
-        offset_m=probs[0].offset, g=float(model.g), status=exit_status, message=message,
-        settings=settings,
-        aux={name: split(out.aux[..., k]) for k, name in enumerate(ctrl.aux_names)},
-        events=tuple(events),
+    return _batch_result(
+        probs, prob, b, rec, dt_s * record_every, (out.z, out.u, out.sp, out.aux), model,
+        exit_status, message, settings, events=tuple(events),
         drone_status=tuple(tuple(STATUS_NAMES[int(c)] for c in st.status[j * n:(j + 1) * n]) for j in range(b)),
         failed_at_s=fail, network=tuple(net_stats))
 

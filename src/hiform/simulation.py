@@ -107,11 +107,43 @@ def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
     return float(duration_s), n_out, method, int(substeps), dt_s / substeps
 
 
+def _run_duration_s(duration_s, prob, case) -> float:
+    """``duration_s``, or when it is None :func:`default_duration_s` of the problem's reference and
+    depth and of ``case``."""
+    if duration_s is not None:
+        return duration_s
+    return default_duration_s(prob.reference, case, int(np.max(prob.level)))
+
+
 def _divergence_message(prob, status, drone, step, comp, z, dt_s) -> str:
     label = STATE_NAMES[comp] if comp < 12 else f"controller state {comp - 12}"
     why = "became non-finite" if status == STATUS_NONFINITE else "left the valid range"
     return (f"drone {shown(prob.names[drone])} diverged at t = {step * dt_s:.2f} s: "
             f"{label} {why} ({z[drone, comp]:.3g})")
+
+
+def _exit_of_run(prob, n_out, dt_s, status, drone, step, comp, z) -> tuple[ExitStatus, str]:
+    """The :class:`ExitStatus` and message of a run from the loop's status: success at
+    ``n_out * dt_s``, or the divergence of ``drone`` at output step ``step`` in component ``comp``
+    (``z``: the state then)."""
+    if status == STATUS_OK:
+        return ExitStatus.SUCCESS, f"reached t = {n_out * dt_s:g} s"
+    return ExitStatus.DIVERGED, _divergence_message(prob, status, drone, step, comp, z, dt_s)
+
+
+def _sim_result(prob, ctrl, rec, record_dt_s, outs, *, model, status, message, settings,
+                **sampled) -> SimResult:
+    """A :class:`SimResult` of the first ``rec`` records ``outs = (z, u, setpoint, aux)`` of the
+    loop, sampled every ``record_dt_s``; ``sampled``: the sampled-data fields."""
+    out_z, out_u, out_sp, out_aux = outs
+    return SimResult(
+        t=np.arange(rec) * record_dt_s, x=out_z[:rec, :, :12], u=out_u[:rec], setpoint=out_sp[:rec],
+        names=prob.names, leader=prob.leader, level=prob.level, offset_m=prob.offset,
+        mass_kg=prob.plant.mass_kg.copy(), g=float(model.g), status=status, message=message,
+        settings=settings,
+        aux={name: out_aux[:rec, :, k] for k, name in enumerate(ctrl.aux_names)}
+        if len(ctrl.aux_names) else {},
+        **sampled)
 
 
 def simulate(formation=None, controller: str | Controller = "lqr-i",
@@ -217,21 +249,10 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
                                plant_mass_kg=plant_mass_kg)
     ctrl = prob.controller
     duration_s, n_out, method, substeps, h = resolve_timing(
-        ctrl, duration_s if duration_s is not None
-        else default_duration_s(prob.reference, case_obj, int(np.max(prob.level))),
-        dt_s, method, substeps, record_every)
+        ctrl, _run_duration_s(duration_s, prob, case_obj), dt_s, method, substeps, record_every)
     status, rec, drone, step, comp, z, outs = integrate(prob, n_out, h, substeps, method,
                                                          int(record_every), model, threads)
-    out_z, out_u, out_sp, out_aux = outs
-    p = prob.plant
-    na = len(ctrl.aux_names)
-    if status == STATUS_OK:
-        exit_status = ExitStatus.SUCCESS
-        message = f"reached t = {n_out * dt_s:g} s"
-    else:
-        exit_status = ExitStatus.DIVERGED
-        message = _divergence_message(prob, status, drone, step, comp, z, dt_s)
-    t = np.arange(rec) * (dt_s * record_every)
+    exit_status, message = _exit_of_run(prob, n_out, dt_s, status, drone, step, comp, z)
     settings = {
         "controller": ctrl.name,
         "controller_settings": ctrl.settings(),
@@ -241,12 +262,8 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         "wall_time_s": time.perf_counter() - wall0,
         "compiled": prob.kernel != "python",
     }
-    return SimResult(
-        t=t, x=out_z[:rec, :, :12], u=out_u[:rec], setpoint=out_sp[:rec], names=prob.names,
-        leader=prob.leader, level=prob.level, offset_m=prob.offset, mass_kg=p.mass_kg.copy(),
-        g=float(model.g), status=exit_status, message=message, settings=settings,
-        aux={name: out_aux[:rec, :, k] for k, name in enumerate(ctrl.aux_names)} if na else {},
-    )
+    return _sim_result(prob, ctrl, rec, dt_s * record_every, outs, model=model, status=exit_status,
+                       message=message, settings=settings)
 
 
 def _checked_seed(seed) -> int:
@@ -363,9 +380,7 @@ def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, ca
                                plant_mass_kg=plant_mass_kg)
     ctrl = prob.controller
     duration_s, n_out, _, _, _ = resolve_timing(
-        ctrl, duration_s if duration_s is not None
-        else default_duration_s(prob.reference, case, int(np.max(prob.level))),
-        dt_s, "rk4", 1, record_every)
+        ctrl, _run_duration_s(duration_s, prob, case), dt_s, "rk4", 1, record_every)
     faults = _checked_faults(faults)
     f_time, f_kind = fault_arrays(prob, faults)
     return SimpleNamespace(prob=prob, ctrl=ctrl, timing=timing, n_out=n_out, network=network, faults=faults,
@@ -385,20 +400,13 @@ def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0
 
     prob, ctrl, dt_s, n_out = run.prob, run.ctrl, run.dt_s, run.n_out
     record_every = run.record_every
-    na = len(ctrl.aux_names)
     early = int(np.count_nonzero((st.status == 3) & (st.fail_t <= 0.1)))
     if run.ground and early:
         warnings.warn(f"{early} drone(s) went below z = 0 within 0.1 s and crashed: drones starting on the "
                       f"ground sink first (LQR-I has no hover trim), so ground=True crashes them",
                       HiformWarning, stacklevel=3)
-    if exit_status is not None:
-        pass
-    elif status == STATUS_OK:
-        exit_status, message = ExitStatus.SUCCESS, f"reached t = {n_out * dt_s:g} s"
-    else:
-        exit_status = ExitStatus.DIVERGED
-        message = _divergence_message(prob, status, drone, step, comp, z, dt_s)
-    t = np.arange(rec) * (dt_s * record_every)
+    if exit_status is None:
+        exit_status, message = _exit_of_run(prob, n_out, dt_s, status, drone, step, comp, z)
     settings = {
         "controller": ctrl.name, "controller_settings": ctrl.settings(),
         "reference": prob.reference.name, "case": run.case.name, "duration_s": float(run.duration_s),
@@ -409,12 +417,9 @@ def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0
         "discrete_design": run.discrete_design, "hiform_version": hiform.__version__,
         "wall_time_s": time.perf_counter() - wall0, "compiled": prob.kernel != "python",
     }
-    p = prob.plant
-    return SimResult(
-        t=t, x=out.z[:rec, :, :12], u=out.u[:rec], setpoint=out.sp[:rec], names=prob.names,
-        leader=prob.leader, level=prob.level, offset_m=prob.offset, mass_kg=p.mass_kg.copy(),
-        g=float(run.model.g), status=exit_status, message=message, settings=settings,
-        aux={name: out.aux[:rec, :, k] for k, name in enumerate(ctrl.aux_names)} if na else {},
+    return _sim_result(
+        prob, ctrl, rec, dt_s * record_every, (out.z, out.u, out.sp, out.aux), model=run.model,
+        status=exit_status, message=message, settings=settings,
         events=tuple(event_list(prob, stats)),
         drone_status=drone_status or tuple(STATUS_NAMES[int(c)] for c in st.status),
         failed_at_s=np.where(np.isfinite(st.fail_t), st.fail_t, np.inf),
