@@ -51,14 +51,20 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _positive_int(text: str) -> int:
+def _integer_at_least(text: str, minimum: int, show=shown) -> int:
+    """``int(text)`` for an argparse ``type``, at least ``minimum``; ``show`` echoes ``text`` in the
+    message (:func:`~hiform.errors.shown`; ``hiform sweep`` gives ``repr``)."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{shown(text)} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {shown(text)}")
+        raise argparse.ArgumentTypeError(f"{show(text)} is not an integer") from None
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {show(text)}")
     return value
+
+
+def _positive_int(text: str) -> int:
+    return _integer_at_least(text, 1)
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -392,6 +398,18 @@ def _cmd_examples(args) -> int:
     return EXIT_OK
 
 
+_OTHER_COMMANDS = {
+    "compare": ("hiform.paper.compare_cli", "command"),
+    "sweep": ("hiform.studies.cli", "command"),
+    "tune": ("hiform.studies.tune_cli", "command"),
+    "animate": ("hiform.report.animate", "cmd_animate"),
+    "fly": ("hiform.runtime.cli", "command"),
+    "node": ("hiform.runtime.cli", "command_node"),
+}
+"""The subcommands another module runs: ``(module, function)``, the module imported only when its
+subcommand runs."""
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``hiform`` command; returns the exit status."""
     from hiform.errors import HiformError
@@ -409,28 +427,13 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_run(args)
         if args.command == "reproduce":
             return _cmd_reproduce(args)
-        if args.command == "compare":
-            from hiform.paper.compare_cli import command
-
-            return command(args)
         if args.command == "examples":
             return _cmd_examples(args)
-        if args.command == "sweep":
-            from hiform.studies.cli import command as sweep_command
+        if args.command in _OTHER_COMMANDS:
+            import importlib
 
-            return sweep_command(args)
-        if args.command == "tune":
-            from hiform.studies.tune_cli import command as tune_command
-
-            return tune_command(args)
-        if args.command == "animate":
-            from hiform.report.animate import cmd_animate
-
-            return cmd_animate(args)
-        if args.command in ("fly", "node"):
-            from hiform.runtime import cli as fly_cli
-
-            return fly_cli.command(args) if args.command == "fly" else fly_cli.command_node(args)
+            module, function = _OTHER_COMMANDS[args.command]
+            return getattr(importlib.import_module(module), function)(args)
         return _cmd_formation(args)
     except HiformError as exc:
         print(f"hiform: error: {exc}", file=sys.stderr)

@@ -10,17 +10,13 @@ import argparse
 import sys
 from pathlib import Path
 
+from hiform.cli import _integer_at_least
+
 __all__ = ["add_parser", "command"]
 
 
 def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return value
+    return _integer_at_least(text, 0, repr)
 
 
 def _positive(text: str) -> int:
