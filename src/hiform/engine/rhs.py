@@ -52,20 +52,15 @@ def drone_rhs(law, t, x, c, sp, spd, x0, cp, p, gain, dist_amp, dist_onset, u, f
 
 
 @njit(inline="always")
-def root_setpoint(r, g, ref_r, ref_rd, spb, spdb):
-    """A root's setpoint ``spb`` and its velocity ``spdb``: row ``g`` of reference ``r``."""
-    for k in range(3):
-        spb[k] = ref_r[r, g, k]
-        spdb[k] = ref_rd[r, g, k]
-
-
-@njit(inline="always")
 def stage_setpoint(i, ld, ref_id, g, ref_r, ref_rd, LS, col, offset, spb, spdb):
     """Drone ``i``'s setpoint ``spb`` and its velocity ``spdb`` at a stage of a one-pass step: a
     root's from its reference rows at grid index ``g``, a follower's from its leader ``ld``'s
     stage position and velocity ``LS[ld, col : col + 6]`` (:func:`keep_stage`) and its offset."""
     if ld < 0:
-        root_setpoint(ref_id[i], g, ref_r, ref_rd, spb, spdb)
+        r = ref_id[i]
+        for k in range(3):
+            spb[k] = ref_r[r, g, k]
+            spdb[k] = ref_rd[r, g, k]
     else:
         for k in range(3):
             spb[k] = LS[ld, col + k] + offset[i, k]
@@ -123,7 +118,10 @@ def eval_range(law, t, gi, z, lo, hi, wv, use_wv, drones, grid, ev, s):
         i = order[j]
         ld = leader[i]
         if ld < 0:
-            root_setpoint(ref_id[i], gi, ref_r, ref_rd, spb, spdb)
+            r = ref_id[i]
+            for k in range(3):
+                spb[k] = ref_r[r, gi, k]
+                spdb[k] = ref_rd[r, gi, k]
         else:
             for k in range(3):
                 spb[k] = z[ld, X + k] + offset[i, k]
