@@ -28,8 +28,9 @@ import numpy as np
 from numba import prange
 
 from hiform._jit import njit
+from hiform.dynamics import X
 from hiform.engine.bundles import Linear, Modes
-from hiform.engine.rhs import drone_rhs, keep_stage, record_drone, split_state, stage_setpoint
+from hiform.engine.rhs import drone_rhs, record_drone
 
 __all__ = ["etd2_step", "etd2_predict", "etd2_correct", "etd2_buffers",
            "etd2_predict_serial", "etd2_correct_serial", "etd2_predict_threaded",
@@ -109,11 +110,24 @@ def etd2_step(law, gs, h, rec, z, drones, grid, lin, modes, out, buf, s):
         for stage in range(2):
             v = vz if stage == 0 else va
             g = gi + stage * grid.per_step
-            stage_setpoint(i, ld, ref_id, g, ref_r, ref_rd, LS, 6 * stage, offset, spb, spdb)
-            split_state(v, xb, cb)
+            if ld < 0:
+                r = ref_id[i]
+                for k in range(3):
+                    spb[k] = ref_r[r, g, k]
+                    spdb[k] = ref_rd[r, g, k]
+            else:
+                for k in range(3):
+                    spb[k] = LS[ld, 6 * stage + k] + offset[i, k]
+                    spdb[k] = LS[ld, 6 * stage + 3 + k]
+            for k in range(12):
+                xb[k] = v[k]
+            for k in range(nc):
+                cb[k] = v[12 + k]
             drone_rhs(law, t + stage * h, xb, cb, spb, spdb, x0b, cp[i], params[i], gain[i],
                       amp[i], onset[i], ub, fx, fc, ab, ubuf)
-            keep_stage(LS, i, 6 * stage, v, fx)
+            for k in range(3):
+                LS[i, 6 * stage + k] = v[X + k]
+                LS[i, 6 * stage + 3 + k] = fx[X + k]
             if stage == 0:
                 if rec >= 0:
                     record_drone(rec, i, vz, ub, spb, ab, out)

@@ -51,54 +51,6 @@ def drone_rhs(law, t, x, c, sp, spd, x0, cp, p, gain, dist_amp, dist_onset, u, f
     derivatives_into(x, ubuf, p, fx)
 
 
-@njit(inline="always")
-def stage_setpoint(i, ld, ref_id, g, ref_r, ref_rd, LS, col, offset, spb, spdb):
-    """Drone ``i``'s setpoint ``spb`` and its velocity ``spdb`` at a stage of a one-pass step: a
-    root's from its reference rows at grid index ``g``, a follower's from its leader ``ld``'s
-    stage position and velocity ``LS[ld, col : col + 6]`` (:func:`keep_stage`) and its offset."""
-    if ld < 0:
-        r = ref_id[i]
-        for k in range(3):
-            spb[k] = ref_r[r, g, k]
-            spdb[k] = ref_rd[r, g, k]
-    else:
-        for k in range(3):
-            spb[k] = LS[ld, col + k] + offset[i, k]
-            spdb[k] = LS[ld, col + 3 + k]
-
-
-@njit(inline="always")
-def split_state(v, xb, cb):
-    """The plant state ``xb`` (12,) and controller memory ``cb`` of the drone state ``v``."""
-    for k in range(12):
-        xb[k] = v[k]
-    for k in range(cb.shape[0]):
-        cb[k] = v[12 + k]
-
-
-@njit(inline="always")
-def keep_stage(LS, i, col, v, fx):
-    """Drone ``i``'s stage position and velocity into ``LS[i, col : col + 6]``, for its
-    followers' setpoints (:func:`stage_setpoint`)."""
-    for k in range(3):
-        LS[i, col + k] = v[X + k]
-        LS[i, col + 3 + k] = fx[X + k]
-
-
-@njit(inline="always")
-def store_eval(i, fx, fc, ub, ab, F, U, AUX):
-    """Row ``i`` of an evaluation: the derivative ``fx``, ``fc``, the input ``ub`` and the
-    diagnostics ``ab`` that :func:`drone_rhs` wrote."""
-    for k in range(12):
-        F[i, k] = fx[k]
-    for k in range(fc.shape[0]):
-        F[i, 12 + k] = fc[k]
-    for k in range(4):
-        U[i, k] = ub[k]
-    for k in range(AUX.shape[1]):
-        AUX[i, k] = ab[k]
-
-
 @njit
 def eval_range(law, t, gi, z, lo, hi, wv, use_wv, drones, grid, ev, s):
     """Closed-loop derivative ``ev.F`` of drones ``order[lo:hi]`` at time ``t`` (grid index ``gi``).
@@ -107,10 +59,13 @@ def eval_range(law, t, gi, z, lo, hi, wv, use_wv, drones, grid, ev, s):
     ``use_wv``, else the leader's position derivative ``F[leader, X:]`` (Eq. 5), already
     computed because ``order`` visits leaders before followers.
     """
+    n, ns = z.shape
+    nc = ns - 12
     tree = drones.tree
     order, leader, ref_id, offset, x0 = tree.order, tree.leader, tree.ref_id, tree.offset, tree.x0
     ref_r, ref_rd = grid.r, grid.rd
     F, U, AUX, sp = ev.F, ev.U, ev.AUX, ev.sp
+    na = AUX.shape[1]
     xb, cb, fx, fc, spb, spdb, x0b, ub, ab = s.x, s.c, s.fx, s.fc, s.sp, s.spd, s.x0, s.u, s.aux
     cp, params, gain, ubuf = drones.cp, drones.plant.params, drones.plant.gain, s.ubuf
     amp, onset = drones.dist.amp, drones.dist.onset
@@ -129,10 +84,20 @@ def eval_range(law, t, gi, z, lo, hi, wv, use_wv, drones, grid, ev, s):
         for k in range(3):
             sp[i, k] = spb[k]
             x0b[k] = x0[i, k]
-        split_state(z[i], xb, cb)
+        for k in range(12):
+            xb[k] = z[i, k]
+        for k in range(nc):
+            cb[k] = z[i, 12 + k]
         drone_rhs(law, t, xb, cb, spb, spdb, x0b, cp[i], params[i], gain[i], amp[i], onset[i], ub,
                   fx, fc, ab, ubuf)
-        store_eval(i, fx, fc, ub, ab, F, U, AUX)
+        for k in range(12):
+            F[i, k] = fx[k]
+        for k in range(nc):
+            F[i, 12 + k] = fc[k]
+        for k in range(4):
+            U[i, k] = ub[k]
+        for k in range(na):
+            AUX[i, k] = ab[k]
 
 
 @njit(inline="always")
@@ -239,9 +204,18 @@ def check_live(z, status):
 def record(rec, z, ev, out):
     """Sample ``rec`` of the :data:`~hiform.engine.bundles.Record` ``out``: the states ``z`` and
     the inputs, setpoints and diagnostics of the evaluation ``ev`` at them."""
+    n, ns = z.shape
     U, sp, AUX = ev.U, ev.sp, ev.AUX
-    for i in range(z.shape[0]):
-        record_drone(rec, i, z[i], U[i], sp[i], AUX[i], out)
+    out_z, out_u, out_sp, out_aux = out.z, out.u, out.sp, out.aux
+    for i in range(n):
+        for k in range(ns):
+            out_z[rec, i, k] = z[i, k]
+        for k in range(4):
+            out_u[rec, i, k] = U[i, k]
+        for k in range(3):
+            out_sp[rec, i, k] = sp[i, k]
+        for k in range(out_aux.shape[2]):
+            out_aux[rec, i, k] = AUX[i, k]
 
 
 @njit(inline="always")

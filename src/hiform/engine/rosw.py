@@ -29,7 +29,7 @@ import numpy as np
 from hiform._jit import njit
 from hiform._laws import call_law, call_thrust_gradient
 from hiform.dynamics import PHI, PSI, THETA, VX, VY, VZ, X
-from hiform.engine.rhs import drone_rhs, keep_stage, record_drone, split_state, stage_setpoint, store_eval
+from hiform.engine.rhs import drone_rhs, record_drone
 
 __all__ = ["ROSW_GAMMA", "ROSW_C2", "ROSW_C3", "RoswWork", "rosw_work", "rosw_step",
            "rosw_gradients", "rosw_solve", "rosw_stage_rhs", "coupling_row", "stiff_rates",
@@ -273,6 +273,7 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
     RA, RG, RSP, RSPD, RC = rw.RA, rw.RG, rw.RSP, rw.RSPD, rw.RC
     check_modes = modes.n > 1
     mode_slot = modes.slot
+    na = AUX.shape[1]
     xb, cb, fx, fc, spb, spdb, x0b, ub, ab = s.x, s.c, s.fx, s.fc, s.sp, s.spd, s.x0, s.u, s.aux
     gx, gsp, gspd = s.gx, s.gsp, s.gspd
     cp, gain, params = drones.cp, drones.plant.gain, drones.plant.params
@@ -304,13 +305,33 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
                 for r in range(ns):
                     va[r] = z[i, r] + K3[i, r]
                 ts, g, rr, rrd = t + h, gi + per_step, step_r, step_rd
-            stage_setpoint(i, ld, ref_id, g, rr, rrd, LSR, 6 * st, offset, spb, spdb)
-            split_state(va, xb, cb)
+            if ld < 0:
+                rid = ref_id[i]
+                for k in range(3):
+                    spb[k] = rr[rid, g, k]
+                    spdb[k] = rrd[rid, g, k]
+            else:
+                for k in range(3):
+                    spb[k] = LSR[ld, 6 * st + k] + offset[i, k]
+                    spdb[k] = LSR[ld, 6 * st + 3 + k]
+            for k in range(12):
+                xb[k] = va[k]
+            for k in range(nc):
+                cb[k] = va[12 + k]
             drone_rhs(law, ts, xb, cb, spb, spdb, x0b, cp[i], params[i], gain[i], amp[i], onset[i],
                       ub, fx, fc, ab, ubuf)
-            keep_stage(LSR, i, 6 * st, va, fx)
+            for k in range(3):
+                LSR[i, 6 * st + k] = va[X + k]
+                LSR[i, 6 * st + 3 + k] = fx[X + k]
             if st == 0:
-                store_eval(i, fx, fc, ub, ab, F0, U, AUX)
+                for k in range(12):
+                    F0[i, k] = fx[k]
+                for k in range(nc):
+                    F0[i, 12 + k] = fc[k]
+                for k in range(4):
+                    U[i, k] = ub[k]
+                for k in range(na):
+                    AUX[i, k] = ab[k]
                 for k in range(3):
                     sp[i, k] = spb[k]
                 if rec >= 0:
