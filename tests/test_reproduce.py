@@ -11,7 +11,7 @@ from hiform.paper.reproduce import RUNS, STUDY_NAME, reproduce, resolve_only, ru
 
 # The top-level keys of metrics.json documented in the README ("The paper reproduction").
 SCHEMA_KEYS = {"schema_version", "hiform_version", "created_utc", "python", "command", "runs",
-               "smc_study", "job_wall_time_s", "comparison", "checks", "figures",
+               "smc_study", "smc_calibration", "job_wall_time_s", "comparison", "checks", "figures",
                "total_wall_time_s"}
 RUN_KEYS = {"controller", "reference", "case", "status", "message", "settings", "metrics"}
 METRIC_KEYS = {"KE_max_J", "t_PE_s", "d_min_m", "d_nom_m", "min_separation_m",
@@ -63,6 +63,7 @@ def test_writes_report_json_and_figures(lqr_step_report):
         assert (out / "figures" / name).stat().st_size > 1000
         assert f"figures/{name}" in path.read_text()
     assert data["smc_study"]["requested"] is False
+    assert data["smc_calibration"] == {"requested": False, "available": False, "readings": []}
 
 
 def test_lqr_step_table4_row_matches_the_paper(lqr_step_report):

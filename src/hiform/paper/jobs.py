@@ -9,7 +9,9 @@ done. Payloads by kind:
 * :attr:`~hiform.paper.plan.JobKind.STEP_HALVING`: the rerun's ``substeps``, ``status``,
   ``t_PE_s``, ``KE_max_J`` and ``d_min_m`` (None where the rerun failed);
 * :attr:`~hiform.paper.plan.JobKind.STUDY`: the rows of :func:`hiform.paper.smc_study.run_study`
-  for one reading.
+  for one reading;
+* :attr:`~hiform.paper.plan.JobKind.CALIBRATION`: :func:`hiform.paper.smc_calibration.refly_reading`
+  of one reading (its records before and after calibration).
 """
 
 from __future__ import annotations
@@ -137,6 +139,10 @@ def run_job(job: Job) -> JobOutcome:
         payload = _fly_run(job.run)
     elif job.kind is JobKind.STEP_HALVING:
         payload = _fly_with_step_halved(job.run)
+    elif job.kind is JobKind.CALIBRATION:
+        from hiform.paper import smc_calibration
+
+        payload = smc_calibration.refly_reading(job.key)
     else:
         payload = _evaluate_study_reading(job.key)
     return JobOutcome(job, payload, time.perf_counter() - t0)

@@ -9,8 +9,9 @@ reading of the last two), and on the step in every robustness case of Sec. VI
 
 A *job* (:class:`Job`) is one unit of work for a worker process: a run, the step-halving rerun
 of a run (:mod:`hiform.paper.convergence`, for the controllers of
-:data:`STEP_HALVING_CONTROLLERS`), or one reading of the SMC-PD calibration study
-(:mod:`hiform.paper.smc_study`). :func:`plan_jobs` lists them, longest first.
+:data:`STEP_HALVING_CONTROLLERS`), one reading of the SMC-PD calibration study
+(:mod:`hiform.paper.smc_study`), or the re-flight of one reading's calibration against Tables 4-7
+(:mod:`hiform.paper.smc_calibration`). :func:`plan_jobs` lists them, longest first.
 """
 
 from __future__ import annotations
@@ -187,6 +188,9 @@ class JobKind(enum.Enum):
     """Fly a run again with the integration step halved (:mod:`hiform.paper.convergence`)."""
     STUDY = "study"
     """Evaluate one reading of the SMC-PD calibration study (:mod:`hiform.paper.smc_study`)."""
+    CALIBRATION = "calibration"
+    """Fly one reading before and after its calibration against Tables 4-7
+    (:func:`hiform.paper.smc_calibration.refly_reading`)."""
 
 
 @dataclass(frozen=True)
@@ -212,12 +216,15 @@ class Job:
 # Rough wall time per simulated second of one run [s], to start the longest jobs first.
 _WALL_S_PER_SIMULATED_S = {"lqr-i": 0.006, "smc-pd": 0.06}
 _STUDY_READING_WALL_S = 6.0
+_CALIBRATION_READING_WALL_S = 5.0   # 5 settings x 3 references, about 1 s each
 
 
 def estimated_wall_s(job: Job) -> float:
     """Rough wall time of a job [s] (only its rank matters: the longest start first)."""
     if job.kind is JobKind.STUDY:
         return _STUDY_READING_WALL_S
+    if job.kind is JobKind.CALIBRATION:
+        return _CALIBRATION_READING_WALL_S
     from hiform.cases import get_case
     from hiform.references import get_reference
 
@@ -228,7 +235,8 @@ def estimated_wall_s(job: Job) -> float:
 
 
 def plan_jobs(names: Sequence[str], study_labels: Sequence[str] = (), *,
-              runs: dict[str, RunSpec] | None = None, step_halving: bool = True) -> list[Job]:
+              runs: dict[str, RunSpec] | None = None, step_halving: bool = True,
+              calibration_labels: Sequence[str] = ()) -> list[Job]:
     """Every job of a reproduction (or of a comparison), the longest first.
 
     Parameters
@@ -242,12 +250,14 @@ def plan_jobs(names: Sequence[str], study_labels: Sequence[str] = (), *,
         The runs by name (default :data:`RUNS`, the paper's); given, each job carries its spec.
     step_halving : bool
         Whether to plan the step-halving reruns.
+    calibration_labels : sequence of str
+        Readings whose calibration against Tables 4-7 is re-flown (none: no re-flight).
 
     Returns
     -------
     list of Job
         Sorted by :func:`estimated_wall_s`, longest first (stable: ties keep the order runs,
-        reruns, readings).
+        reruns, readings, calibrations).
     """
     table = RUNS if runs is None else runs
     spec = (lambda n: None) if runs is None else table.get  # noqa: E731
@@ -256,4 +266,5 @@ def plan_jobs(names: Sequence[str], study_labels: Sequence[str] = (), *,
         jobs += [Job(JobKind.STEP_HALVING, n, spec(n)) for n in names
                  if table[n].checks_step_halving]
     jobs += [Job(JobKind.STUDY, label) for label in study_labels]
+    jobs += [Job(JobKind.CALIBRATION, label) for label in calibration_labels]
     return sorted(jobs, key=estimated_wall_s, reverse=True)

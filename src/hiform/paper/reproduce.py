@@ -4,8 +4,9 @@
 nominal case (:data:`RUNS`: the paper's step, 8 curve and spiral as flown, at 0.05 rad/s, and
 Table 3's printed 2*pi*0.05 rad/s reading of the last two), every robustness case of Sec. VI on
 the step, reruns each SMC-PD nominal run with the integration step halved (the convergence check
-of :data:`CONVERGENCE_TOL_S`), and runs the SMC-PD calibration study of
-:mod:`hiform.paper.smc_study`. It writes
+of :data:`CONVERGENCE_TOL_S`), runs the SMC-PD calibration study of
+:mod:`hiform.paper.smc_study` and re-flies the shipped calibration of SMC-PD against Tables 4-7
+(:mod:`hiform.paper.smc_calibration`). It writes
 
 * ``DIR/metrics.json``: every run's metrics and resolved settings, the comparison with the paper
   and the checks (schema in the README, section "The paper reproduction");
@@ -48,7 +49,10 @@ def _document(collected: Collected, names: list[str], do_study: bool, only, out_
     """The metrics.json document up to its comparison and checks (no figures, no total time)."""
     command = {"out_dir": str(out_dir), "only": None if only is None else list(names)
                + ([STUDY_NAME] if do_study else []), "jobs": workers}
-    data = base_document(collected, names, command, study_section(do_study, collected.study_rows))
+    from hiform.paper.smc_calibration import calibration_section
+
+    data = base_document(collected, names, command, study_section(do_study, collected.study_rows),
+                         calibration_section(do_study, collected.calibration))
     data["comparison"] = compare_with_paper(data["runs"])
     data["checks"] = evaluate_checks(data)
     return data
@@ -118,11 +122,13 @@ def reproduce(out_dir: str | Path = "hiform-report", *, only: Iterable[str] | st
     fig_dir.mkdir(parents=True, exist_ok=True)
 
     study_labels: list[str] = []
+    calibration_labels: list[str] = []
     if do_study:
-        from hiform.paper import smc_study
+        from hiform.paper import smc_calibration, smc_study
 
         study_labels = [r["label"] for r in smc_study.READINGS]
-    job_list = plan_jobs(names, study_labels)
+        calibration_labels = smc_calibration.shipped_readings()
+    job_list = plan_jobs(names, study_labels, calibration_labels=calibration_labels)
     workers = worker_count(len(job_list), jobs)
     collected = execute(job_list, workers, progress, "hiform reproduce")
     attach_checks(collected)

@@ -51,7 +51,8 @@ from hiform.paper import published
 
 __all__ = ["SIGMA_REL", "SIGMA_D_M", "READING_LABELS", "PARAMS", "Fold", "FOLDS", "fold",
            "spec_dict", "settings_with", "reference_record", "fly_records", "loss", "residuals",
-           "load_calibration", "refly_reading", "calibration_section", "improves_every_table"]
+           "load_calibration", "shipped_readings", "refly_reading", "calibration_section",
+           "improves_every_table", "ke_gap_j"]
 
 SIGMA_REL = 0.10
 """Scale of a Table 4 entry's relative deviation in the loss (10 %)."""
@@ -237,6 +238,26 @@ def load_calibration(text: str | None = None) -> dict:
     return d
 
 
+def shipped_readings() -> list[str]:
+    """Labels of the readings in the shipped calibration (none if it cannot be read)."""
+    try:
+        return list(load_calibration()["readings"])
+    except (OSError, ValueError, KeyError):
+        return []
+
+
+def ke_gap_j(records: Mapping[str, Mapping]) -> float:
+    """The curves' mean KE_max minus the step's [J] (the paper's Table 4: +1.40 J for SMC-PD)."""
+    return (records["eight"]["KE_max_J"] + records["spiral"]["KE_max_J"]) / 2 - records["step"]["KE_max_J"]
+
+
+def _flown(records: Mapping[str, Mapping]) -> dict:
+    """KE_max and t_PE per reference, and :func:`ke_gap_j`: what a settings' flights gave."""
+    return {"KE_max_J": {r: rec["KE_max_J"] for r, rec in records.items()},
+            "t_PE_s": {r: rec["t_PE_s"] for r, rec in records.items()},
+            "ke_gap_J": ke_gap_j(records)}
+
+
 def refly_reading(label: str, calibration: Mapping | None = None) -> dict:
     """Reading ``label`` flown on the three references before calibration (its settings in
     :data:`~hiform.paper.smc_study.READINGS`) and with each shipped fit: ``{"before": records,
@@ -267,11 +288,13 @@ def calibration_section(requested: bool, payloads: Mapping[str, Mapping] | None 
                         calibration: Mapping | None = None) -> dict:
     """metrics.json's ``smc_calibration`` entry from :func:`refly_reading` payloads by label.
 
-    Per reading: ``before`` (its residuals on all three references), and per fit ``params``,
-    ``in_sample`` (residuals on its training references) and ``out_of_sample`` (on the held-out
-    one; None for the full fit). ``qualifies``: the readings whose full fit lowers every one of
-    Tables 4-7 against today's default (:func:`improves_every_table`); ``default_is_calibrated``:
-    whether :class:`~hiform.control.smc_pd.SmcPd`'s defaults are one of those fits.
+    Per reading: ``before`` (its residuals on all three references) and ``before_flown``
+    (:func:`_flown`), and per fit ``params``, ``in_sample`` (residuals on its training
+    references), ``out_of_sample`` (on the held-out one; None for the full fit) and ``flown``.
+    ``paper_ke_gap_J`` is the paper's :func:`ke_gap_j`, for comparison. ``qualifies``: the
+    readings whose full fit lowers every one of Tables 4-7 against today's default
+    (:func:`improves_every_table`); ``default_is_calibrated``: whether
+    :class:`~hiform.control.smc_pd.SmcPd`'s defaults are one of those fits.
     """
     sec: dict[str, Any] = {"requested": requested, "available": False, "readings": []}
     if not requested:
@@ -296,24 +319,38 @@ def calibration_section(requested: bool, payloads: Mapping[str, Mapping] | None 
         if p is None:
             continue
         rd = {"label": label, "description": smc_study.reading(label).get("description", ""),
-              "before": residuals(p["before"], refs), "fits": {}}
+              "before_params": _params_of(_reading_settings(label)),
+              "before": residuals(p["before"], refs), "before_flown": _flown(p["before"]), "fits": {}}
         for name, f in p["fits"].items():
             fo = fold(name)
             rd["fits"][name] = {"train": list(fo.train), "held_out": fo.held_out, "params": f["params"],
                                 "in_sample": residuals(f["records"], fo.train),
                                 "out_of_sample": (residuals(f["records"], (fo.held_out,))
-                                                  if fo.held_out else None)}
-            if name == "all":
-                rd["fits"][name]["all_references"] = rd["fits"][name]["in_sample"]
+                                                  if fo.held_out else None),
+                                "flown": _flown(f["records"])}
         full = rd["fits"].get("all")
         rd["lowers_every_table"] = (bool(full and default_before
                                          and improves_every_table(full["in_sample"], default_before)))
         rd["is_default"] = _is_default(label, full["params"]) if full else False
         sec["readings"].append(rd)
     sec["default_before"] = default_before
+    sec["paper_ke_gap_J"] = ke_gap_j({r: {"KE_max_J": published.table4(r)["KE_max_smc_pd_J"]} for r in refs})
     sec["qualifies"] = [r["label"] for r in sec["readings"] if r["lowers_every_table"]]
     sec["default_is_calibrated"] = any(r["is_default"] for r in sec["readings"])
     return sec
+
+
+def _params_of(settings: Mapping) -> dict:
+    """The values of :data:`PARAMS`' keys in SmcPd keywords ``settings`` (SmcPd's default where
+    ``settings`` leaves one out)."""
+    from hiform.control.smc_pd import SmcPd
+
+    d = SmcPd()
+    out = {}
+    for p in PARAMS:
+        _, name, idx = p["key"].split(".")
+        out[p["key"]] = float(settings.get(name, getattr(d, name))[int(idx)])
+    return out
 
 
 def _is_default(label: str, params: Mapping[str, float]) -> bool:

@@ -39,6 +39,7 @@ class Collected:
     runs: dict[str, dict] = field(default_factory=dict)        # run name -> aggregate.run_record
     reruns: dict[str, dict] = field(default_factory=dict)      # run name -> step-halving payload
     study_rows: dict[str, list] = field(default_factory=dict)  # reading label -> rows
+    calibration: dict[str, dict] = field(default_factory=dict)  # reading label -> refly_reading
     wall_s: dict[str, float] = field(default_factory=dict)     # job label -> wall time [s]
 
     def add(self, outcome: JobOutcome) -> None:
@@ -51,6 +52,8 @@ class Collected:
             self.runs[job.key] = run_record(job.run, res, met)
         elif job.kind is JobKind.STEP_HALVING:
             self.reruns[job.key] = outcome.payload
+        elif job.kind is JobKind.CALIBRATION:
+            self.calibration[job.key] = outcome.payload
         else:
             self.study_rows[job.key] = outcome.payload
 
@@ -83,10 +86,12 @@ def attach_checks(collected: Collected) -> None:
 
 
 def base_document(collected: Collected, names: Sequence[str], command: dict[str, Any],
-                  smc_study: dict[str, Any]) -> dict[str, Any]:
-    """The metrics.json document's provenance, runs, SMC-PD study and job times, in its order
-    (the caller adds ``comparison``, ``checks``, ``figures``, ``total_wall_time_s``)."""
-    return {
+                  smc_study: dict[str, Any], smc_calibration: dict[str, Any] | None = None
+                  ) -> dict[str, Any]:
+    """The metrics.json document's provenance, runs, SMC-PD study (and, given, its calibration
+    against Tables 4-7) and job times, in its order (the caller adds ``comparison``, ``checks``,
+    ``figures``, ``total_wall_time_s``)."""
+    doc = {
         "schema_version": SCHEMA_VERSION,
         "hiform_version": hiform.__version__,
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -94,8 +99,11 @@ def base_document(collected: Collected, names: Sequence[str], command: dict[str,
         "command": command,
         "runs": {n: collected.runs[n] for n in names if n in collected.runs},
         "smc_study": smc_study,
-        "job_wall_time_s": collected.wall_s,
     }
+    if smc_calibration is not None:
+        doc["smc_calibration"] = smc_calibration
+    doc["job_wall_time_s"] = collected.wall_s
+    return doc
 
 
 def write_outputs(out_dir: Path, data: dict, render: Callable[[dict], str],

@@ -313,7 +313,111 @@ def _smc_studies(data) -> list:
         ok = [r for r in st["rows"] if r.get("d_min_mean_dev_m") is not None]
         if ok:
             out.append(Paragraph(_study_verdict(data, ok)))
+    if "smc_calibration" in data:
+        out += _smc_calibration(data["smc_calibration"])
     return out
+
+
+_PARAM_LABELS = {"smc-pd.k_factors.0": "K_T", "smc-pd.c.0": "c_T", "smc-pd.k_factors.1": "K_Mx",
+                 "smc-pd.k_factors.2": "K_My", "smc-pd.beta.0": "beta_T"}
+_DIST_TABLES = ("table5", "table6", "table7")
+
+
+def _dist_cell(r) -> str:
+    """``mean (worst)`` of one distance table's residual, or the dash."""
+    return "—" if r is None else f"{r['mean_m']:.3g} ({r['worst_m']:.3g})"
+
+
+def _params_cell(params: dict) -> str:
+    return ", ".join(f"{_PARAM_LABELS.get(k, k)} {v:.4g}" for k, v in params.items())
+
+
+def _smc_calibration(cal: dict) -> list:
+    """The calibration of SMC-PD against Tables 4-7: residuals per table before and after, in
+    and out of sample, and whether the default is a calibration (all computed by
+    :func:`hiform.paper.smc_calibration.calibration_section`)."""
+    out: list = [Heading(3, "SMC-PD calibrated against Tables 4-7")]
+    if not cal["requested"]:
+        return out + [Paragraph("Not requested (`--only` without `smc-study`).")]
+    if not cal["available"]:
+        return out + [Paragraph(f"**{cal.get('message', 'calibration not available')}.**")]
+    fit, lo = cal.get("fit") or {}, cal["loss"]
+    trials = fit.get("trials") or {}
+    out.append(Paragraph(
+        "The unpublished parameters (K_T and K_Mx, K_My as multiples of Appendix A's bounds, c_T, "
+        "the thrust boundary layer beta_T) fitted for each reading of the altitude channel with "
+        f"`hiform tune` (TPE, seed {fit.get('seed')}, {trials.get('all')} trials on the three "
+        f"references, {trials.get('fold')} on each pair; `{fit.get('command')}`), minimising "
+        "L = sum over the references fitted of [(KE_max - paper)/(s_rel paper)]^2 + "
+        "[(t_PE - paper)/(s_rel paper)]^2 + mean over the reference's reliable pairs of "
+        f"[(d_min - paper)/s_d]^2, s_rel = {lo['sigma_rel']:g}, s_d = {lo['sigma_d_m']:g} m "
+        "(`hiform.paper.smc_calibration`). The shipped parameters "
+        "(`hiform/data/smc_calibration.json`) are flown again here. Residuals: Table 4, the RMS of "
+        "the relative deviations of its SMC-PD entries; Tables 5-7, the mean |d_min - paper| over "
+        "the reliable pairs, the worst in brackets."))
+    rows = []
+    for rd in cal["readings"]:
+        name = f"`{rd['label']}`" + (" (default)" if rd["label"] == cal.get("default_reading") else "")
+        for what, params, res in (("before", rd["before_params"], rd["before"]),
+                                  ("calibrated", rd["fits"].get("all", {}).get("params"),
+                                   rd["fits"].get("all", {}).get("in_sample"))):
+            if res is None:
+                continue
+            rows.append([name, what, _params_cell(params), fmt(res["loss"], ".3f"),
+                         fmt(res["table4"]["rms_rel"], ".4f"),
+                         *(_dist_cell(res.get(t)) for t in _DIST_TABLES)])
+    out.append(Table(["reading", "settings", "parameters", "L", "Table 4", "Table 5 [m]",
+                      "Table 6 [m]", "Table 7 [m]"], rows))
+    rows = []
+    for rd in cal["readings"]:
+        for name, f in rd["fits"].items():
+            if f["held_out"] is None:
+                continue
+            ins, oos = f["in_sample"], f["out_of_sample"]
+            held = f"table{5 + ('step', 'eight', 'spiral').index(f['held_out'])}"
+            rows.append([f"`{rd['label']}`", f["held_out"], ", ".join(f["train"]),
+                         fmt(ins["loss"], ".3f"), fmt(ins["table4"]["rms_rel"], ".4f"),
+                         "; ".join(f"T{t[5:]} {_dist_cell(ins[t])}" for t in _DIST_TABLES
+                                   if ins.get(t) is not None),
+                         fmt(oos["loss"], ".3f"), fmt(oos["table4"]["rms_rel"], ".4f"),
+                         _dist_cell(oos.get(held)),
+                         fmt((rd["before"].get(held) or {}).get("mean_m"), ".3g")])
+    if rows:
+        out += [Paragraph("Out of sample: each reading fitted on two references and checked on the "
+                          "third (its Table 4 row and its distance table); the last column is the "
+                          "held-out table's mean residual before calibration."),
+                Table(["reading", "held out", "fitted on", "L in sample", "Table 4 in sample",
+                       "distance tables in sample [m]", "L held out", "Table 4 held out",
+                       "held-out table [m]", "held-out table before [m]"], rows)]
+    out.append(Paragraph(_calibration_verdict(cal)))
+    return out
+
+
+def _calibration_verdict(cal: dict) -> str:
+    """Whether a calibration lowers every table against today's default, whether the default is
+    one, and how the curves' KE_max stands against the step's."""
+    q = cal.get("qualifies") or []
+    if cal.get("default_before") is None:
+        text = "Today's default reading was not flown, so no calibration is compared with it."
+    elif q:
+        text = ("The full fit of " + ", ".join(f"`{x}`" for x in q) + " lowers the residual of every "
+                "one of Tables 4-7 (Table 4's RMS, Tables 5-7's mean and worst) against today's default.")
+    else:
+        text = ("No reading's full fit lowers the residual of every one of Tables 4-7 (Table 4's RMS, "
+                "Tables 5-7's mean and worst) against today's default.")
+    text += (" SMC-PD's default settings are " + ("" if cal.get("default_is_calibrated") else "not ")
+             + "one of these calibrations.")
+    gaps = [f["flown"]["ke_gap_J"] for rd in cal["readings"] for f in rd["fits"].values()
+            if f.get("flown") and f["flown"]["ke_gap_J"] is not None]
+    if gaps and cal.get("paper_ke_gap_J") is not None:
+        above = sum(g >= cal["paper_ke_gap_J"] for g in gaps)
+        text += (f" The paper's curves reach a KE_max {cal['paper_ke_gap_J']:+.2f} J from its step's "
+                 f"(mean of the 8 curve and the spiral minus the step); in the {len(gaps)} calibrated "
+                 f"settings flown here it is {min(gaps):+.2f} to {max(gaps):+.2f} J, "
+                 + ("never as high as the paper's: no fit reproduces both the step row and the curve "
+                    "rows of Table 4, it can only trade one against the other." if not above else
+                    f"as high as the paper's in {above} of them."))
+    return text
 
 
 def _study_verdict(data, ok: list[dict]) -> str:
