@@ -33,22 +33,29 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _study(job: tuple) -> dict:
-    """Run one tuning study; its best parameters and every finished trial's metrics."""
+def _summary(out_dir: Path) -> dict:
+    """A finished study's best trial and every finished trial's loss and metrics (its journal)."""
     import optuna
 
-    from hiform.studies.tune import STUDY_NAME, storage_of, tune
+    from hiform.studies.tune import STUDY_NAME, storage_of
 
-    spec_path, out_dir, trials = job
-    t0 = time.perf_counter()
-    s = tune(spec_path, out_dir, trials=trials, workers=0, outputs=False)
     study = optuna.load_study(study_name=STUDY_NAME, storage=storage_of(Path(out_dir)))
+    best = study.best_trial
     trials_out = [{"number": t.number, "state": t.state.name, "value": t.value if t.values else None,
                    "metrics": t.user_attrs.get("metrics", {})}
                   for t in study.get_trials(deepcopy=False) if t.state.name in ("COMPLETE", "PRUNED")]
-    return {"spec": str(spec_path), "best_number": s.best_number, "best_loss": s.best_values[0],
-            "params": s.best_params, "n_trials": s.n_trials, "wall_s": time.perf_counter() - t0,
-            "trials": trials_out}
+    return {"best_number": best.number, "best_loss": best.value, "params": dict(best.params),
+            "n_trials": len(trials_out), "trials": trials_out}
+
+
+def _study(job: tuple) -> dict:
+    """Run one tuning study (``hiform tune SPEC --out DIR --workers 0``); its :func:`_summary`."""
+    from hiform.studies.tune import tune
+
+    spec_path, out_dir, trials = job
+    t0 = time.perf_counter()
+    tune(spec_path, out_dir, trials=trials, workers=0, outputs=False)
+    return {"spec": str(spec_path), **_summary(Path(out_dir)), "wall_s": time.perf_counter() - t0}
 
 
 def _refly(label: str) -> dict:
@@ -97,9 +104,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--readings", default=",".join(sc.READING_LABELS))
     ap.add_argument("--data", type=Path, default=ROOT / "src/hiform/data/smc_calibration.json")
     ap.add_argument("--results", type=Path, default=ROOT / "docs/tune/smc_calibration_folds.json")
+    ap.add_argument("--refly-only", action="store_true",
+                    help="fit nothing: re-fly --data and rewrite --results from the studies in --out")
     a = ap.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     labels = [s for s in a.readings.split(",") if s]
+    try:
+        commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
+                                text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = None
+    if a.refly_only:
+        data = json.loads(a.data.read_text(encoding="utf-8"))
+        keys = [(label, f) for label in labels for f in sc.FOLDS]
+        results = {i: _summary(a.out / f"{label}__{f.name}") for i, (label, f) in enumerate(keys)}
+        prior = json.loads(a.results.read_text(encoding="utf-8")) if a.results.exists() else {}
+        for i, (label, f) in enumerate(keys):
+            results[i]["wall_s"] = prior.get("studies", {}).get(f"{label}__{f.name}", {}).get("wall_s")
+        _write_results(a, labels, keys, results, data, data["command"], data["wall_s"])
+        return 0
     a.out.mkdir(parents=True, exist_ok=False)
     jobs, keys = [], []
     for label in labels:
@@ -122,11 +145,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{label} {f.name}: loss {results[i]['best_loss']:.4g} (trial {results[i]['best_number']}"
                   f" of {results[i]['n_trials']}), {results[i]['wall_s']:.0f} s", file=sys.stderr, flush=True)
     fit_wall = time.perf_counter() - t0
-    try:
-        commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
-                                text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = None
     command = ("python scripts/calibrate_smc.py --out OUT --jobs {j} --trials-full {tf} --trials-fold {tk} "
                "--seed {s}").format(j=a.jobs, tf=a.trials_full, tk=a.trials_fold, s=a.seed)
     data = {"description": "SMC-PD's unpublished parameters fitted to Tables 4-7 "
@@ -141,14 +159,21 @@ def main(argv: list[str] | None = None) -> int:
             "train": list(f.train), "held_out": f.held_out, "params": r["params"]}
     a.data.parent.mkdir(parents=True, exist_ok=True)
     a.data.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
-    # the residuals, re-flown from the parameters just written
+    _write_results(a, labels, keys, results, data, command, fit_wall)
+    return 0
+
+
+def _write_results(a, labels, keys, results, data, command, fit_wall) -> None:
+    """Fly every reading before and with each fit of ``data``; write ``--results``."""
+    from hiform.paper import smc_calibration as sc
+
     os.environ["HIFORM_CAL_DATA"] = str(a.data)
     t1 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=a.jobs) as ex:
         flown = dict(zip(labels, ex.map(_refly, labels)))
     refly_wall = time.perf_counter() - t1
     section = sc.calibration_section(True, flown, data)
-    out = {"command": command, "seed": a.seed, "fit_wall_s": fit_wall, "refly_wall_s": refly_wall,
+    out = {"command": command, "seed": data["seed"], "fit_wall_s": fit_wall, "refly_wall_s": refly_wall,
            "section": section, "studies": {}}
     for i, (label, f) in enumerate(keys):
         r = results[i]
@@ -161,7 +186,6 @@ def main(argv: list[str] | None = None) -> int:
     a.results.write_text(json.dumps(out, indent=1, default=float) + "\n", encoding="utf-8")
     print(f"fits {fit_wall:.0f} s, re-flight {refly_wall:.0f} s; wrote {a.data} and {a.results}",
           file=sys.stderr)
-    return 0
 
 
 if __name__ == "__main__":
