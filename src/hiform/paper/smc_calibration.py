@@ -49,7 +49,8 @@ import numpy as np
 
 from hiform.paper import published
 
-__all__ = ["SIGMA_REL", "SIGMA_D_M", "READING_LABELS", "PARAMS", "Fold", "FOLDS", "fold",
+__all__ = ["SIGMA_REL", "SIGMA_D_M", "EXTRA_READINGS", "READING_LABELS", "calibration_reading",
+           "PARAMS", "Fold", "FOLDS", "fold",
            "spec_dict", "settings_with", "reference_record", "fly_records", "loss", "residuals",
            "load_calibration", "shipped_readings", "refly_reading", "calibration_section",
            "improves_every_table", "ke_gap_j"]
@@ -60,12 +61,40 @@ SIGMA_REL = 0.10
 SIGMA_D_M = 0.05
 """Scale of a distance deviation in the loss [m]."""
 
-READING_LABELS = ("rate-cT13.72-series", "rate-cT8-ppath", "pd-error-cT4", "error-cT4")
-"""The readings of the altitude channel calibrated (labels of
-:data:`hiform.paper.smc_study.READINGS`), each a different thrust-channel structure: PD_z as
-climb-rate demand with the lead in series after the PD (today's default) or on the P path only,
-the z PD output as the surface's error (``pd-error``), and the position error itself with the PD
-unused (``error``)."""
+EXTRA_READINGS: list[dict] = [
+    {"label": "pd-error-cT4-series",
+     "description": "as pd-error-cT4 (e_T = -PD_z, c_T = 4) with the lead in series after the PD, "
+                    "K_T calibrated",
+     "settings": dict(c=(4.0, 4.0, 8.0, 0.5), k_factors=(13.15, 3.0, 3.0, 3.0),
+                      thrust_mode="pd-error", lead_mode="series", d_mode="error")},
+    {"label": "error-cT4-series",
+     "description": "as error-cT4 (s_T on the position error, PD_z unused, c_T = 4) with the lead "
+                    "in series after the x/y PD, K_T calibrated",
+     "settings": dict(c=(4.0, 4.0, 8.0, 0.5), k_factors=(13.14, 3.0, 3.0, 3.0),
+                      thrust_mode="error", lead_mode="series", d_mode="error")},
+]
+"""Readings calibrated here that :data:`hiform.paper.smc_study.READINGS` does not list: its
+``pd-error`` and ``error`` readings with the lead in series instead of on the P path. Their K_T
+factors are :func:`hiform.paper.smc_study.calibrate_k_t`'s (step KE_max = 54.0619 J, the way
+READINGS' are made), rounded to 4 significant digits; not the paper's."""
+
+READING_LABELS = ("rate-cT13.72-series", "rate-cT8-ppath", "pd-error-cT4-series", "pd-error-cT4",
+                  "error-cT4-series", "error-cT4")
+"""The readings of the altitude channel calibrated, three thrust-channel structures each with
+the lead compensator in series after the PD (Eq. 19's text) and on the P path only: PD_z as
+climb-rate demand (``rate``; ``rate-cT13.72-series`` is today's default), the z PD output as the
+surface's error (``pd-error``), and the position error itself with PD_z unused (``error``)."""
+
+
+def calibration_reading(label: str) -> dict:
+    """The reading ``label`` of :data:`hiform.paper.smc_study.READINGS` or :data:`EXTRA_READINGS`."""
+    from hiform.paper import smc_study
+
+    for r in EXTRA_READINGS:
+        if r["label"] == label:
+            return r
+    return smc_study.reading(label)
+
 
 PARAMS = (
     {"key": "smc-pd.k_factors.0", "low": 5.0, "high": 200.0, "log": True},    # K_T / bound
@@ -102,9 +131,7 @@ def fold(name: str) -> Fold:
 
 
 def _reading_settings(label: str) -> dict:
-    from hiform.paper import smc_study
-
-    return dict(smc_study.reading(label)["settings"])
+    return dict(calibration_reading(label)["settings"])
 
 
 def spec_dict(label: str, fold_: Fold, *, trials: int, seed: int = 1, batch: int = 8,
@@ -318,7 +345,7 @@ def calibration_section(requested: bool, payloads: Mapping[str, Mapping] | None 
         p = payloads.get(label)
         if p is None:
             continue
-        rd = {"label": label, "description": smc_study.reading(label).get("description", ""),
+        rd = {"label": label, "description": calibration_reading(label).get("description", ""),
               "before_params": _params_of(_reading_settings(label)),
               "before": residuals(p["before"], refs), "before_flown": _flown(p["before"]), "fits": {}}
         for name, f in p["fits"].items():
