@@ -184,7 +184,7 @@ def _write_results(a, labels, keys, results, data, command, fit_wall) -> None:
             **({"curve_evidence": _curve_evidence(r["trials"])} if f.held_out is None else {})}
     a.results.parent.mkdir(parents=True, exist_ok=True)
     a.results.write_text(json.dumps(out, indent=1, default=float) + "\n", encoding="utf-8")
-    print(f"fits {fit_wall:.0f} s, re-flight {refly_wall:.0f} s; wrote {a.data} and {a.results}",
+    print(f"fits {fit_wall:.0f} s, re-flight {refly_wall:.0f} s; wrote {a.results}",
           file=sys.stderr)
 
 

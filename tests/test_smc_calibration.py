@@ -176,6 +176,7 @@ def test_report_section_follows_the_records():
     f = sec["readings"][1]["fits"]["hold-out-eight"]
     assert f["out_of_sample"]["table6"]["mean_m"] == pytest.approx(sc.residuals(bad7, ("eight",))["table6"]["mean_m"])
     assert set(f["in_sample"]) == {"loss", "table4", "table5", "table7"}
+    assert sec["readings"][1]["before_by_reference"]["eight"] == sc.residuals(before, ("eight",))
     md = to_markdown(_smc_calibration(sec))
     res = sc.residuals(good, REFS)
     assert f"| {res['loss']:.3f} | {res['table4']['rms_rel']:.4f} |" in md
@@ -200,3 +201,18 @@ def test_calibration_jobs_are_planned_and_filed():
     c = Collected()
     c.add(JobOutcome(Job(JobKind.CALIBRATION, "x"), {"label": "x"}, 1.0))
     assert c.calibration == {"x": {"label": "x"}} and c.study_rows == {}
+
+
+@pytest.mark.parametrize("reading", sc.EXTRA_READINGS, ids=lambda r: r["label"])
+def test_extra_readings_meet_the_step_energy_their_k_t_was_bisected_for(reading):
+    """calibrate_k_t's target (Table 4's step KE_max, 54.0619 J) within the 4-digit rounding of
+    K_T; the readings differ from smc_study's only in the lead's place."""
+    from hiform.paper import smc_study
+
+    rec = sc.fly_records(reading["settings"], ("step",))["step"]
+    assert rec["status"] == "success"
+    assert abs(rec["KE_max_J"] / 54.0619 - 1) < 2e-3
+    twin = smc_study.reading(reading["label"].removesuffix("-series"))["settings"]
+    assert {k: v for k, v in twin.items() if k not in ("lead_mode", "k_factors")} == \
+        {k: v for k, v in reading["settings"].items() if k not in ("lead_mode", "k_factors")}
+    assert twin["lead_mode"] == "p-path" and reading["settings"]["lead_mode"] == "series"

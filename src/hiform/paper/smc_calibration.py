@@ -315,9 +315,10 @@ def calibration_section(requested: bool, payloads: Mapping[str, Mapping] | None 
                         calibration: Mapping | None = None) -> dict:
     """metrics.json's ``smc_calibration`` entry from :func:`refly_reading` payloads by label.
 
-    Per reading: ``before`` (its residuals on all three references) and ``before_flown``
-    (:func:`_flown`), and per fit ``params``, ``in_sample`` (residuals on its training
-    references), ``out_of_sample`` (on the held-out one; None for the full fit) and ``flown``.
+    Per reading: ``before`` (its residuals on all three references), ``before_by_reference``
+    (on each alone) and ``before_flown`` (:func:`_flown`), and per fit ``params``,
+    ``in_sample`` (residuals on its training references), ``out_of_sample`` (on the held-out
+    one; None for the full fit) and ``flown``.
     ``paper_ke_gap_J`` is the paper's :func:`ke_gap_j`, for comparison. ``qualifies``: the
     readings whose full fit lowers every one of Tables 4-7 against today's default
     (:func:`improves_every_table`); ``default_is_calibrated``: whether
@@ -347,7 +348,8 @@ def calibration_section(requested: bool, payloads: Mapping[str, Mapping] | None 
             continue
         rd = {"label": label, "description": calibration_reading(label).get("description", ""),
               "before_params": _params_of(_reading_settings(label)),
-              "before": residuals(p["before"], refs), "before_flown": _flown(p["before"]), "fits": {}}
+              "before": residuals(p["before"], refs), "before_flown": _flown(p["before"]),
+              "before_by_reference": {r: residuals(p["before"], (r,)) for r in refs}, "fits": {}}
         for name, f in p["fits"].items():
             fo = fold(name)
             rd["fits"][name] = {"train": list(fo.train), "held_out": fo.held_out, "params": f["params"],

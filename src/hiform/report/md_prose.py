@@ -374,21 +374,22 @@ def _smc_calibration(cal: dict) -> list:
             if f["held_out"] is None:
                 continue
             ins, oos = f["in_sample"], f["out_of_sample"]
+            pre = rd["before_by_reference"][f["held_out"]]
             held = f"table{5 + ('step', 'eight', 'spiral').index(f['held_out'])}"
             rows.append([f"`{rd['label']}`", f["held_out"], ", ".join(f["train"]),
                          fmt(ins["loss"], ".3f"), fmt(ins["table4"]["rms_rel"], ".4f"),
                          "; ".join(f"T{t[5:]} {_dist_cell(ins[t])}" for t in _DIST_TABLES
                                    if ins.get(t) is not None),
                          fmt(oos["loss"], ".3f"), fmt(oos["table4"]["rms_rel"], ".4f"),
-                         _dist_cell(oos.get(held)),
-                         fmt((rd["before"].get(held) or {}).get("mean_m"), ".3g")])
+                         _dist_cell(oos.get(held)), fmt(pre["loss"], ".3f"),
+                         fmt(pre["table4"]["rms_rel"], ".4f"), _dist_cell(pre.get(held))])
     if rows:
         out += [Paragraph("Out of sample: each reading fitted on two references and checked on the "
-                          "third (its Table 4 row and its distance table); the last column is the "
-                          "held-out table's mean residual before calibration."),
+                          "third (its Table 4 row and its distance table); the last three columns "
+                          "are the held-out reference's residuals before calibration."),
                 Table(["reading", "held out", "fitted on", "L in sample", "Table 4 in sample",
                        "distance tables in sample [m]", "L held out", "Table 4 held out",
-                       "held-out table [m]", "held-out table before [m]"], rows)]
+                       "held-out table [m]", "L before", "Table 4 before", "table before [m]"], rows)]
     out.append(Paragraph(_calibration_verdict(cal)))
     return out
 
