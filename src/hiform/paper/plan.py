@@ -216,7 +216,9 @@ class Job:
 # Rough wall time per simulated second of one run [s], to start the longest jobs first.
 _WALL_S_PER_SIMULATED_S = {"lqr-i": 0.006, "smc-pd": 0.06}
 _STUDY_READING_WALL_S = 6.0
-_CALIBRATION_READING_WALL_S = 5.0   # 5 settings x 3 references, about 1 s each
+# A calibration re-flight (5 settings x 3 references) takes 4-7 s measured, the longest job of the
+# plan (the SMC-PD spiral's step-halving rerun: 3 s); ranked above every run estimate, it starts first.
+_CALIBRATION_READING_WALL_S = 60.0
 
 
 def estimated_wall_s(job: Job) -> float:
