@@ -182,7 +182,7 @@ def test_report_section_follows_the_records():
     assert f"| {res['loss']:.3f} | {res['table4']['rms_rel']:.4f} |" in md
     assert f"{res['table7']['mean_m']:.3g} ({res['table7']['worst_m']:.3g})" in md
     assert f"The full fit of `{other}` lowers the residual of every one of Tables 4-7" in md
-    assert "default settings are not one of these calibrations" in md
+    assert f"default settings are not one of these calibrations: they stay reading `{default}`" in md
     gap = sc.ke_gap_j(good)
     assert f"{gap:+.2f}" in md
     # nothing lowers every table: the report says so

@@ -406,8 +406,11 @@ def _calibration_verdict(cal: dict) -> str:
     else:
         text = ("No reading's full fit lowers the residual of every one of Tables 4-7 (Table 4's RMS, "
                 "Tables 5-7's mean and worst) against today's default.")
-    text += (" SMC-PD's default settings are " + ("" if cal.get("default_is_calibrated") else "not ")
-             + "one of these calibrations.")
+    if cal.get("default_is_calibrated"):
+        text += " SMC-PD's default settings are one of these calibrations."
+    else:
+        text += (" SMC-PD's default settings are not one of these calibrations: they stay reading "
+                 f"`{cal.get('default_reading')}`'s, as before.")
     gaps = [f["flown"]["ke_gap_J"] for rd in cal["readings"] for f in rd["fits"].values()
             if f.get("flown") and f["flown"]["ke_gap_J"] is not None]
     if gaps and cal.get("paper_ke_gap_J") is not None:
