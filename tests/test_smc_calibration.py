@@ -148,10 +148,13 @@ def test_load_calibration_rejects_a_fold_that_disagrees():
         sc.load_calibration(json.dumps(bad))
 
 
-def _payload(label, before, after, folds):
+def _payload(label, before, after, folds, in_sample=True):
+    """refly_reading's layout; without ``in_sample`` the folds hold their held-out record only
+    (as hiform reproduce flies them)."""
     return {"label": label, "before": before,
             "fits": {f.name: {"params": {p["key"]: p["low"] for p in sc.PARAMS},
-                              "records": after if f.held_out is None else folds}
+                              "records": after if f.held_out is None else
+                              (folds if in_sample else {f.held_out: folds[f.held_out]})}
                      for f in sc.FOLDS}}
 
 
@@ -185,6 +188,17 @@ def test_report_section_follows_the_records():
     assert f"default settings are not one of these calibrations: they stay reading `{default}`" in md
     gap = sc.ke_gap_j(good)
     assert f"{gap:+.2f}" in md
+    assert "| L in sample |" in md
+    # as hiform reproduce flies the folds: held-out references only
+    sec = sc.calibration_section(True, {other: _payload(other, before, good, bad7, in_sample=False)}, cal)
+    f = sec["readings"][0]["fits"]["hold-out-step"]
+    assert f["in_sample"] is None and f["flown"]["ke_gap_J"] is None
+    md = to_markdown(_smc_calibration(sec))
+    assert "L in sample" not in md and "in-sample residuals: docs/tune/smc-calibration.md" in md
+    assert f"| `{other}` | step | eight, spiral | {sc.residuals(bad7, ('step',))['loss']:.3f} |" in md
+    assert (f"fly the held-out step at a KE_max of {bad7['step']['KE_max_J']:.1f} to "
+            f"{bad7['step']['KE_max_J']:.1f} J (paper 54.06 J)") in md
+    assert "in the 1 calibrated settings flown on all three" in md
     # nothing lowers every table: the report says so
     sec = sc.calibration_section(True, {default: _payload(default, before, bad7, before)}, cal)
     assert sec["qualifies"] == []

@@ -11,7 +11,8 @@ done. Payloads by kind:
 * :attr:`~hiform.paper.plan.JobKind.STUDY`: the rows of :func:`hiform.paper.smc_study.run_study`
   for one reading;
 * :attr:`~hiform.paper.plan.JobKind.CALIBRATION`: :func:`hiform.paper.smc_calibration.refly_reading`
-  of one reading (its records before and after calibration).
+  of one reading (its records before and after calibration; the folds on their held-out
+  reference only).
 """
 
 from __future__ import annotations
@@ -142,7 +143,7 @@ def run_job(job: Job) -> JobOutcome:
     elif job.kind is JobKind.CALIBRATION:
         from hiform.paper import smc_calibration
 
-        payload = smc_calibration.refly_reading(job.key)
+        payload = smc_calibration.refly_reading(job.key, in_sample=False)
     else:
         payload = _evaluate_study_reading(job.key)
     return JobOutcome(job, payload, time.perf_counter() - t0)

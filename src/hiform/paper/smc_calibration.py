@@ -279,22 +279,28 @@ def ke_gap_j(records: Mapping[str, Mapping]) -> float:
 
 
 def _flown(records: Mapping[str, Mapping]) -> dict:
-    """KE_max and t_PE per reference, and :func:`ke_gap_j`: what a settings' flights gave."""
+    """KE_max and t_PE per reference flown, and :func:`ke_gap_j` (None unless all three were
+    flown): what a settings' flights gave."""
     return {"KE_max_J": {r: rec["KE_max_J"] for r, rec in records.items()},
             "t_PE_s": {r: rec["t_PE_s"] for r, rec in records.items()},
-            "ke_gap_J": ke_gap_j(records)}
+            "ke_gap_J": ke_gap_j(records) if set(published.PAPER_REFERENCES) <= set(records) else None}
 
 
-def refly_reading(label: str, calibration: Mapping | None = None) -> dict:
+def refly_reading(label: str, calibration: Mapping | None = None, *, in_sample: bool = True) -> dict:
     """Reading ``label`` flown on the three references before calibration (its settings in
-    :data:`~hiform.paper.smc_study.READINGS`) and with each shipped fit: ``{"before": records,
-    "fits": {fold name: {"params": ..., "records": ...}}}`` (records of :func:`reference_record`)."""
+    :data:`~hiform.paper.smc_study.READINGS` or :data:`EXTRA_READINGS`) and with each shipped
+    fit: ``{"before": records, "fits": {fold name: {"params": ..., "records": ...}}}`` (records
+    of :func:`reference_record` by reference). The full fit flies all three references; a fold
+    its held-out one, and with ``in_sample`` its training ones too (``hiform reproduce`` leaves
+    them out: the report shows the folds out of sample, docs/tune/ in sample too)."""
     cal = load_calibration() if calibration is None else calibration
     entry = cal["readings"][label]
     out: dict[str, Any] = {"label": label, "before": fly_records(_reading_settings(label)), "fits": {}}
     for name, f in entry["fits"].items():
+        fo = fold(name)
+        refs = (published.PAPER_REFERENCES if fo.held_out is None or in_sample else (fo.held_out,))
         out["fits"][name] = {"params": dict(f["params"]),
-                             "records": fly_records(settings_with(label, f["params"]))}
+                             "records": fly_records(settings_with(label, f["params"]), refs)}
     return out
 
 
@@ -317,9 +323,10 @@ def calibration_section(requested: bool, payloads: Mapping[str, Mapping] | None 
 
     Per reading: ``before`` (its residuals on all three references), ``before_by_reference``
     (on each alone) and ``before_flown`` (:func:`_flown`), and per fit ``params``,
-    ``in_sample`` (residuals on its training references), ``out_of_sample`` (on the held-out
-    one; None for the full fit) and ``flown``.
-    ``paper_ke_gap_J`` is the paper's :func:`ke_gap_j`, for comparison. ``qualifies``: the
+    ``in_sample`` (residuals on its training references; None where they were not flown),
+    ``out_of_sample`` (on the held-out one; None for the full fit) and ``flown``.
+    ``paper_ke_gap_J`` is the paper's :func:`ke_gap_j` and ``paper_step_KE_max_J`` its step
+    KE_max, for comparison. ``qualifies``: the
     readings whose full fit lowers every one of Tables 4-7 against today's default
     (:func:`improves_every_table`); ``default_is_calibrated``: whether
     :class:`~hiform.control.smc_pd.SmcPd`'s defaults are one of those fits.
@@ -353,7 +360,8 @@ def calibration_section(requested: bool, payloads: Mapping[str, Mapping] | None 
         for name, f in p["fits"].items():
             fo = fold(name)
             rd["fits"][name] = {"train": list(fo.train), "held_out": fo.held_out, "params": f["params"],
-                                "in_sample": residuals(f["records"], fo.train),
+                                "in_sample": (residuals(f["records"], fo.train)
+                                              if set(fo.train) <= set(f["records"]) else None),
                                 "out_of_sample": (residuals(f["records"], (fo.held_out,))
                                                   if fo.held_out else None),
                                 "flown": _flown(f["records"])}
@@ -364,6 +372,7 @@ def calibration_section(requested: bool, payloads: Mapping[str, Mapping] | None 
         sec["readings"].append(rd)
     sec["default_before"] = default_before
     sec["paper_ke_gap_J"] = ke_gap_j({r: {"KE_max_J": published.table4(r)["KE_max_smc_pd_J"]} for r in refs})
+    sec["paper_step_KE_max_J"] = float(published.table4("step")["KE_max_smc_pd_J"])
     sec["qualifies"] = [r["label"] for r in sec["readings"] if r["lowers_every_table"]]
     sec["default_is_calibrated"] = any(r["is_default"] for r in sec["readings"])
     return sec

@@ -368,28 +368,32 @@ def _smc_calibration(cal: dict) -> list:
                          *(_dist_cell(res.get(t)) for t in _DIST_TABLES)])
     out.append(Table(["reading", "settings", "parameters", "L", "Table 4", "Table 5 [m]",
                       "Table 6 [m]", "Table 7 [m]"], rows))
+    folds = [(rd, f) for rd in cal["readings"] for f in rd["fits"].values() if f["held_out"] is not None]
+    with_in = bool(folds) and all(f["in_sample"] is not None for _, f in folds)
     rows = []
-    for rd in cal["readings"]:
-        for name, f in rd["fits"].items():
-            if f["held_out"] is None:
-                continue
-            ins, oos = f["in_sample"], f["out_of_sample"]
-            pre = rd["before_by_reference"][f["held_out"]]
-            held = f"table{5 + ('step', 'eight', 'spiral').index(f['held_out'])}"
-            rows.append([f"`{rd['label']}`", f["held_out"], ", ".join(f["train"]),
-                         fmt(ins["loss"], ".3f"), fmt(ins["table4"]["rms_rel"], ".4f"),
-                         "; ".join(f"T{t[5:]} {_dist_cell(ins[t])}" for t in _DIST_TABLES
-                                   if ins.get(t) is not None),
-                         fmt(oos["loss"], ".3f"), fmt(oos["table4"]["rms_rel"], ".4f"),
-                         _dist_cell(oos.get(held)), fmt(pre["loss"], ".3f"),
-                         fmt(pre["table4"]["rms_rel"], ".4f"), _dist_cell(pre.get(held))])
+    for rd, f in folds:
+        ins, oos = f["in_sample"], f["out_of_sample"]
+        pre = rd["before_by_reference"][f["held_out"]]
+        held = f"table{5 + ('step', 'eight', 'spiral').index(f['held_out'])}"
+        cells = [f"`{rd['label']}`", f["held_out"], ", ".join(f["train"])]
+        if with_in:
+            cells += [fmt(ins["loss"], ".3f"), fmt(ins["table4"]["rms_rel"], ".4f"),
+                      "; ".join(f"T{t[5:]} {_dist_cell(ins[t])}" for t in _DIST_TABLES
+                                if ins.get(t) is not None)]
+        rows.append(cells + [fmt(oos["loss"], ".3f"), fmt(oos["table4"]["rms_rel"], ".4f"),
+                             _dist_cell(oos.get(held)), fmt(pre["loss"], ".3f"),
+                             fmt(pre["table4"]["rms_rel"], ".4f"), _dist_cell(pre.get(held))])
     if rows:
+        head = ["reading", "held out", "fitted on"]
+        if with_in:
+            head += ["L in sample", "Table 4 in sample", "distance tables in sample [m]"]
         out += [Paragraph("Out of sample: each reading fitted on two references and checked on the "
                           "third (its Table 4 row and its distance table); the last three columns "
-                          "are the held-out reference's residuals before calibration."),
-                Table(["reading", "held out", "fitted on", "L in sample", "Table 4 in sample",
-                       "distance tables in sample [m]", "L held out", "Table 4 held out",
-                       "held-out table [m]", "L before", "Table 4 before", "table before [m]"], rows)]
+                          "are the held-out reference's residuals before calibration"
+                          + ("." if with_in else " (the folds' in-sample residuals: "
+                             "docs/tune/smc-calibration.md).")),
+                Table(head + ["L held out", "Table 4 held out", "held-out table [m]", "L before",
+                              "Table 4 before", "table before [m]"], rows)]
     out.append(Paragraph(_calibration_verdict(cal)))
     return out
 
@@ -417,10 +421,18 @@ def _calibration_verdict(cal: dict) -> str:
         above = sum(g >= cal["paper_ke_gap_J"] for g in gaps)
         text += (f" The paper's curves reach a KE_max {cal['paper_ke_gap_J']:+.2f} J from its step's "
                  f"(mean of the 8 curve and the spiral minus the step); in the {len(gaps)} calibrated "
-                 f"settings flown here it is {min(gaps):+.2f} to {max(gaps):+.2f} J, "
+                 f"settings flown on all three here it is {min(gaps):+.2f} to {max(gaps):+.2f} J, "
                  + ("never as high as the paper's: no fit reproduces both the step row and the curve "
                     "rows of Table 4, it can only trade one against the other." if not above else
                     f"as high as the paper's in {above} of them."))
+    steps = [(rd["label"], f["flown"]["KE_max_J"]["step"]) for rd in cal["readings"]
+             for f in rd["fits"].values() if f["held_out"] == "step" and f.get("flown")
+             and f["flown"]["KE_max_J"].get("step") is not None]
+    paper_step = cal.get("paper_step_KE_max_J")
+    if steps and paper_step is not None:
+        ke = [v for _, v in steps]
+        text += (f" Fitted on the curves alone, the readings fly the held-out step at a KE_max of "
+                 f"{min(ke):.1f} to {max(ke):.1f} J (paper {paper_step:.2f} J).")
     return text
 
 
