@@ -25,8 +25,9 @@ law : callable
     (``n_params``,). Outputs, written in place: the commanded input ``u`` (4,) ``[T, Mx, My, Mz]``
     [N, N m], the memory derivative ``cdot`` (``n_ctrl_states``,), and ``aux`` (:func:`aux_size`,).
     The law must be pure: no I/O, no randomness, no state kept anywhere but ``c``. Decorate it with
-    :func:`hiform._jit.njit` (or ``numba.njit``) and it is compiled into the simulation kernel; a
-    plain Python function also works, on a slower path.
+    :func:`hiform._jit.njit` (or ``numba.njit``) and it is compiled into the simulation kernel,
+    which is cached on disk for the next process (:mod:`hiform._laws`); a plain Python function
+    also works, on a slower path.
 parameters(formation, model) -> ndarray, shape (N, n_params)
     The designed gains of every drone of ``formation`` (a :class:`~hiform.formation.Formation`), as
     plain numbers for the kernel; ``model`` is the nominal :class:`~hiform.params.QuadParams`.
