@@ -255,3 +255,39 @@ def is_cacheable(law) -> bool:
     """Whether the kernel that runs ``law`` is cached on disk (a built-in or a keyed user law)."""
     arg = law_argument(law)
     return isinstance(arg, (np.integer, UserLaw))
+
+
+def _memoise_inline_typing(func) -> None:
+    """Type each ``inline="always"`` overload of ``func`` once per argument types.
+
+    Numba's overload template re-runs the implementation's front end and type inference every
+    time type inference resolves the call (``_OverloadFunctionTemplate.generic``, uncached), and
+    the time loops resolve ``call_law`` several times for the same types: each run inlined the
+    whole SMC-PD law again. The result depends on the argument types only, so the first one is
+    kept. If this Numba's templates are laid out otherwise, nothing is changed.
+    """
+    from numba.core.typing import templates as numba_templates
+
+    try:
+        templates = [t for value, fnty in numba_templates.builtin_registry.globals if value is func
+                     for t in fnty.templates]
+    except Exception:  # another Numba: typing as it comes
+        return
+    for template in templates:
+        generic = getattr(template, "generic", None)
+        if generic is None or getattr(generic, "_hiform_memo", False):
+            continue
+        memo: dict = {}
+
+        def memo_generic(self, args, kws, _generic=generic, _memo=memo):
+            key = (tuple(args), tuple(sorted(kws.items())))
+            if key not in _memo:
+                _memo[key] = _generic(self, args, kws)
+            return _memo[key]
+
+        memo_generic._hiform_memo = True
+        template.generic = memo_generic
+
+
+_memoise_inline_typing(call_law)
+_memoise_inline_typing(call_thrust_gradient)
