@@ -158,3 +158,17 @@ def test_a_second_process_loads_the_kernel_compiled_for_a_user_law(tmp_path):
     _write(tmp_path, gain=3.0)  # an edited law: compiled again, not the stale code
     third = _fresh_process(tmp_path)
     assert (third["hits"], third["misses"]) == (0, 1) and third["value"] == 64.0
+
+
+def test_the_law_dispatch_is_typed_once_per_argument_types():
+    # hiform._laws memoises Numba's typing of its inline overloads (it re-ran the SMC-PD law's
+    # front end at every resolution); if a Numba release lays its templates out otherwise, the
+    # memo silently goes away, and this says so.
+    from numba.core.typing import templates as numba_templates
+
+    from hiform._laws import call_thrust_gradient
+
+    for func in (call_law, call_thrust_gradient):
+        found = [t for value, fnty in numba_templates.builtin_registry.globals if value is func
+                 for t in fnty.templates]
+        assert found and all(getattr(t.generic, "_hiform_memo", False) for t in found)
