@@ -1,4 +1,4 @@
-"""Dispatch from the kernel to a control law: built-in laws by number, user laws as functions.
+"""Dispatch from the kernel to a control law: built-in laws by a typed code, user laws by a keyed type.
 
 Numba cannot cache a compiled function that receives another compiled function as an argument
 (numba issue #6264: a new cache entry each session), so the built-in laws are called through an
@@ -6,6 +6,7 @@ integer ``law`` code, which keeps the kernel in the on-disk cache and makes a fr
 start fast. The code's *type* selects the law at compile time (``int8``: LQR-I, ``int16``:
 SMC-PD), so each built-in law gets a kernel of its own: a runtime branch between the two laws
 inlined into one loop cost 140 ns a drone evaluation (2.3x the LQR-I law and the plant together).
+
 Each built-in law is inlined where the kernel calls it (its hot loops). Cold paths (set-up, the
 RK4 redo of the stiff integrator's mode-change steps, the last sample) call it through
 :func:`outlined`, whose unsigned code (``uint8``, ``uint16``) selects a copy compiled once, not
@@ -22,6 +23,10 @@ The key sees edits to the files the law and the Numba functions it calls are def
 Numba's own ``cache=True``, it does not see a module-level value changed at run time, nor an
 edit to plain-Python code the law does not call directly; delete the ``__pycache__`` entries of
 :mod:`hiform.engine` (or set ``NUMBA_CACHE_DIR``) after such a change.
+
+The dispatch is two inline overloads, :func:`call_law` and :func:`call_thrust_gradient`, whose
+typing is memoised per argument types (:func:`_memoise_inline_typing`): Numba typed them afresh
+at every resolution, each time inlining the whole law again.
 """
 
 from __future__ import annotations
@@ -31,11 +36,10 @@ import inspect
 import pickle
 import sys
 
+import numba
 import numpy as np
 from numba import types
 from numba.extending import NativeValue, models, overload, register_model, typeof_impl, unbox
-
-import numba
 
 from hiform.control.lqr_integral import lqr_integral_law
 from hiform.control.smc_pd import smc_pd_law, smc_pd_thrust_gradient
