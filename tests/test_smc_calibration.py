@@ -197,7 +197,8 @@ def test_report_section_follows_the_records():
     assert "L in sample" not in md and "in-sample residuals: docs/tune/smc-calibration.md" in md
     assert f"| `{other}` | step | eight, spiral | {sc.residuals(bad7, ('step',))['loss']:.3f} |" in md
     assert (f"fly the held-out step at a KE_max of {bad7['step']['KE_max_J']:.1f} to "
-            f"{bad7['step']['KE_max_J']:.1f} J (paper 54.06 J)") in md
+            f"{bad7['step']['KE_max_J']:.1f} J (paper "
+            f"{published.table4('step')['KE_max_smc_pd_J']:.2f} J)") in md
     assert "in the 1 calibrated settings flown on all three" in md
     # nothing lowers every table: the report says so
     sec = sc.calibration_section(True, {default: _payload(default, before, bad7, before)}, cal)
@@ -219,13 +220,13 @@ def test_calibration_jobs_are_planned_and_filed():
 
 @pytest.mark.parametrize("reading", sc.EXTRA_READINGS, ids=lambda r: r["label"])
 def test_extra_readings_meet_the_step_energy_their_k_t_was_bisected_for(reading):
-    """calibrate_k_t's target (Table 4's step KE_max, 54.0619 J) within the 4-digit rounding of
-    K_T; the readings differ from smc_study's only in the lead's place."""
+    """calibrate_k_t's target (Table 4's step KE_max) within the 4-digit rounding of K_T; the
+    readings differ from smc_study's only in the lead's place."""
     from hiform.paper import smc_study
 
     rec = sc.fly_records(reading["settings"], ("step",))["step"]
     assert rec["status"] == "success"
-    assert abs(rec["KE_max_J"] / 54.0619 - 1) < 2e-3
+    assert abs(rec["KE_max_J"] / published.table4("step")["KE_max_smc_pd_J"] - 1) < 2e-3
     twin = smc_study.reading(reading["label"].removesuffix("-series"))["settings"]
     assert {k: v for k, v in twin.items() if k not in ("lead_mode", "k_factors")} == \
         {k: v for k, v in reading["settings"].items() if k not in ("lead_mode", "k_factors")}

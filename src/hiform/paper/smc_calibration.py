@@ -180,6 +180,7 @@ def reference_record(res, reference: str) -> dict:
     if it does not settle, as ``hiform tune`` counts it), the paper's two values and
     ``d_dev_m`` (ours minus the paper's, per reliable pair of the reference's distance table)."""
     from hiform import metrics
+    from hiform.paper import smc_study
 
     row = published.table4(reference)
     rec: dict[str, Any] = {"status": res.status.value, "KE_max_paper_J": float(row["KE_max_smc_pd_J"]),
@@ -190,10 +191,8 @@ def reference_record(res, reference: str) -> dict:
     t = metrics.t_pe(res)
     rec["KE_max_J"] = float(metrics.ke_max(res))
     rec["t_PE_s"] = float(t) if math.isfinite(t) else float(res.t[-1])
-    d = metrics.min_distances(res)
-    bad = set(published.UNRELIABLE_PAIRS.get((reference, "smc-pd"), ()))
-    rec["d_dev_m"] = {k: float(d[k] - v) for k, v in published.distance_table(reference, "smc-pd").items()
-                      if k not in bad}
+    rec["d_dev_m"] = {k: float(v) for k, v in
+                      smc_study.distance_deviations(metrics.min_distances(res), reference).items()}
     return rec
 
 

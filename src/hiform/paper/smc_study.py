@@ -38,7 +38,8 @@ from hiform.control.smc_pd import SmcPd
 from hiform.paper import published
 from hiform.paper.convergence import CONVERGENCE_TOL_S, halved_step_substeps, t_pe_converged
 
-__all__ = ["READINGS", "DEFAULT_READING", "reading", "calibrate_k_t", "evaluate", "run_study", "table_residuals",
+__all__ = ["READINGS", "DEFAULT_READING", "reading", "calibrate_k_t", "distance_deviations", "evaluate",
+           "run_study", "table_residuals",
            "CONVERGENCE_TOL_S"]
 
 _APPENDIX_C = (0.25, 4.0, 8.0, 0.5)
@@ -176,7 +177,9 @@ def calibrate_k_t(settings: dict, target_ke_j: float, *, k_start: float = 1.0,
     return math.sqrt(lo * hi)
 
 
-def _deviations(d_min: dict, reference: str) -> dict:
+def distance_deviations(d_min: dict, reference: str) -> dict:
+    """Ours minus the paper's SMC-PD distance per pair of ``reference``'s table (5, 6 or 7),
+    without :data:`published.UNRELIABLE_PAIRS`."""
     pub = published.distance_table(reference, "smc-pd")
     bad = set(published.UNRELIABLE_PAIRS.get((reference, "smc-pd"), ()))
     return {k: d_min[k] - v for k, v in pub.items() if k not in bad and k in d_min}
@@ -198,7 +201,7 @@ def evaluate(settings: dict, reference: str = "step", *, check_convergence: bool
         return row
     row["KE_max_J"] = metrics.ke_max(r)
     row["t_PE_s"] = metrics.t_pe(r)
-    dev = _deviations(metrics.min_distances(r), reference)
+    dev = distance_deviations(metrics.min_distances(r), reference)
     a = {k: abs(v) for k, v in dev.items()}
     row["worst_pair"] = max(a, key=a.get)
     row["d_min_worst_dev_m"] = float(max(a.values()))
@@ -250,7 +253,7 @@ def table_residuals(settings: dict, *, substeps: int | None = None) -> dict:
                                   ("t_PE_s", "t_PE_smc_pd_s", metrics.t_pe(r))):
             out["table4"]["entries"][f"{ref}.{metric}"] = (float(ours), float(row[key]))
             rel.append((ours - row[key]) / row[key])
-        dev = np.abs(list(_deviations(metrics.min_distances(r), ref).values()))
+        dev = np.abs(list(distance_deviations(metrics.min_distances(r), ref).values()))
         out[f"table{published.DISTANCE_TABLE_NUMBER[ref]}"] = {
             "mean_abs_m": float(dev.mean()), "rms_m": float(np.sqrt(np.mean(dev ** 2))),
             "worst_m": float(dev.max()), "pairs": int(dev.size)}

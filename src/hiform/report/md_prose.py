@@ -5,6 +5,7 @@ cases and the SMC-PD studies, every verdict computed from the document
 from __future__ import annotations
 
 from hiform.control import CONTROLLER_LABELS, CONTROLLERS
+from hiform.paper import published
 from hiform.paper.aggregate import ROBUSTNESS_TOL_PCT
 from hiform.paper.plan import ROBUSTNESS_CASES, ROBUSTNESS_REFERENCE, run_name
 from hiform.report.document import Bullets, Heading, Paragraph, Table
@@ -374,7 +375,7 @@ def _smc_calibration(cal: dict) -> list:
     for rd, f in folds:
         ins, oos = f["in_sample"], f["out_of_sample"]
         pre = rd["before_by_reference"][f["held_out"]]
-        held = f"table{5 + ('step', 'eight', 'spiral').index(f['held_out'])}"
+        held = f"table{published.DISTANCE_TABLE_NUMBER[f['held_out']]}"
         cells = [f"`{rd['label']}`", f["held_out"], ", ".join(f["train"])]
         if with_in:
             cells += [fmt(ins["loss"], ".3f"), fmt(ins["table4"]["rms_rel"], ".4f"),
