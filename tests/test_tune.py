@@ -192,8 +192,12 @@ def test_dask_rounds_equal_in_process(tmp_path):
     d = _spec(scenario=[{"name": "step", "reference": "step"}, {"name": "eight", "reference": "eight"}])
     spec = tune_spec_from_dict(d)
     tune(spec, tmp_path / "here", trials=4, batch=2, outputs=False)
+    environ = dict(os.environ)
     tune(spec, tmp_path / "dask", trials=4, batch=2, workers=1, outputs=False)
     assert _trials(tmp_path / "here") == _trials(tmp_path / "dask")
+    # Dask's nanny sets the workers' variables (NUMBA_NUM_THREADS=1, ...) in this process's own
+    # environment; hiform puts it back, or a later Numba compile here fails.
+    assert dict(os.environ) == environ
 
 
 @pytest.mark.parametrize("name", ["lqr_tree50.toml", "smc_paper_calibration.toml"])

@@ -380,12 +380,39 @@ def _local_cluster(workers: int):
 
     environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
     environ.update(WORKER_ENVIRON)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            host="127.0.0.1", dashboard_address=None, scheduler_port=0,
-                            silence_logs=50,
-                            # no dashboard; the scheduler's HTTP server on a free loopback port
-                            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
+    # Dask's nanny writes these into this process's own os.environ before it spawns a worker
+    # (and again when it restarts one): here a later Numba compile then failed with "Cannot set
+    # NUMBA_NUM_THREADS to a different value once the threads have been launched".
+    before = dict(os.environ)
+    try:
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None, scheduler_port=0,
+                                   silence_logs=50,
+                                   # no dashboard; the scheduler's HTTP server on a free loopback port
+                                   scheduler_kwargs={"dashboard": False,
+                                                     "dashboard_address": "127.0.0.1:0"})
+    finally:
+        _restore_environ(before)
+    close = cluster.close
+
+    def close_and_restore(*args, **kwargs):
+        try:
+            return close(*args, **kwargs)
+        finally:
+            _restore_environ(before)
+
+    cluster.close = close_and_restore
+    return cluster
+
+
+def _restore_environ(before: dict) -> None:
+    """``os.environ`` as it was in ``before``."""
+    for key in [k for k in os.environ if k not in before]:
+        del os.environ[key]
+    for key, value in before.items():
+        if os.environ.get(key) != value:
+            os.environ[key] = value
 
 
 def _exit_with_parent(parent_pid: int) -> None:
