@@ -172,3 +172,31 @@ def test_the_law_dispatch_is_typed_once_per_argument_types():
         found = [t for value, fnty in numba_templates.builtin_registry.globals if value is func
                  for t in fnty.templates]
         assert found and all(getattr(t.generic, "_hiform_memo", False) for t in found)
+
+
+@numba.njit
+def _tiny_law(t, x, c, sp, spdot, x0, cp, u, cdot, aux):
+    u[0] = 3.0 * x[0] + t
+
+
+def test_an_inlined_law_dispatch_is_not_compiled_on_its_own():
+    # Numba compiles an inline overload's implementation in full before inlining it, machine
+    # code nobody calls (for SMC-PD, the whole law once more); hiform._laws builds it typed
+    # only. The kernel must still inline and run it, and its dispatchers must hold no code.
+    from numba.core.typing import templates as numba_templates
+
+    @numba.njit
+    def kernel(law, x):
+        z = np.zeros(3)
+        u = np.zeros(4)
+        call_law(law, 0.5, x, z, z, z, z, z, u, z, z)
+        return u[0]
+
+    x = np.arange(12.0) + 1.0
+    for law in (_tiny_law, law_argument(_tiny_law)):
+        assert kernel(law, x) == 3.0 * x[0] + 0.5
+    templates = [t for value, fnty in numba_templates.builtin_registry.globals
+                 if value is call_law for t in fnty.templates]
+    built = [disp for t in templates for disp, _ in t._impl_cache.values() if disp is not None]
+    assert built and all(getattr(t._build_impl, "_hiform_type_only", False) for t in templates)
+    assert all(not disp.overloads for disp in built)

@@ -291,6 +291,46 @@ def _memoise_inline_typing(func) -> None:
 
         memo_generic._hiform_memo = True
         template.generic = memo_generic
+        _type_only_build(template)
+
+
+def _type_only_build(template) -> None:
+    """Build ``template``'s implementations without compiling them on their own.
+
+    Numba's ``_OverloadFunctionTemplate._build_impl`` compiles an overload's implementation in
+    full ("make sure that the implementation can be fully compiled") even when it is always
+    inlined and that machine code is never called: for SMC-PD that is the whole law and its
+    thrust gradient, compiled once more beside the kernels that inline them (about 2.4 s of a
+    first ``hiform run``). An always-inlined implementation only needs its typing, which
+    ``generic`` does anyway, so here it is wrapped in its dispatcher and cached as Numba would,
+    and compiled only if a caller does call it. Templates laid out otherwise are left as they are.
+    """
+    from types import FunctionType
+
+    build = getattr(template, "_build_impl", None)
+    inline = getattr(template, "_inline", None)
+    if (build is None or getattr(build, "_hiform_type_only", False) or inline is None
+            or not inline.is_always_inline or not hasattr(template, "_impl_cache")):
+        return
+
+    def build_typed_only(self, cache_key, args, kws, _build=build):
+        try:
+            pyfunc = self._overload_func(*args, **kws)
+            jit_options = self._jit_options
+            jitter = self._get_jit_decorator()
+        except Exception:  # let Numba raise its own error
+            return _build(self, cache_key, args, kws)
+        if not isinstance(pyfunc, FunctionType):
+            return _build(self, cache_key, args, kws)
+        disp = jitter(**jit_options)(pyfunc)
+        # ``generic`` asks the dispatcher for its call template, which compiles it unless told
+        # not to; it takes only the folded argument types from it.
+        disp._can_compile = False
+        self._impl_cache[cache_key] = disp, args
+        return disp, args
+
+    build_typed_only._hiform_type_only = True
+    template._build_impl = build_typed_only
 
 
 _memoise_inline_typing(call_law)
