@@ -160,3 +160,18 @@ def test_stiff_rate_is_the_closed_loops_fastest_pole():
     # LQR-I has no stiff thrust gradient.
     lqr = closed_loop_problem(paper_formation(), "lqr-i", "step")
     assert not rosw.stiff_rates(LAW_CODES[0], lqr.cp, p.params, p.thrust_gain, 16, 1).any()
+
+
+def test_tree_ids_name_each_drones_root():
+    # A random forest (each drone's leader among the drones before it, some roots), a chain of
+    # 1,000 (depth 999: ten pointer-jumping passes) and the paper's tree, against a walk up.
+    leader = np.array([-1 if i == 0 or RNG.random() < 0.1 else RNG.integers(0, i) for i in range(300)])
+    for ld in (leader, np.arange(-1, 999), np.asarray(paper_formation().leader)):
+        roots = np.array([i if ld[i] < 0 else _walk_up(ld, i) for i in range(len(ld))])
+        assert np.array_equal(rosw.tree_ids(ld), roots)
+
+
+def _walk_up(leader, i):
+    while leader[i] >= 0:
+        i = leader[i]
+    return i

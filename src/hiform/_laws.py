@@ -26,7 +26,9 @@ edit to plain-Python code the law does not call directly; delete the ``__pycache
 
 The dispatch is two inline overloads, :func:`call_law` and :func:`call_thrust_gradient`, whose
 typing is memoised per argument types (:func:`_memoise_inline_typing`): Numba typed them afresh
-at every resolution, each time inlining the whole law again.
+at every resolution, each time inlining the whole law again. Their implementations are typed but
+never compiled on their own (:func:`_type_only_build`): Numba compiled each in full, the whole
+law once more, before inlining it.
 """
 
 from __future__ import annotations

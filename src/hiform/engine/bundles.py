@@ -76,7 +76,7 @@ applied input, ``aux`` (na,), ``gx`` (ns,), ``gsp``/``gspd`` (3,) the stiff thru
 ``acc`` (ns,) a matrix-vector product."""
 
 
-@njit
+@njit(inline="always")
 def make_scratch(ns, na):
     """A :data:`Scratch` for drones of ``ns`` states whose law writes ``na`` aux slots."""
     nc = ns - 12
@@ -85,7 +85,7 @@ def make_scratch(ns, na):
                    np.zeros(ns), np.zeros(3), np.zeros(3), np.zeros(ns))
 
 
-@njit
+@njit(inline="always")
 def make_eval(n, ns, na):
     """A zeroed :data:`Eval` for ``n`` drones."""
     return Eval(np.zeros((n, ns)), np.zeros((n, 4)), np.zeros((n, na)), np.zeros((n, 3)))

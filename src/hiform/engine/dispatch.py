@@ -10,7 +10,7 @@ from hiform.control.base import aux_size
 from hiform.engine.bundles import Chunks, Grid, Linear, Modes, Record, Refs, Timing
 from hiform.engine.loop import METHOD_CODES, Redo
 from hiform.engine.problem import ClosedLoopProblem, linear_parts
-from hiform.engine.rosw import ROSW_C2, ROSW_C3
+from hiform.engine.rosw import ROSW_C2, ROSW_C3, tree_ids
 from hiform.engine.threads import kernel_variant
 from hiform.params import QuadParams
 
@@ -92,7 +92,7 @@ def _rosw_redo(prob: ClosedLoopProblem, kernel, law, h: float) -> Redo:
     p = prob.plant
     rates = kernel.rosw.stiff_rates(outlined(law), prob.cp, p.params, p.thrust_gain, ns,
                                     aux_size(prob.controller))
-    tree = kernel.rosw.tree_ids(prob.order, prob.leader)
+    tree = tree_ids(prob.leader)
     tree_rate = np.zeros(n)
     np.maximum.at(tree_rate, tree, rates)
     need = np.maximum(1.0, h * tree_rate / ROSW_RK4_STABILITY)

@@ -66,14 +66,14 @@ def _matvec_t_row(MT, m, v, i, acc):
             acc[r] += MT[m, c, r] * vc
 
 
-@njit
+@njit(inline="always")
 def etd2_buffers(n, ns):
     """``(LS, VS)`` of :func:`etd2_step`: leaders' stage positions and velocities (N, 12) and one
     drone's state, stage state and derivative (3, ns)."""
     return np.zeros((n, 12)), np.zeros((3, ns))
 
 
-@njit
+@njit(internal=True)
 def etd2_step(law, gs, h, rec, z, drones, grid, lin, modes, out, buf, s):
     """Step ``gs`` (from ``t = gs h``) of all drones on one thread, each drone done at once,
     leaders first; records the step's start as sample ``rec`` of ``out`` when ``rec >= 0``.

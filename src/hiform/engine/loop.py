@@ -113,7 +113,7 @@ def _redo_flagged(law, t, gi, h, z, drones, grid, rw, redo, chunks, rk, s):
                 z[i, r] = D[i, r]
 
 
-@njit
+@njit(inline="always")
 def _take_new_states(z, D):
     """``z = D`` (every drone took its ROS34PW2 step)."""
     for i in range(z.shape[0]):
@@ -121,7 +121,7 @@ def _take_new_states(z, D):
             z[i, r] = D[i, r]
 
 
-@njit
+@njit(inline="always")
 def _rk4_work(ev, n, ns, na):
     """RK4's four evaluations and stage state; the first derivative is ``ev.F`` (the
     evaluation at the step's start), the stage inputs and diagnostics go to spare arrays."""

@@ -51,7 +51,7 @@ def drone_rhs(law, t, x, c, sp, spd, x0, cp, p, gain, dist_amp, dist_onset, u, f
     derivatives_into(x, ubuf, p, fx)
 
 
-@njit
+@njit(internal=True)
 def eval_range(law, t, gi, z, lo, hi, wv, use_wv, drones, grid, ev, s):
     """Closed-loop derivative ``ev.F`` of drones ``order[lo:hi]`` at time ``t`` (grid index ``gi``).
 
@@ -177,7 +177,7 @@ def _check_drone(z, i):
     return STATUS_OK, -1
 
 
-@njit
+@njit(inline="always")
 def check(z):
     """``(status, drone, component)``: the first drone that is non-finite or out of range."""
     for i in range(z.shape[0]):
@@ -200,7 +200,7 @@ def check_live(z, status):
     return STATUS_OK, -1, -1
 
 
-@njit
+@njit(inline="always")
 def record(rec, z, ev, out):
     """Sample ``rec`` of the :data:`~hiform.engine.bundles.Record` ``out``: the states ``z`` and
     the inputs, setpoints and diagnostics of the evaluation ``ev`` at them."""

@@ -27,7 +27,7 @@ def _eval_sel(law, t, gi, z, sel, chunks, drones, grid, ev, s):
         eval_range(law, t, gi, z, 0, sel.shape[0], ev.F, False, sub, grid, ev, s)
 
 
-@njit
+@njit(internal=True)
 def _axpy_sel(sel, out, z, F, a):
     """``out = z + a F`` on the rows ``sel``."""
     for q in range(sel.shape[0]):

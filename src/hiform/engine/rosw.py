@@ -57,7 +57,7 @@ positions and velocities ``LSR`` (N, 24); the new states ``D`` (N, ns); the mode
 ``flag`` (N,); one drone's stage state and right-hand side ``VS`` (3, ns)."""
 
 
-@njit
+@njit(inline="always")
 def rosw_work(n, ns):
     """A zeroed :data:`RoswWork` for ``n`` drones of ``ns`` states."""
     K = (np.zeros((n, ns)), np.zeros((n, ns)), np.zeros((n, ns)), np.zeros((n, ns)))
@@ -158,7 +158,7 @@ def _solve_row(i, ld, RA, RG, RC, gh, K):
         K[i, VZ] += gh * a * acc / (1.0 - gh * a * RG[i, VZ])
 
 
-@njit
+@njit(internal=True)
 def _solve_drone(i, ld, RA, RG, RC, gh, v, K):
     """:func:`_solve_row` from drone ``i``'s right-hand side ``v`` (ns,)."""
     for r in range(v.shape[0]):
@@ -247,7 +247,7 @@ def _gamma_comb(st, K1, K2, K3, i, r):
     return ROSW_G41 * K1[i, r] + ROSW_G42 * K2[i, r] + ROSW_G43 * K3[i, r]
 
 
-@njit
+@njit(internal=True)
 def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
     """Step ``gs`` (from ``t = gs h``) of all drones on one thread, each drone's four stages at
     once, leaders first; records the step's start as sample ``rec`` of ``out`` when ``rec >= 0``.
@@ -408,11 +408,13 @@ def stiff_rates(law, cp, plant, gain, ns, na):
     return rate
 
 
-@njit
-def tree_ids(order, leader):
-    """The tree of every drone: the index of its root."""
-    tree = np.zeros(order.shape[0], dtype=np.int64)
-    for j in range(order.shape[0]):
-        i = order[j]
-        tree[i] = i if leader[i] < 0 else tree[leader[i]]
-    return tree
+def tree_ids(leader):
+    """The tree of every drone: the index of its root (NumPy, by pointer jumping: each pass
+    halves the distance to the root, so a tree of depth d takes about log2(d) passes)."""
+    leader = np.asarray(leader)
+    up = np.where(leader < 0, np.arange(leader.shape[0]), leader)
+    while True:
+        nxt = up[up]
+        if np.array_equal(nxt, up):
+            return up
+        up = nxt

@@ -39,7 +39,10 @@ def _jit_shim(kind: str) -> types.ModuleType:
     else:
         import numba
 
+        from hiform._jit import numba_options
+
         def njit(fn=None, **options):
+            options = numba_options(**options)
             options.pop("cache", None)
             return numba.njit(**options)(fn) if fn is not None else numba.njit(**options)
         shim.njit = njit
