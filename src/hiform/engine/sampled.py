@@ -25,7 +25,8 @@ import numpy as np
 from hiform._jit import njit
 from hiform._laws import call_law
 from hiform.dynamics import X, Z, derivatives_into, world_velocity_into
-from hiform.engine.rhs import STATUS_OK, check_live
+from hiform.engine.bundles import Eval
+from hiform.engine.rhs import STATUS_OK, check_live, record
 from hiform.network.keyed import BURST, JITTER, LOSS, keyed_uniform
 
 __all__ = ["Sampling", "Links", "Faults", "NetState", "Stats", "run_sampled", "run_window", "net_state", "new_stats",
@@ -318,8 +319,7 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
     pub_t, pub_k, pub_d, npub, qi, qf, held_d, if_j, if_a = st[:9]
     cur, status, fail_t, frozen, sp, spd, u, aux, cdot, xs, ts, ks = st[9:]
     counts, age_acc, hist, events, n_events = stats
-    out_z, out_u, out_sp, out_aux = out
-    na = out_aux.shape[2]
+    na = out.aux.shape[2]
     xb, cb, fc, spb, spdb, x0b, ub, ab = s.x, s.c, s.fc, s.sp, s.spd, s.x0, s.u, s.aux
     ubuf = s.ubuf
     dc = np.zeros(max(nc, 1))
@@ -449,15 +449,7 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
         if tick % tpo == 0:
             k_out = tick // tpo
             if k_out % record_every == 0:
-                for i in range(n):
-                    for r in range(ns):
-                        out_z[rec, i, r] = z[i, r]
-                    for r in range(4):
-                        out_u[rec, i, r] = u[i, r]
-                    for r in range(3):
-                        out_sp[rec, i, r] = sp[i, r]
-                    for r in range(na):
-                        out_aux[rec, i, r] = aux[i, r]
+                record(rec, z, Eval(z, u, aux, sp), out)  # the held inputs and setpoints
                 rec += 1
             code, drone, comp = check_live(z, status)
             if code != STATUS_OK:
