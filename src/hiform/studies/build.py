@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hiform.errors import ConfigError, HiformError
-from hiform.studies.spec import DRAWS_PER_DRONE, PARAMETERS, Scenario, Study, parse_key, scenario
+from hiform.studies.parameters import PARAMETERS, Scenario, parse_key, scenario
+from hiform.studies.spec import DRAWS_PER_DRONE, Study
 
 __all__ = ["formation_of", "controller_of", "case_of", "masses_of", "duration_of", "batch_key",
            "groups_of", "Chunk", "plan_chunks", "default_chunk", "run_bytes", "BatchArgs",
@@ -209,7 +210,7 @@ class Chunk:
 
 def run_bytes(study: Study) -> int:
     """Memory one run takes in a chunk (its record) [bytes], for the largest batch of the study."""
-    from hiform.studies.spec import scenario as scn
+    from hiform.studies.parameters import scenario as scn
 
     worst = 0
     for values in groups_of(study):

@@ -38,7 +38,8 @@ import numpy as np
 
 from hiform.errors import ConfigError, shown
 from hiform.studies.build import Chunk, batch_args, default_chunk, plan_chunks, run_bytes
-from hiform.studies.spec import DRAWS_PER_DRONE, PARAMETERS, Study, load_study, parse_key, study_from_dict
+from hiform.studies.parameters import PARAMETERS, parse_key
+from hiform.studies.spec import DRAWS_PER_DRONE, Study, load_study, study_from_dict
 
 __all__ = ["METRICS", "schema", "run_chunk", "run_study", "SweepSummary", "dry_run", "read_spec",
            "read_results", "WORKER_ENVIRON", "chunk_metrics"]
@@ -85,7 +86,7 @@ def param_columns(study: Study) -> list[str]:
     for key in sorted(study.draws):
         if key in DRAWS_PER_DRONE:
             from hiform.studies.build import formation_of
-            from hiform.studies.spec import scenario
+            from hiform.studies.parameters import scenario
 
             f = formation_of(scenario(dict(study.base)))
             cols += [f"{key}.{name}" for name in f.names]

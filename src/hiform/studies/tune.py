@@ -140,7 +140,7 @@ def evaluate_round(spec: TuneSpec, values: list[list], client=None) -> list[list
     """Fly a round: ``values`` holds one row of tuned values per trial; returns per trial its
     rows, one per scenario (in the spec's order)."""
     from hiform.studies.build import duration_of, formation_of, plan_chunks
-    from hiform.studies.spec import scenario
+    from hiform.studies.parameters import scenario
 
     study = round_dict(spec, values)
     chunks = plan_chunks(study, study.n_runs)
@@ -445,7 +445,7 @@ def _round_line(study, r: int, n: int, n_obj: int) -> str:
 def best_gains(spec: TuneSpec, params: dict) -> dict:
     """The gains file (``{controller: table}``) of the base's settings with ``params`` applied."""
     from hiform.studies.build import _table
-    from hiform.studies.spec import scenario
+    from hiform.studies.parameters import scenario
 
     values = dict(spec.base)
     values.update(params)

@@ -216,7 +216,7 @@ def _default_of(key: str, base: dict):
 
 
 def _param(table: Any, where: str, base: dict) -> TunedParam:
-    from hiform.studies.spec import parse_key
+    from hiform.studies.parameters import parse_key
 
     if not isinstance(table, dict):
         raise ConfigError(f"{where}: expected a table, got {shown(table)}")
@@ -312,7 +312,8 @@ def _term(t: Any, where: str, scenarios: tuple) -> Term:
 def tune_spec_from_dict(d: dict, *, source: str = "<spec>", root: Path | str = ".") -> TuneSpec:
     """A :class:`TuneSpec` from a parsed spec; every check runs here, before any trial."""
     from hiform.paper import published
-    from hiform.studies.spec import check_value, study_from_dict
+    from hiform.studies.parameters import check_value
+    from hiform.studies.spec import study_from_dict
 
     root = Path(root)
     for key in d:
@@ -367,7 +368,7 @@ def tune_spec_from_dict(d: dict, *, source: str = "<spec>", root: Path | str = "
         if any(p.key in v for _, v in scenarios):
             raise ConfigError(f"{source}: param {k + 1}: {p.key} is set by a scenario")
         params.append(p)
-    from hiform.studies.spec import parse_key
+    from hiform.studies.parameters import parse_key
 
     ctrl = base.get("controller", "lqr-i")
     for p in params:
