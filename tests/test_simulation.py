@@ -282,3 +282,19 @@ def test_threads_give_the_same_flight_bit_for_bit():
     two = simulate(form, "lqr-i", "step", 2.0, threads=2)
     np.testing.assert_array_equal(one.x, two.x)
     np.testing.assert_array_equal(one.u, two.u)
+
+
+def test_the_staged_loop_compiles_only_the_method_it_runs(tmp_path):
+    # run_staged takes the method as a typed code (engine.loop.STAGED_METHODS): an RK4 run
+    # compiles neither ETD2's nor ROS34PW2's stages. A fresh Numba cache, so that the kernel is
+    # compiled here (a kernel loaded from the cache compiles nothing at all).
+    code = ("from hiform import simulate\n"
+            "from hiform.engine import etd2, loop\n"
+            "r = simulate(controller='smc-pd', method='rk4', duration_s=0.2)\n"
+            "print(r.status.value, len(loop.run_staged.signatures), len(loop._rosw_staged_step.signatures),"
+            " len(etd2.etd2_predict_serial.signatures))\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"), OPENBLAS_NUM_THREADS="1")
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["success", "1", "0", "0"], done.stdout

@@ -158,7 +158,7 @@ def integrate(prob: ClosedLoopProblem, n_out: int, h: float, substeps: int, meth
         result = loop.run_rosw(law, timing, z, drones, refs, modes, redo,
                                Chunks(bounds, np.zeros((0, 3))), out)
     else:
-        result = loop.run_staged(law, code, timing, z, drones, refs, lin, modes, redo,
+        result = loop.run_staged(law, loop.STAGED_METHODS[code], timing, z, drones, refs, lin, modes, redo,
                                  Chunks(bounds, np.zeros((n, 3))), out)
     return (*result, z, out)
 

@@ -22,9 +22,10 @@ from __future__ import annotations
 from collections import namedtuple
 
 import numpy as np
+from numba.extending import overload
 
 from hiform._jit import njit
-from hiform._laws import outlined
+from hiform._laws import _memoise_inline_typing, outlined
 from hiform.engine.bundles import Eval, make_eval, make_scratch
 from hiform.engine.etd2 import CORRECT, PREDICT, etd2_buffers, etd2_step
 from hiform.engine.rhs import EVAL, STATUS_OK, check, eval_all, record
@@ -35,7 +36,7 @@ from hiform.engine.rosw import (ROSW_A21, ROSW_A31, ROSW_A32, ROSW_B1, ROSW_B2, 
                                 flag_mode_changes, lincomb, rosw_gradients, rosw_solve,
                                 rosw_stage_rhs, rosw_step, rosw_work)
 
-__all__ = ["run_etd2", "run_rosw", "run_staged", "Redo", "METHOD_CODES"]
+__all__ = ["run_etd2", "run_rosw", "run_staged", "staged_step", "Redo", "METHOD_CODES", "STAGED_METHODS"]
 
 METHOD_CODES = {"etd2": 0, "rk4": 1, "rosw": 2}
 """The integrators by name, and their codes in :func:`run_staged`."""
@@ -215,18 +216,75 @@ def _rosw_staged_step(law, gs, h, z, drones, refs, modes, chunks, ev, rk, rw, s)
     return any_flag
 
 
+@njit(inline="always")
+def _etd2_staged(law, gs, h, z, drones, refs, lin, modes, redo, chunks, work):
+    """ETD2's two stages over all drones (the evaluation at the step's start is in ``ev``)."""
+    ev, rk, _, mat, s = work
+    A, e1 = rk[4], rk[1]
+    PREDICT(chunks.bounds, z, ev.F, A, lin, modes, ev.AUX, mat, s.acc)
+    t, gi = gs * h, gs * refs.steps.per_step
+    EVAL(law, t + h, gi + refs.steps.per_step, A, chunks, drones, refs.steps, e1, s)
+    CORRECT(chunks.bounds, z, ev.F, e1.F, A, rk[3].F, mat, lin, s.acc)
+
+
+@njit(inline="always")
+def _rk4_staged(law, gs, h, z, drones, refs, lin, modes, redo, chunks, work):
+    """RK4's four stages over all drones."""
+    _, rk, _, _, s = work
+    rk4_steps(law, gs * h, gs * refs.steps.per_step, 1, 1, h, z, drones.tree.order, chunks, drones,
+              refs.steps, rk, s)
+
+
+@njit(inline="always")
+def _rosw_staged(law, gs, h, z, drones, refs, lin, modes, redo, chunks, work):
+    """ROS34PW2's four stages over all drones, and the RK4 redo of the flagged ones."""
+    ev, rk, rw, _, s = work
+    if _rosw_staged_step(law, gs, h, z, drones, refs, modes, chunks, ev, rk, rw, s):
+        _redo_flagged(outlined(law), gs * h, gs * refs.steps.per_step, h, z, drones, refs.steps, rw,
+                      redo, chunks, rk, s)
+    else:
+        _take_new_states(z, rw.D)
+
+
+_STAGED = (_etd2_staged, _rk4_staged, _rosw_staged)
+
+STAGED_METHODS = (np.int8(0), np.int16(1), np.int32(2))
+"""The :data:`METHOD_CODES` as :func:`run_staged` takes them: typed, so that each method gets
+a kernel of its own (as the laws' codes, :mod:`hiform._laws`)."""
+
+
+def staged_step(method, law, gs, h, z, drones, refs, lin, modes, redo, chunks, work):
+    """Step ``gs`` of ``method`` (a code of :data:`STAGED_METHODS`) over all drones; ``work``
+    is ``(ev, rk, rw, mat, s)`` of :func:`run_staged`. Compiled, the code's type selects the
+    method; in plain Python (``NUMBA_DISABLE_JIT``) its value does."""
+    _STAGED[int(method)](law, gs, h, z, drones, refs, lin, modes, redo, chunks, work)
+
+
+@overload(staged_step, inline="always")
+def _staged_step_overload(method, law, gs, h, z, drones, refs, lin, modes, redo, chunks, work):
+    step = _STAGED[{8: 0, 16: 1, 32: 2}[method.bitwidth]]
+
+    def impl(method, law, gs, h, z, drones, refs, lin, modes, redo, chunks, work):
+        step(law, gs, h, z, drones, refs, lin, modes, redo, chunks, work)
+    return impl
+
+
+_memoise_inline_typing(staged_step)  # typed once per argument types, never compiled on its own
+
 @njit(nogil=True)
 def run_staged(law, method, timing, z, drones, refs, lin, modes, redo, chunks, out):
     """Any method (:data:`METHOD_CODES`) stage by stage over all drones: each step evaluates
     every drone at its start (``EVAL``: on the threads of ``chunks`` in the session-compiled
-    kernel), records it, then takes the method's stages."""
+    kernel), records it, then takes the method's stages (:func:`staged_step`). ``method`` is a
+    code of :data:`STAGED_METHODS`, whose type selects the method when the kernel compiles: one
+    kernel per method, with only that method's stages compiled into it."""
     n, ns = z.shape
     na = max(out.aux.shape[2], modes.slot + 1, 1)
     s = make_scratch(ns, na)
     ev = make_eval(n, ns, na)
     rk = _rk4_work(ev, n, ns, na)
     rw = rosw_work(n if method == 2 else 0, ns)
-    mat = np.zeros(n, dtype=np.int64)
+    work = (ev, rk, rw, np.zeros(n, dtype=np.int64), s)
     h = timing.h
     rec = 0
     for k in range(timing.n_out + 1):
@@ -240,19 +298,7 @@ def run_staged(law, method, timing, z, drones, refs, lin, modes, redo, chunks, o
                 rec += 1
             if k == timing.n_out:
                 break
-            if method == 0:
-                A, e1 = rk[4], rk[1]
-                PREDICT(chunks.bounds, z, ev.F, A, lin, modes, ev.AUX, mat, s.acc)
-                EVAL(law, t + h, gi + refs.steps.per_step, A, chunks, drones, refs.steps, e1, s)
-                CORRECT(chunks.bounds, z, ev.F, e1.F, A, rk[3].F, mat, lin, s.acc)
-            elif method == 1:
-                rk4_steps(law, t, gi, 1, 1, h, z, drones.tree.order, chunks, drones, refs.steps,
-                          rk, s)
-            elif _rosw_staged_step(law, gs, h, z, drones, refs, modes, chunks, ev, rk, rw, s):
-                _redo_flagged(outlined(law), t, gi, h, z, drones, refs.steps, rw, redo, chunks, rk,
-                              s)
-            else:
-                _take_new_states(z, rw.D)
+            staged_step(method, law, gs, h, z, drones, refs, lin, modes, redo, chunks, work)
         if k == timing.n_out:
             break
         status, drone, comp = check(z)
