@@ -14,7 +14,7 @@ import warnings
 import numba
 from numba.core.errors import NumbaIRAssumptionWarning
 
-__all__ = ["njit", "numba_options"]
+__all__ = ["njit", "numba_options", "inline_overload"]
 
 # Numba's "internal pedantic check" (a variable of an inlined overload "is not in scope"), drawn
 # when the sampled-data loop compiles: a note for Numba's developers, not for hiform's users.
@@ -41,3 +41,89 @@ def njit(fn=None, **options):
     if fn is None:
         return lambda f: numba.njit(**options)(f)
     return numba.njit(**options)(fn)
+
+
+def inline_overload(func):
+    """``numba.extending.overload(func, inline="always")``, typed once per argument types and
+    never compiled on its own (:func:`_type_once`): the form of every inline overload of the
+    kernels (the law dispatch of :mod:`hiform._laws`, the method of
+    :func:`hiform.engine.loop.run_staged`)."""
+    from numba.extending import overload
+
+    def register(typer):
+        overload(func, inline="always")(typer)
+        _type_once(func)
+        return typer
+    return register
+
+
+def _type_once(func) -> None:
+    """Type each ``inline="always"`` overload of ``func`` once per argument types.
+
+    Numba's overload template re-runs the implementation's front end and type inference every
+    time type inference resolves the call (``_OverloadFunctionTemplate.generic``, uncached), and
+    the time loops resolve ``hiform._laws.call_law`` several times for the same types: each run
+    inlined the whole SMC-PD law again. The result depends on the argument types only, so the first one is
+    kept. If this Numba's templates are laid out otherwise, nothing is changed.
+    """
+    from numba.core.typing import templates as numba_templates
+
+    try:
+        templates = [t for value, fnty in numba_templates.builtin_registry.globals if value is func
+                     for t in fnty.templates]
+    except Exception:  # another Numba: typing as it comes
+        return
+    for template in templates:
+        generic = getattr(template, "generic", None)
+        if generic is None or getattr(generic, "_hiform_memo", False):
+            continue
+        memo: dict = {}
+
+        def memo_generic(self, args, kws, _generic=generic, _memo=memo):
+            key = (tuple(args), tuple(sorted(kws.items())))
+            if key not in _memo:
+                _memo[key] = _generic(self, args, kws)
+            return _memo[key]
+
+        memo_generic._hiform_memo = True
+        template.generic = memo_generic
+        _type_only_build(template)
+
+
+def _type_only_build(template) -> None:
+    """Build ``template``'s implementations without compiling them on their own.
+
+    Numba's ``_OverloadFunctionTemplate._build_impl`` compiles an overload's implementation in
+    full ("make sure that the implementation can be fully compiled") even when it is always
+    inlined and that machine code is never called: for SMC-PD that is the whole law and its
+    thrust gradient, compiled once more beside the kernels that inline them (about 2.4 s of a
+    first ``hiform run``). An always-inlined implementation only needs its typing, which
+    ``generic`` does anyway, so here it is wrapped in its dispatcher and cached as Numba would,
+    and compiled only if a caller does call it. Templates laid out otherwise are left as they are.
+    """
+    from types import FunctionType
+
+    build = getattr(template, "_build_impl", None)
+    inline = getattr(template, "_inline", None)
+    if (build is None or getattr(build, "_hiform_type_only", False) or inline is None
+            or not inline.is_always_inline or not hasattr(template, "_impl_cache")):
+        return
+
+    def build_typed_only(self, cache_key, args, kws, _build=build):
+        try:
+            pyfunc = self._overload_func(*args, **kws)
+            jit_options = self._jit_options
+            jitter = self._get_jit_decorator()
+        except Exception:  # let Numba raise its own error
+            return _build(self, cache_key, args, kws)
+        if not isinstance(pyfunc, FunctionType):
+            return _build(self, cache_key, args, kws)
+        disp = jitter(**jit_options)(pyfunc)
+        # ``generic`` asks the dispatcher for its call template, which compiles it unless told
+        # not to; it takes only the folded argument types from it.
+        disp._can_compile = False
+        self._impl_cache[cache_key] = disp, args
+        return disp, args
+
+    build_typed_only._hiform_type_only = True
+    template._build_impl = build_typed_only

@@ -24,11 +24,9 @@ Numba's own ``cache=True``, it does not see a module-level value changed at run 
 edit to plain-Python code the law does not call directly; delete the ``__pycache__`` entries of
 :mod:`hiform.engine` (or set ``NUMBA_CACHE_DIR``) after such a change.
 
-The dispatch is two inline overloads, :func:`call_law` and :func:`call_thrust_gradient`, whose
-typing is memoised per argument types (:func:`_memoise_inline_typing`): Numba typed them afresh
-at every resolution, each time inlining the whole law again. Their implementations are typed but
-never compiled on their own (:func:`_type_only_build`): Numba compiled each in full, the whole
-law once more, before inlining it.
+The dispatch is two inline overloads, :func:`call_law` and :func:`call_thrust_gradient`, made
+with :func:`hiform._jit.inline_overload`: typed once per argument types and never compiled on
+their own (Numba did both afresh, each time with the whole law).
 """
 
 from __future__ import annotations
@@ -41,8 +39,9 @@ import sys
 import numba
 import numpy as np
 from numba import types
-from numba.extending import NativeValue, models, overload, register_model, typeof_impl, unbox
+from numba.extending import NativeValue, models, register_model, typeof_impl, unbox
 
+from hiform._jit import inline_overload
 from hiform.control.lqr_integral import lqr_integral_law
 from hiform.control.smc_pd import smc_pd_law, smc_pd_thrust_gradient
 
@@ -190,7 +189,7 @@ def outlined(law):
     return law
 
 
-@overload(outlined, inline="always")
+@inline_overload(outlined)
 def _outlined_overload(law):
     if isinstance(law, types.Integer) and law.signed:
         cast = np.uint8 if law.bitwidth == 8 else np.uint16
@@ -204,7 +203,7 @@ def _outlined_overload(law):
     return impl_same
 
 
-@overload(call_law, inline="always")
+@inline_overload(call_law)
 def _call_law_overload(law, t, x, c, sp, spdot, x0, cp, u, cdot, aux):
     if isinstance(law, (types.Integer, UserLawType)):
         builtin = _builtin(law) if isinstance(law, types.Integer) else _USER_LAWS[law.law_key]
@@ -229,7 +228,7 @@ def call_thrust_gradient(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
     return False
 
 
-@overload(call_thrust_gradient, inline="always")
+@inline_overload(call_thrust_gradient)
 def _call_thrust_gradient_overload(law, t, x, c, sp, spdot, x0, cp, aux, gx, gsp, gspd):
     if _is_smc(law):
         gradient = smc_pd_thrust_gradient if law.signed else _OUTLINED_THRUST_GRADIENT
@@ -261,79 +260,3 @@ def is_cacheable(law) -> bool:
     """Whether the kernel that runs ``law`` is cached on disk (a built-in or a keyed user law)."""
     arg = law_argument(law)
     return isinstance(arg, (np.integer, UserLaw))
-
-
-def _memoise_inline_typing(func) -> None:
-    """Type each ``inline="always"`` overload of ``func`` once per argument types.
-
-    Numba's overload template re-runs the implementation's front end and type inference every
-    time type inference resolves the call (``_OverloadFunctionTemplate.generic``, uncached), and
-    the time loops resolve ``call_law`` several times for the same types: each run inlined the
-    whole SMC-PD law again. The result depends on the argument types only, so the first one is
-    kept. If this Numba's templates are laid out otherwise, nothing is changed.
-    """
-    from numba.core.typing import templates as numba_templates
-
-    try:
-        templates = [t for value, fnty in numba_templates.builtin_registry.globals if value is func
-                     for t in fnty.templates]
-    except Exception:  # another Numba: typing as it comes
-        return
-    for template in templates:
-        generic = getattr(template, "generic", None)
-        if generic is None or getattr(generic, "_hiform_memo", False):
-            continue
-        memo: dict = {}
-
-        def memo_generic(self, args, kws, _generic=generic, _memo=memo):
-            key = (tuple(args), tuple(sorted(kws.items())))
-            if key not in _memo:
-                _memo[key] = _generic(self, args, kws)
-            return _memo[key]
-
-        memo_generic._hiform_memo = True
-        template.generic = memo_generic
-        _type_only_build(template)
-
-
-def _type_only_build(template) -> None:
-    """Build ``template``'s implementations without compiling them on their own.
-
-    Numba's ``_OverloadFunctionTemplate._build_impl`` compiles an overload's implementation in
-    full ("make sure that the implementation can be fully compiled") even when it is always
-    inlined and that machine code is never called: for SMC-PD that is the whole law and its
-    thrust gradient, compiled once more beside the kernels that inline them (about 2.4 s of a
-    first ``hiform run``). An always-inlined implementation only needs its typing, which
-    ``generic`` does anyway, so here it is wrapped in its dispatcher and cached as Numba would,
-    and compiled only if a caller does call it. Templates laid out otherwise are left as they are.
-    """
-    from types import FunctionType
-
-    build = getattr(template, "_build_impl", None)
-    inline = getattr(template, "_inline", None)
-    if (build is None or getattr(build, "_hiform_type_only", False) or inline is None
-            or not inline.is_always_inline or not hasattr(template, "_impl_cache")):
-        return
-
-    def build_typed_only(self, cache_key, args, kws, _build=build):
-        try:
-            pyfunc = self._overload_func(*args, **kws)
-            jit_options = self._jit_options
-            jitter = self._get_jit_decorator()
-        except Exception:  # let Numba raise its own error
-            return _build(self, cache_key, args, kws)
-        if not isinstance(pyfunc, FunctionType):
-            return _build(self, cache_key, args, kws)
-        disp = jitter(**jit_options)(pyfunc)
-        # ``generic`` asks the dispatcher for its call template, which compiles it unless told
-        # not to; it takes only the folded argument types from it.
-        disp._can_compile = False
-        self._impl_cache[cache_key] = disp, args
-        return disp, args
-
-    build_typed_only._hiform_type_only = True
-    template._build_impl = build_typed_only
-
-
-_memoise_inline_typing(call_law)
-_memoise_inline_typing(call_thrust_gradient)

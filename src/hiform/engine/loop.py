@@ -22,10 +22,9 @@ from __future__ import annotations
 from collections import namedtuple
 
 import numpy as np
-from numba.extending import overload
 
-from hiform._jit import njit
-from hiform._laws import _memoise_inline_typing, outlined
+from hiform._jit import inline_overload, njit
+from hiform._laws import outlined
 from hiform.engine.bundles import Eval, make_eval, make_scratch
 from hiform.engine.etd2 import CORRECT, PREDICT, etd2_buffers, etd2_step
 from hiform.engine.rhs import EVAL, STATUS_OK, check, eval_all, record
@@ -260,7 +259,7 @@ def staged_step(method, law, gs, h, z, drones, refs, lin, modes, redo, chunks, w
     _STAGED[int(method)](law, gs, h, z, drones, refs, lin, modes, redo, chunks, work)
 
 
-@overload(staged_step, inline="always")
+@inline_overload(staged_step)
 def _staged_step_overload(method, law, gs, h, z, drones, refs, lin, modes, redo, chunks, work):
     step = _STAGED[{8: 0, 16: 1, 32: 2}[method.bitwidth]]
 
@@ -268,8 +267,6 @@ def _staged_step_overload(method, law, gs, h, z, drones, refs, lin, modes, redo,
         step(law, gs, h, z, drones, refs, lin, modes, redo, chunks, work)
     return impl
 
-
-_memoise_inline_typing(staged_step)  # typed once per argument types, never compiled on its own
 
 @njit(nogil=True)
 def run_staged(law, method, timing, z, drones, refs, lin, modes, redo, chunks, out):

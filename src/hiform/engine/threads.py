@@ -32,8 +32,11 @@ _VARIANTS: dict[str, types.SimpleNamespace] = {}
 
 def _jit_shim(kind: str) -> types.ModuleType:
     """A stand-in for :mod:`hiform._jit` whose ``njit`` compiles without the disk cache, or
-    does nothing."""
+    does nothing (its ``inline_overload`` is the real one: an overload is typed, never cached)."""
+    from hiform._jit import inline_overload
+
     shim = types.ModuleType(f"hiform._jit_{kind}")
+    shim.inline_overload = inline_overload
     if kind == "python":
         shim.njit = lambda fn=None, **kw: fn if fn is not None else (lambda f: f)
     else:
