@@ -251,6 +251,8 @@ STAGED_METHODS = (np.int8(0), np.int16(1), np.int32(2))
 """The :data:`METHOD_CODES` as :func:`run_staged` takes them: typed, so that each method gets
 a kernel of its own (as the laws' codes, :mod:`hiform._laws`)."""
 
+_STAGED_BY_BITWIDTH = {np.dtype(type(code)).itemsize * 8: step for code, step in zip(STAGED_METHODS, _STAGED)}
+
 
 def staged_step(method, law, gs, h, z, drones, refs, lin, modes, redo, chunks, work):
     """Step ``gs`` of ``method`` (a code of :data:`STAGED_METHODS`) over all drones; ``work``
@@ -261,7 +263,7 @@ def staged_step(method, law, gs, h, z, drones, refs, lin, modes, redo, chunks, w
 
 @inline_overload(staged_step)
 def _staged_step_overload(method, law, gs, h, z, drones, refs, lin, modes, redo, chunks, work):
-    step = _STAGED[{8: 0, 16: 1, 32: 2}[method.bitwidth]]
+    step = _STAGED_BY_BITWIDTH[method.bitwidth]
 
     def impl(method, law, gs, h, z, drones, refs, lin, modes, redo, chunks, work):
         step(law, gs, h, z, drones, refs, lin, modes, redo, chunks, work)
