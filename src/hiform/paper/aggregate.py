@@ -15,13 +15,16 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from hiform.control import CONTROLLERS
+from hiform.control import CONTROLLER_LABELS, CONTROLLERS
 from hiform.paper.convergence import CONVERGENCE_TOL_S, t_pe_converged
 from hiform.paper.plan import ROBUSTNESS_REFERENCE, run_name
 from hiform.paper.published import DISTANCE_TABLE_NUMBER
 
-__all__ = ["ROBUSTNESS_TOL_PCT", "TABLE4_TOL_J", "TABLE4_TOL_S", "run_record",
+__all__ = ["ROBUSTNESS_TOL_PCT", "TABLE4_TOL_J", "TABLE4_TOL_S", "SMC_TABLE4_TOL_PCT",
+           "INDEX_TOL_PP", "TABLE8_TOL_PCT", "SMC_GAP_SECTION", "EXPLAINED_SECTION", "EXPLAINED_IN", "CHECK_KINDS",
+           "check_summary", "summary_line", "run_record",
            "convergence_record", "analyse_robustness", "robustness_record", "study_section",
+           "horizontal_section",
            "compare_with_paper", "which_reading", "evaluate_checks", "to_strict_json"]
 
 ROBUSTNESS_TOL_PCT = 2.0
@@ -150,6 +153,52 @@ def study_section(requested: bool, rows_by_label: Mapping[str, list] | None = No
     return study
 
 
+def horizontal_section(runs: Mapping[str, dict], long_runs: Mapping[str, dict]) -> dict[str, Any]:
+    """The ``horizontal_convergence`` entry: how far each controller's followers end from their
+    horizontal setpoints, and its slow mode (:mod:`hiform.paper.convergence`).
+
+    Parameters
+    ----------
+    runs : mapping
+        The document's ``runs`` (each with ``metrics.final_horizontal_error_m``,
+        :func:`hiform.paper.convergence.final_horizontal_error`).
+    long_runs : mapping
+        Step run name -> the payload of its long step job (:func:`hiform.paper.jobs.run_job`).
+
+    Returns
+    -------
+    dict
+        ``{"tolerance_m", "long_duration_s", "controllers": {controller: {"step_run",
+        "worst_follower", "worst_follower_final_m", "mean_follower_final_m", "converged"
+        (worst within the tolerance), "long_run" (the payload, or None)}}}``, for every
+        controller whose nominal step run was flown; ``runs`` on the step reference (every
+        case) with their worst follower, by name, under ``"by_run"``.
+    """
+    from hiform.paper.convergence import HORIZONTAL_TOL_M, LONG_STEP_S
+
+    def worst(run):
+        fin = run["metrics"].get("final_horizontal_error_m") or {}
+        if fin.get("worst_follower") is None:
+            return None
+        return {k: fin[k] for k in ("worst_follower", "worst_follower_final_m",
+                                    "mean_follower_final_m")} | {
+            "converged": fin["worst_follower_final_m"] <= HORIZONTAL_TOL_M}
+
+    out: dict[str, Any] = {"tolerance_m": HORIZONTAL_TOL_M, "long_duration_s": LONG_STEP_S,
+                           "controllers": {}, "by_run": {}}
+    for name, run in runs.items():
+        if run["reference"] != ROBUSTNESS_REFERENCE or run["status"] != "success":
+            continue
+        w = worst(run)
+        if w is None:
+            continue
+        out["by_run"][name] = {"controller": run["controller"], "case": run["case"], **w}
+        if name == run_name(run["controller"], ROBUSTNESS_REFERENCE):
+            out["controllers"][run["controller"]] = {"step_run": name, **w,
+                                                     "long_run": long_runs.get(name)}
+    return out
+
+
 # ============================================================================ the paper
 def _metrics_of(runs: Mapping[str, dict], controller: str, reference: str) -> dict | None:
     """A successful nominal run's metrics, or None."""
@@ -269,6 +318,53 @@ def which_reading(rec: dict, base: str) -> str | None:
 
 
 # ============================================================================ checks
+SMC_TABLE4_TOL_PCT = 2.0
+"""SMC-PD's KE_max and t_PE count as reproduced within this percentage of Table 4's: its switching
+gains and thrust surface are not published, so its gains are hiform's calibration
+(docs/paper-notes.md, "SMC-PD unknowns and hiform's calibration"), held to less than LQR-I's
+printed-precision match."""
+
+INDEX_TOL_PP = 1.0
+"""Table 4's E_KE and E_PE count as reproduced within this many percentage points: what a
+:data:`SMC_TABLE4_TOL_PCT` change of SMC-PD's KE_max or t_PE moves them by on the step (0.98 and
+1.06 points)."""
+
+TABLE8_TOL_PCT = 0.5
+"""A Table 8 entry (and a quoted swarm total) counts as reproduced within this percentage: the
+paper prints three significant digits, so rounding alone moves an entry by up to 0.5 %."""
+
+SMC_GAP_SECTION = "SMC-PD: step convergence and the calibration study"
+"""The report section that explains why SMC-PD's published figures deviate (its calibration,
+and against Tables 4-7 the shipped fits)."""
+
+EXPLAINED_SECTION = {"smc-pd": SMC_GAP_SECTION}
+"""The report section that explains each controller's missed published figures."""
+
+EXPLAINED_IN = {"smc-pd": (f'report section "{SMC_GAP_SECTION}"; docs/paper-notes.md, '
+                           '"SMC-PD unknowns and hiform\'s calibration"; docs/tune/smc-calibration.md')}
+"""Where the deviations of a controller's published figures are explained: SMC-PD's gains are
+hiform's calibration (the paper does not publish them), so its deviations are the calibration's
+gap. A controller without an entry has none explained: its failed check is a failure."""
+
+CHECK_KINDS = ("published", "criterion", "numerics")
+"""What a check holds a run to: a number the paper publishes (Tables 4-8), a claim of the paper's
+text (every LQR-I drone ends within :data:`ROBUSTNESS_TOL_PCT` of its setpoint), or a numerical
+property of hiform's integration (the step-halving check)."""
+
+
+def _check(name: str, passed: bool, detail: str, *, controller: str | None, kind: str,
+           table: str | None = None, tolerance: float | None = None, unit: str | None = None,
+           deviation: float | None = None) -> dict:
+    """One check record: ``name``, ``passed``, ``detail`` and what it is (``controller``,
+    ``kind`` of :data:`CHECK_KINDS`, ``table``, ``tolerance`` and the ``deviation`` held to it in
+    ``unit``), with ``explained_in`` (:data:`EXPLAINED_IN`) when a published figure is missed."""
+    return {"name": name, "passed": bool(passed), "detail": detail, "controller": controller,
+            "kind": kind, "table": table, "tolerance": tolerance, "unit": unit,
+            "deviation": deviation,
+            "explained_in": (EXPLAINED_IN.get(controller) if kind == "published" and not passed
+                             else None)}
+
+
 def _table4_checks(t4: dict) -> list[dict]:
     from hiform.report.tables import PAPER_REFERENCES, table4_key
 
@@ -278,25 +374,99 @@ def _table4_checks(t4: dict) -> list[dict]:
         ke, tp = row.get(table4_key("lqr-i", "KE_max_J")), row.get(table4_key("lqr-i", "t_PE_s"))
         if ke is None or tp is None or ke["dev"] is None or tp["dev"] is None:
             continue
-        checks.append({"name": f"Table 4 LQR-I {ref}: KE_max within {TABLE4_TOL_J:g} J and t_PE "
-                               f"within {TABLE4_TOL_S:g} s",
-                       "passed": abs(ke["dev"]) <= TABLE4_TOL_J and abs(tp["dev"]) <= TABLE4_TOL_S,
-                       "detail": f"dKE_max = {ke['dev']:+.5f} J, dt_PE = {tp['dev']:+.5f} s"})
+        checks.append(_check(
+            f"Table 4 LQR-I {ref}: KE_max within {TABLE4_TOL_J:g} J and t_PE within "
+            f"{TABLE4_TOL_S:g} s",
+            abs(ke["dev"]) <= TABLE4_TOL_J and abs(tp["dev"]) <= TABLE4_TOL_S,
+            f"dKE_max = {ke['dev']:+.5f} J, dt_PE = {tp['dev']:+.5f} s", controller="lqr-i",
+            kind="published", table="Table 4", tolerance=TABLE4_TOL_J, unit="J",
+            deviation=ke["dev"]))
     return checks
 
 
-def _distance_checks(distance_summary: dict) -> list[dict]:
+def _smc_table4_checks(t4: dict) -> list[dict]:
+    """SMC-PD's KE_max and t_PE (each within :data:`SMC_TABLE4_TOL_PCT`) and the indices E_KE,
+    E_PE (within :data:`INDEX_TOL_PP`), one check per published number."""
+    from hiform.report.tables import PAPER_REFERENCES, TABLE4_INDEX_OF, table4_key
+
+    checks = []
+    for ref in PAPER_REFERENCES:
+        row = t4.get(ref) or {}
+        for metric, unit in (("KE_max_J", "J"), ("t_PE_s", "s")):
+            rec = row.get(table4_key("smc-pd", metric))
+            if rec is None or rec["dev_pct"] is None:
+                continue
+            q = metric.rsplit("_", 1)[0]
+            checks.append(_check(
+                f"Table 4 SMC-PD {ref}: {q} within {SMC_TABLE4_TOL_PCT:g} %",
+                abs(rec["dev_pct"]) <= SMC_TABLE4_TOL_PCT,
+                f"{q} {rec['ours']:.4f} {unit} vs {rec['paper']:.4f} {unit} "
+                f"({rec['dev_pct']:+.2f} %)", controller="smc-pd", kind="published",
+                table="Table 4", tolerance=SMC_TABLE4_TOL_PCT, unit="%",
+                deviation=rec["dev_pct"]))
+        for index in TABLE4_INDEX_OF.values():
+            rec = row.get(index)
+            if rec is None or rec["dev"] is None:
+                continue
+            q = index.rsplit("_", 1)[0]
+            checks.append(_check(
+                f"Table 4 {ref}: {q} (LQR-I vs SMC-PD) within {INDEX_TOL_PP:g} percentage point",
+                abs(rec["dev"]) <= INDEX_TOL_PP,
+                f"{q} {rec['ours']:+.2f} % vs {rec['paper']:+.2f} % ({rec['dev']:+.2f} points)",
+                controller="smc-pd", kind="published", table="Table 4", tolerance=INDEX_TOL_PP,
+                unit="percentage points", deviation=rec["dev"]))
+    return checks
+
+
+def _distance_checks(distance_summary: dict, controllers=("lqr-i",)) -> list[dict]:
     from hiform.report.tables import DISTANCE_MATCH_TOL_M, N_WITHIN_KEY
 
     checks = []
     for ref, s in distance_summary.items():
-        lq = s.get("lqr-i")
-        if lq:
-            checks.append({"name": f"d_min LQR-I {ref}: every reliable pair within "
-                                   f"{DISTANCE_MATCH_TOL_M:g} m",
-                           "passed": lq["worst_abs_dev_m"] <= DISTANCE_MATCH_TOL_M,
-                           "detail": f"worst {lq['worst_abs_dev_m']:.5f} m ({lq['worst_pair']}); "
-                                     f"{lq[N_WITHIN_KEY]}/{lq['n_pairs']} within"})
+        for ctrl in controllers:
+            lq = s.get(ctrl)
+            if lq:
+                label = CONTROLLER_LABELS[ctrl]
+                checks.append(_check(
+                    f"d_min {label} {ref}: every reliable pair within {DISTANCE_MATCH_TOL_M:g} m",
+                    lq["worst_abs_dev_m"] <= DISTANCE_MATCH_TOL_M,
+                    f"worst {lq['worst_abs_dev_m']:.5f} m ({lq['worst_pair']}); "
+                    f"{lq[N_WITHIN_KEY]}/{lq['n_pairs']} within", controller=ctrl,
+                    kind="published", table=f"Table {DISTANCE_TABLE_NUMBER[ref]}",
+                    tolerance=DISTANCE_MATCH_TOL_M, unit="m", deviation=lq["worst_abs_dev_m"]))
+    return checks
+
+
+def _table8_checks(t8: dict, totals: dict, controllers) -> list[dict]:
+    """Per controller and reference: every reliable Table 8 entry, and the swarm total quoted in
+    the text, within :data:`TABLE8_TOL_PCT` (unreliable entries left out)."""
+    from hiform.report.tables import PAPER_REFERENCES, TABLE8_TERMS
+
+    checks = []
+    for ctrl in controllers:
+        label = CONTROLLER_LABELS[ctrl]
+        for ref in PAPER_REFERENCES:
+            groups = (t8.get(ref) or {}).get(ctrl) or {}
+            devs = [(abs(rec["dev_pct"]), rec["dev_pct"], f"{group} {TABLE8_TERMS[term]}")
+                    for group, terms in groups.items() for term, rec in terms.items()
+                    if rec["dev_pct"] is not None and not rec["unreliable"]]
+            if devs:
+                n_in = sum(d[0] <= TABLE8_TOL_PCT for d in devs)
+                worst = max(devs)
+                checks.append(_check(
+                    f"Table 8 {label} {ref}: every reliable entry within {TABLE8_TOL_PCT:g} %",
+                    worst[0] <= TABLE8_TOL_PCT,
+                    f"worst {worst[1]:+.2f} % ({worst[2]}); {n_in}/{len(devs)} within",
+                    controller=ctrl, kind="published", table="Table 8", tolerance=TABLE8_TOL_PCT,
+                    unit="%", deviation=worst[1]))
+            rec = (totals.get(ref) or {}).get(ctrl)
+            if rec and rec["dev_pct"] is not None and not rec["unreliable"]:
+                checks.append(_check(
+                    f"Table 8 {label} {ref}: swarm total within {TABLE8_TOL_PCT:g} %",
+                    abs(rec["dev_pct"]) <= TABLE8_TOL_PCT,
+                    f"{rec['ours']:.4g} vs {rec['paper']:.3g} ({rec['dev_pct']:+.2f} %)",
+                    controller=ctrl, kind="published", table="Table 8", tolerance=TABLE8_TOL_PCT,
+                    unit="%", deviation=rec["dev_pct"]))
     return checks
 
 
@@ -304,17 +474,20 @@ def _run_checks(name: str, run: dict) -> list[dict]:
     checks = []
     conv = run.get("convergence")
     if conv and conv.get("delta_t_PE_s") is not None:
-        checks.append({"name": f"{name}: t_PE moves < {CONVERGENCE_TOL_S} s when the step is halved",
-                       "passed": conv["converged"],
-                       "detail": f"substeps {conv['substeps']} -> {conv['substeps_doubled']}: "
-                                 f"dt_PE = {conv['delta_t_PE_s']:+.5f} s"})
+        checks.append(_check(
+            f"{name}: t_PE moves < {CONVERGENCE_TOL_S} s when the step is halved", conv["converged"],
+            f"substeps {conv['substeps']} -> {conv['substeps_doubled']}: "
+            f"dt_PE = {conv['delta_t_PE_s']:+.5f} s", controller=run["controller"],
+            kind="numerics", tolerance=CONVERGENCE_TOL_S, unit="s",
+            deviation=conv["delta_t_PE_s"]))
     rob = run.get("robustness")
     if rob and run["controller"] == "lqr-i":
         worst = max(abs(r["final_error_pct"]) for r in rob["per_drone"].values())
-        checks.append({"name": f"{name}: every drone ends within {ROBUSTNESS_TOL_PCT:g} % of its "
-                               "altitude setpoint",
-                       "passed": rob["all_within_2pct"],
-                       "detail": f"worst final altitude error {worst:.4f} %"})
+        checks.append(_check(
+            f"{name}: every drone ends within {ROBUSTNESS_TOL_PCT:g} % of its altitude setpoint",
+            rob["all_within_2pct"], f"worst final altitude error {worst:.4f} %",
+            controller="lqr-i", kind="criterion", tolerance=ROBUSTNESS_TOL_PCT, unit="%",
+            deviation=worst))
     return checks
 
 
@@ -322,15 +495,99 @@ def evaluate_checks(data: dict) -> list[dict]:
     """The acceptance criteria of the reproduction, evaluated on our numbers.
 
     LQR-I, whose gains come from the paper's Q and R, must meet Table 4 (:data:`TABLE4_TOL_J`,
-    :data:`TABLE4_TOL_S`) and every reliable pair of Tables 5-7
-    (:data:`hiform.report.tables.DISTANCE_MATCH_TOL_M`) and end every robustness case within
-    :data:`ROBUSTNESS_TOL_PCT` of its altitude setpoint; every step-halving check must pass.
+    :data:`TABLE4_TOL_S`), every reliable pair of Tables 5-7
+    (:data:`hiform.report.tables.DISTANCE_MATCH_TOL_M`) and Table 8 (:data:`TABLE8_TOL_PCT`),
+    and end every robustness case within :data:`ROBUSTNESS_TOL_PCT` of its altitude setpoint;
+    every step-halving check must pass. SMC-PD is held to every figure the paper publishes for
+    it: Table 4's KE_max and t_PE (:data:`SMC_TABLE4_TOL_PCT`), the indices E_KE and E_PE
+    (:data:`INDEX_TOL_PP`), Tables 5-7's reliable pairs and Table 8; a missed one carries where its
+    gap is explained (:data:`EXPLAINED_IN`). The checks of a controller are there only where it
+    was flown and the paper's values stand beside it.
+
+    Returns
+    -------
+    list of dict
+        :func:`_check` records: the LQR-I checks of Table 4 and Tables 5-7 and the run checks
+        first (the order of schema 1), then SMC-PD's Table 4, Tables 5-7 and both controllers'
+        Table 8.
     """
-    checks = _table4_checks(data["comparison"]["table4"])
-    checks += _distance_checks(data["comparison"]["distance_summary"])
+    cmp_ = data["comparison"]
+    checks = _table4_checks(cmp_["table4"])
+    checks += _distance_checks(cmp_["distance_summary"])
     for name, run in data["runs"].items():
         checks += _run_checks(name, run)
+    checks += _smc_table4_checks(cmp_["table4"])
+    checks += _distance_checks(cmp_["distance_summary"], ("smc-pd",))
+    from hiform.report.tables import PAPER_CONTROLLERS
+
+    checks += _table8_checks(cmp_["table8"], cmp_["table8_totals"], PAPER_CONTROLLERS)
     return checks
+
+
+def check_summary(checks: list[dict]) -> dict[str, Any]:
+    """The checks counted the way a reader reads them: per controller, the published figures
+    reproduced within tolerance and the others (explained or not), the paper's criteria met, and
+    the numerical checks passed.
+
+    Returns
+    -------
+    dict
+        ``{"published": {controller: {"n", "reproduced", "deviate", "explained",
+        "unexplained", "section"}}, "criterion": {controller: {"n", "passed"}},
+        "numerics": {"n", "passed"}, "all_pass": bool}``; ``all_pass``: every check passed, or
+        missed a published figure whose gap is explained.
+    """
+    pub: dict[str, dict] = {}
+    crit: dict[str, dict] = {}
+    num = {"n": 0, "passed": 0}
+    for c in checks:
+        kind = c.get("kind", "published")
+        ctrl = c.get("controller")
+        if kind == "numerics":
+            num["n"] += 1
+            num["passed"] += bool(c["passed"])
+        elif kind == "criterion":
+            rec = crit.setdefault(ctrl, {"n": 0, "passed": 0})
+            rec["n"] += 1
+            rec["passed"] += bool(c["passed"])
+        else:
+            rec = pub.setdefault(ctrl, {"n": 0, "reproduced": 0, "deviate": 0, "explained": 0,
+                                        "unexplained": 0, "section": EXPLAINED_SECTION.get(ctrl)})
+            rec["n"] += 1
+            if c["passed"]:
+                rec["reproduced"] += 1
+            else:
+                rec["deviate"] += 1
+                rec["explained" if c.get("explained_in") else "unexplained"] += 1
+    all_pass = (all(r["unexplained"] == 0 for r in pub.values())
+                and all(r["passed"] == r["n"] for r in crit.values()) and num["passed"] == num["n"])
+    return {"published": pub, "criterion": crit, "numerics": num, "all_pass": all_pass}
+
+
+def summary_line(checks: list[dict]) -> str:
+    """One line for a reader skimming: ``LQR-I: 12/12 published figures reproduced within
+    tolerance, 3/3 robustness criteria met; SMC-PD: 5/20 ..., 15 deviate (explained in section
+    "..."); step-halving: 5/5 pass`` (computed from :func:`check_summary`)."""
+    s = check_summary(checks)
+    parts = []
+    for ctrl in dict.fromkeys([*s["published"], *s["criterion"]]):
+        label = CONTROLLER_LABELS.get(ctrl, str(ctrl))
+        bits = []
+        p = s["published"].get(ctrl)
+        if p:
+            text = f"{p['reproduced']}/{p['n']} published figures reproduced within tolerance"
+            if p["explained"]:
+                text += f", {p['explained']} deviate (explained in section \"{p['section']}\")"
+            if p["unexplained"]:
+                text += f", {p['unexplained']} FAIL"
+            bits.append(text)
+        c = s["criterion"].get(ctrl)
+        if c:
+            bits.append(f"{c['passed']}/{c['n']} robustness criteria met")
+        parts.append(f"{label}: " + ", ".join(bits))
+    if s["numerics"]["n"]:
+        parts.append(f"step-halving: {s['numerics']['passed']}/{s['numerics']['n']} pass")
+    return "; ".join(parts) if parts else "no check"
 
 
 # ============================================================================ JSON

@@ -10,6 +10,8 @@ done. Payloads by kind:
   ``t_PE_s``, ``KE_max_J`` and ``d_min_m`` (None where the rerun failed);
 * :attr:`~hiform.paper.plan.JobKind.STUDY`: the rows of :func:`hiform.paper.smc_study.run_study`
   for one reading;
+* :attr:`~hiform.paper.plan.JobKind.HORIZONTAL`: :func:`hiform.paper.convergence.slow_mode` of
+  the step flown for 300 s, with ``lead_zero_per_s`` and ``lead_zero_doubled``;
 * :attr:`~hiform.paper.plan.JobKind.CALIBRATION`: :func:`hiform.paper.smc_calibration.refly_reading`
   of one reading (its records before and after calibration; the folds on their held-out
   reference only).
@@ -25,7 +27,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from hiform.paper.convergence import halved_step_substeps
+from hiform.paper.convergence import final_horizontal_error, halved_step_substeps
 from hiform.paper.plan import Job, JobKind, RunSpec
 
 __all__ = ["JobOutcome", "run_metrics", "run_job", "run_jobs", "worker_count", "resolved_inputs"]
@@ -47,7 +49,9 @@ def run_metrics(res) -> dict[str, Any]:
 
     :func:`hiform.metrics.to_json_metrics`, plus the full ``stepinfo`` of the potential energy
     (``pe_stepinfo``), the nominal distances (``d_nom_m``), the error statistics per level
-    (``level_error_m``) and the Table 8 cost per drone, per level and for the swarm (``cost``).
+    (``level_error_m``), each drone's horizontal error at the last sample
+    (``final_horizontal_error_m``, :func:`hiform.paper.convergence.final_horizontal_error`) and
+    the Table 8 cost per drone, per level and for the swarm (``cost``).
     """
     from hiform import metrics
 
@@ -58,6 +62,7 @@ def run_metrics(res) -> dict[str, Any]:
                               for k, v in asdict(info).items()}
     out["d_nom_m"] = metrics.nominal_distances(res)
     out["level_error_m"] = {str(k): v for k, v in metrics.level_error_stats(res).items()}
+    out["final_horizontal_error_m"] = final_horizontal_error(res)
     cost = metrics.control_cost(res)
     out["cost"] = {
         "per_drone": {n: {"from_e": float(cost.from_e[i]), "from_x": float(cost.from_x[i]),
@@ -127,6 +132,37 @@ def _fly_with_step_halved(spec: RunSpec) -> dict[str, Any]:
             "d_min_m": metrics.min_distances(res) if ok else None}
 
 
+def _fly_long_step(spec: RunSpec) -> dict[str, Any]:
+    """The step run of ``spec`` flown for :data:`~hiform.paper.convergence.LONG_STEP_S`: its slow
+    horizontal mode (:func:`~hiform.paper.convergence.slow_mode`), and for a controller with a
+    lead compensator (``lead_zero``) the same with the zero doubled (``lead_zero_doubled``)."""
+    import dataclasses
+
+    from hiform.paper.convergence import LONG_STEP_S, slow_mode
+    from hiform.references import get_reference
+    from hiform.simulation import get_controller, simulate
+
+    formation, controller = resolved_inputs(spec)
+    ctrl = get_controller(controller) if isinstance(controller, str) else controller
+    paper_s = get_reference(spec.reference).default_duration_s
+    res = simulate(formation, controller=ctrl, reference=spec.reference, case=spec.case,
+                   duration_s=LONG_STEP_S)
+    out = slow_mode(res, paper_s)
+    zero = getattr(ctrl, "lead_zero", None)
+    out["lead_zero_per_s"] = None if zero is None else float(zero)
+    out["lead_zero_doubled"] = None
+    if zero is not None and dataclasses.is_dataclass(ctrl):
+        moved = dataclasses.replace(ctrl, lead_zero=2.0 * float(zero))
+        res2 = simulate(formation, controller=moved, reference=spec.reference, case=spec.case,
+                        duration_s=LONG_STEP_S)
+        rec = slow_mode(res2, paper_s)
+        out["lead_zero_doubled"] = {"lead_zero_per_s": 2.0 * float(zero),
+                                    **{k: rec[k] for k in ("status", "worst_drone",
+                                                           "worst_at_paper_end_m", "slow_mode",
+                                                           "tau_s", "within_tol_from_s")}}
+    return out
+
+
 def _evaluate_study_reading(label: str) -> list[dict]:
     from hiform.paper import smc_study
 
@@ -140,6 +176,8 @@ def run_job(job: Job) -> JobOutcome:
         payload = _fly_run(job.run)
     elif job.kind is JobKind.STEP_HALVING:
         payload = _fly_with_step_halved(job.run)
+    elif job.kind is JobKind.HORIZONTAL:
+        payload = _fly_long_step(job.run)
     elif job.kind is JobKind.CALIBRATION:
         from hiform.paper import smc_calibration
 

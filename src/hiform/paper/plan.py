@@ -11,7 +11,8 @@ A *job* (:class:`Job`) is one unit of work for a worker process: a run, the step
 of a run (:mod:`hiform.paper.convergence`, for the controllers of
 :data:`STEP_HALVING_CONTROLLERS`), one reading of the SMC-PD calibration study
 (:mod:`hiform.paper.smc_study`), or the re-flight of one reading's calibration against Tables 4-7
-(:mod:`hiform.paper.smc_calibration`). :func:`plan_jobs` lists them, longest first.
+(:mod:`hiform.paper.smc_calibration`), or the long step run of a controller (its slow horizontal
+mode, :mod:`hiform.paper.convergence`). :func:`plan_jobs` lists them, longest first.
 """
 
 from __future__ import annotations
@@ -191,6 +192,10 @@ class JobKind(enum.Enum):
     CALIBRATION = "calibration"
     """Fly one reading before and after its calibration against Tables 4-7
     (:func:`hiform.paper.smc_calibration.refly_reading`)."""
+    HORIZONTAL = "horizontal"
+    """Fly a controller's nominal step for :data:`hiform.paper.convergence.LONG_STEP_S` and read
+    its slow horizontal mode (:func:`hiform.paper.convergence.slow_mode`); a controller with a lead
+    compensator flies it again with the lead's zero doubled."""
 
 
 @dataclass(frozen=True)
@@ -227,6 +232,11 @@ def estimated_wall_s(job: Job) -> float:
         return _STUDY_READING_WALL_S
     if job.kind is JobKind.CALIBRATION:
         return _CALIBRATION_READING_WALL_S
+    if job.kind is JobKind.HORIZONTAL:
+        from hiform.paper.convergence import LONG_STEP_S
+
+        return 2.0 * LONG_STEP_S * _WALL_S_PER_SIMULATED_S.get(job.run.controller,
+                                                            _WALL_S_PER_SIMULATED_S["lqr-i"])
     from hiform.cases import get_case
     from hiform.references import get_reference
 
@@ -238,7 +248,7 @@ def estimated_wall_s(job: Job) -> float:
 
 def plan_jobs(names: Sequence[str], study_labels: Sequence[str] = (), *,
               runs: dict[str, RunSpec] | None = None, step_halving: bool = True,
-              calibration_labels: Sequence[str] = ()) -> list[Job]:
+              calibration_labels: Sequence[str] = (), horizontal: bool = False) -> list[Job]:
     """Every job of a reproduction (or of a comparison), the longest first.
 
     Parameters
@@ -254,12 +264,15 @@ def plan_jobs(names: Sequence[str], study_labels: Sequence[str] = (), *,
         Whether to plan the step-halving reruns.
     calibration_labels : sequence of str
         Readings whose calibration against Tables 4-7 is re-flown (none: no re-flight).
+    horizontal : bool
+        Whether each built-in controller's nominal step run (among ``names``) is flown again for
+        :data:`hiform.paper.convergence.LONG_STEP_S` (its slow horizontal mode).
 
     Returns
     -------
     list of Job
         Sorted by :func:`estimated_wall_s`, longest first (stable: ties keep the order runs,
-        reruns, readings, calibrations).
+        reruns, long step runs, readings, calibrations).
     """
     table = RUNS if runs is None else runs
     spec = (lambda n: None) if runs is None else table.get  # noqa: E731
@@ -267,6 +280,10 @@ def plan_jobs(names: Sequence[str], study_labels: Sequence[str] = (), *,
     if step_halving:
         jobs += [Job(JobKind.STEP_HALVING, n, spec(n)) for n in names
                  if table[n].checks_step_halving]
+    if horizontal:
+        jobs += [Job(JobKind.HORIZONTAL, n, spec(n)) for n in names
+                 if table[n].source is None and table[n].case == NOMINAL_CASE
+                 and table[n].reference == ROBUSTNESS_REFERENCE]
     jobs += [Job(JobKind.STUDY, label) for label in study_labels]
     jobs += [Job(JobKind.CALIBRATION, label) for label in calibration_labels]
     return sorted(jobs, key=estimated_wall_s, reverse=True)

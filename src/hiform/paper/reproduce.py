@@ -33,7 +33,8 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from hiform.paper.aggregate import (ROBUSTNESS_TOL_PCT, analyse_robustness, compare_with_paper,
-                                    evaluate_checks, study_section, to_strict_json)
+                                    evaluate_checks, horizontal_section, study_section, summary_line,
+                                    to_strict_json)
 from hiform.paper.convergence import CONVERGENCE_TOL_S
 from hiform.paper.jobs import worker_count
 from hiform.paper.plan import RUNS, STUDY_NAME, RunSpec, plan_jobs, resolve_only, run_names
@@ -55,6 +56,7 @@ def _document(collected: Collected, names: list[str], do_study: bool, only, out_
                          calibration_section(do_study, collected.calibration))
     data["comparison"] = compare_with_paper(data["runs"])
     data["checks"] = evaluate_checks(data)
+    data["horizontal_convergence"] = horizontal_section(data["runs"], collected.horizontal)
     return data
 
 
@@ -128,7 +130,8 @@ def reproduce(out_dir: str | Path = "hiform-report", *, only: Iterable[str] | st
 
         study_labels = [r["label"] for r in smc_study.READINGS]
         calibration_labels = smc_calibration.shipped_readings()
-    job_list = plan_jobs(names, study_labels, calibration_labels=calibration_labels)
+    job_list = plan_jobs(names, study_labels, calibration_labels=calibration_labels,
+                         horizontal=True)
     workers = worker_count(len(job_list), jobs)
     collected = execute(job_list, workers, progress, "hiform reproduce")
     attach_checks(collected)
@@ -143,8 +146,7 @@ def reproduce(out_dir: str | Path = "hiform-report", *, only: Iterable[str] | st
     report = write_outputs(out_dir, data, lambda d: render_report(d, animations=animations),
                            lambda d, base: render_report_html(d, base, animations=animations))
     if progress:
-        n_pass = sum(c["passed"] for c in data["checks"])
         print(f"hiform reproduce: {len(data['runs'])} runs, {len(job_list)} jobs on {workers} "
-              f"process(es), {n_pass}/{len(data['checks'])} checks passed, total time "
-              f"{data['total_wall_time_s']:.1f} s", file=sys.stderr)
+              f"process(es), total time {data['total_wall_time_s']:.1f} s; checks: "
+              f"{summary_line(data['checks'])}", file=sys.stderr)
     return report

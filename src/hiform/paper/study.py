@@ -40,6 +40,7 @@ class Collected:
     reruns: dict[str, dict] = field(default_factory=dict)      # run name -> step-halving payload
     study_rows: dict[str, list] = field(default_factory=dict)  # reading label -> rows
     calibration: dict[str, dict] = field(default_factory=dict)  # reading label -> refly_reading
+    horizontal: dict[str, dict] = field(default_factory=dict)   # run name -> long step payload
     wall_s: dict[str, float] = field(default_factory=dict)     # job label -> wall time [s]
 
     def add(self, outcome: JobOutcome) -> None:
@@ -54,6 +55,8 @@ class Collected:
             self.reruns[job.key] = outcome.payload
         elif job.kind is JobKind.CALIBRATION:
             self.calibration[job.key] = outcome.payload
+        elif job.kind is JobKind.HORIZONTAL:
+            self.horizontal[job.key] = outcome.payload
         else:
             self.study_rows[job.key] = outcome.payload
 

@@ -20,13 +20,15 @@ from hiform.paper.published import DISTANCE_TABLE_NUMBER
 from hiform.report.document import (Bullets, Figure, Heading, Paragraph, Table, to_html,
                                     to_markdown)
 from hiform.report.md_common import _REF_TITLE, fmt, md_table, PAPER_NOTES_DOC
-from hiform.report.md_prose import _choices, _robustness, _smc_studies
+from hiform.report.md_prose import _choices, _horizontal, _robustness, _smc_studies
 from hiform.report.md_tables import _distance_tables, _readings, _table4, _table8
 from hiform.report.tables import DISTANCE_MATCH_TOL_M, N_WITHIN_KEY
+from hiform.paper.aggregate import (INDEX_TOL_PP, SMC_TABLE4_TOL_PCT, TABLE4_TOL_J, TABLE4_TOL_S,
+                                    TABLE8_TOL_PCT, check_summary, summary_line)
 
 
 __all__ = ["report_blocks", "render_report", "render_report_html", "md_table", "fmt",
-           "PAPER_NOTES_DOC"]
+           "PAPER_NOTES_DOC", "check_result", "checks_blocks"]
 
 
 def _header(data) -> list:
@@ -49,6 +51,60 @@ def _header(data) -> list:
     ]
 
 
+_KIND_ORDER = {"published": 0, "criterion": 1, "numerics": 2}
+
+
+def check_result(check: dict) -> str:
+    """The result cell of a check: ``reproduced`` / ``deviates (explained)`` / ``**FAIL**`` for a
+    published figure (a deviation is explained when the check names where, else it fails),
+    ``PASS`` / ``**FAIL**`` for a criterion or a numerical check."""
+    if check.get("kind", "published") != "published":
+        return "PASS" if check["passed"] else "**FAIL**"
+    if check["passed"]:
+        return "reproduced"
+    return "**deviates** (explained)" if check.get("explained_in") else "**FAIL**"
+
+
+def checks_blocks(checks: list[dict]) -> list:
+    """The checks as a reader reads them: one line counting them per controller
+    (:func:`hiform.paper.aggregate.summary_line`), the tolerances and where the explained
+    deviations are explained, and the table (per controller: published figures, then criteria;
+    the numerical checks last)."""
+    if not checks:
+        return []
+    summ = check_summary(checks)
+    out: list = [Paragraph(f"**Checks:** {summary_line(checks)}.")]
+    explained = {CONTROLLER_LABELS.get(k, k): v for k, v in summ["published"].items()
+                 if v["explained"]}
+    tol = ("A published figure counts as reproduced within the tolerance its check states: LQR-I, "
+           "whose gains come from the paper's Q and R, to the printed precision (Table 4: "
+           f"{TABLE4_TOL_J:g} J and {TABLE4_TOL_S:g} s; Tables 5-7: {DISTANCE_MATCH_TOL_M:g} m; "
+           f"Table 8: {TABLE8_TOL_PCT:g} %, three significant digits); SMC-PD, whose gains the "
+           f"paper does not publish, KE_max and t_PE within {SMC_TABLE4_TOL_PCT:g} % and E_KE, "
+           f"E_PE within {INDEX_TOL_PP:g} percentage point, Tables 5-8 as LQR-I.")
+    if explained:
+        tol += (" " + "; ".join(
+            f"{label}'s {v['explained']} deviating figure(s) are explained in section "
+            f"\"{v['section']}\"" for label, v in explained.items())
+            + f" (and hiform's `{PAPER_NOTES_DOC}`, \"SMC-PD unknowns and hiform's calibration\", "
+            "`docs/tune/smc-calibration.md`): the paper publishes neither SMC-PD's switching gains "
+            "nor how the altitude PD enters the thrust surface, so hiform's SMC-PD is a "
+            "calibration, not the paper's controller.")
+    out.append(Paragraph(tol))
+    order = {c: i for i, c in enumerate(CONTROLLERS)}
+
+    def key(ic):
+        i, c = ic
+        kind = c.get("kind", "published")
+        return (kind == "numerics", order.get(c.get("controller"), len(order)),
+                _KIND_ORDER.get(kind, 0), i)
+
+    rows = [[CONTROLLER_LABELS.get(c.get("controller"), c.get("controller") or "—"), c["name"],
+             check_result(c), c["detail"]] for _, c in sorted(enumerate(checks), key=key)]
+    out.append(Table(["controller", "check", "result", "detail"], rows))
+    return out
+
+
 def _summary(data) -> list:
     checks = data["checks"]
     summ = data["comparison"]["distance_summary"]
@@ -62,16 +118,24 @@ def _summary(data) -> list:
                              f"{s['mean_abs_dev_m']:.4f}",
                              f"{s[N_WITHIN_KEY]}/{s['n_pairs']}", s["n_unreliable"]])
     out: list = [Heading(2, "Summary", trailing_blank=not checks and not rows)]
-    if checks:
-        out.append(Table(["check", "result", "detail"],
-                         [[c["name"], "PASS" if c["passed"] else "**FAIL**", c["detail"]]
-                          for c in checks], trailing_blank=not rows))
+    out += checks_blocks(checks)
     if rows:
         out.append(Paragraph("Minimum distances against Tables 5-7 (absolute deviation, m):"))
         out.append(Table(["table", "controller", "worst", "mean",
                           f"within {DISTANCE_MATCH_TOL_M:g} m",
                           "unreliable (left out)"], rows))
-    return out + _closest_pairs(data)
+    return out + _horizontal_summary(data) + _closest_pairs(data)
+
+
+def _horizontal_summary(data) -> list:
+    """One line per controller on its horizontal convergence (section "Horizontal convergence")."""
+    from hiform.report.md_prose import horizontal_lines
+
+    lines = horizontal_lines(data, short=True)
+    if not lines:
+        return []
+    return [Paragraph("Horizontal convergence (section \"Horizontal convergence\"; t_PE and the "
+                      "settling judgement look at the altitude only):"), Bullets(lines, marker="-")]
 
 
 def _closest_pairs(data) -> list:
@@ -135,7 +199,8 @@ def report_blocks(data: dict, *, animations=()) -> list:
     nothing passes one yet.
     """
     return [*_header(data), *_summary(data), *_table4(data), *_readings(data),
-            *_distance_tables(data), *_table8(data), *_robustness(data), *_smc_studies(data),
+            *_distance_tables(data), *_table8(data), *_robustness(data), *_horizontal(data),
+            *_smc_studies(data),
             *_choices(data), *_figures(data, animations), *_runs(data)]
 
 

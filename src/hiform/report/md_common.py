@@ -5,6 +5,7 @@ Markdown tables and lookups in the ``metrics.json`` document (:mod:`hiform.repor
 from __future__ import annotations
 
 from hiform.control import CONTROLLER_LABELS, CONTROLLERS
+from hiform.paper.aggregate import SMC_TABLE4_TOL_PCT
 from hiform.report.document import md_table
 from hiform.report.tables import LEVEL_LABELS, TABLE4_INDEX_OF, table4_key, TABLE8_TERMS
 
@@ -19,7 +20,7 @@ _REF_TITLE = {"step": "step change", "eight": "8 curve", "spiral": "arithmetic s
 _NOT_RUN = "—"
 _UNDERSHOOT_M = 0.01    # a robustness deficit below the nominal run counts as an undershoot above this
 _SMALL_ERROR_M = 0.01   # steady altitude errors below this are too small to compare with the figures
-_CARRY_OVER_PCT = 2.0   # an SMC-PD KE_max within this % of the paper's counts as reproduced
+_CARRY_OVER_PCT = SMC_TABLE4_TOL_PCT  # an SMC-PD KE_max within this % of the paper's counts as reproduced
 _CLOSE_PCT = 5.0        # Table 8 terms within this % of the paper's "agree closely"
 _FIT_PCT = 5.0          # LQR-I's L from-e within this % of the paper's "fits" it
 _RETURN_PCT = 0.1       # LQR-I ends within this % of its setpoint: the altitude error is removed
@@ -80,11 +81,12 @@ def _level_of(name: str) -> int | None:
 def _lqr_evidence(data) -> str:
     """What LQR-I's interpretation choices rest on in this run: its Table 4 and Tables 5-7 checks,
     and the readings of Table 3 (computed; empty when none of them was run)."""
-    checks = [c for c in data["checks"] if c["name"].startswith(("Table 4 LQR-I", "d_min LQR-I"))]
+    checks = [c for c in data["checks"]
+              if c.get("controller") == "lqr-i" and c.get("kind") == "published"]
     parts = []
     if checks:
         n_pass = sum(c["passed"] for c in checks)
-        parts.append(f"{n_pass} of {len(checks)} LQR-I checks against Table 4 and Tables 5-7 "
+        parts.append(f"{n_pass} of {len(checks)} LQR-I checks against Tables 4-8 "
                      "pass in this run (Summary)")
     m = {b: (data["comparison"]["readings"].get(b) or {}).get("matches") for b in ("eight", "spiral")}
     m = {b: v for b, v in m.items() if v}

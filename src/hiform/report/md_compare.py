@@ -17,7 +17,7 @@ from hiform.paper.aggregate import ROBUSTNESS_TOL_PCT
 from hiform.paper.plan import ROBUSTNESS_REFERENCE, run_name
 from hiform.paper.published import DISTANCE_TABLE_NUMBER
 from hiform.report.document import Bullets, Heading, Paragraph, Table, to_html, to_markdown
-from hiform.report.markdown import _figures, _runs
+from hiform.report.markdown import _figures, _runs, checks_blocks
 from hiform.report.md_common import _REF_TITLE, _cells, fmt
 from hiform.report.md_prose import _level_summary
 from hiform.report.tables import TABLE4_INDEX_OF, TABLE8_TERMS, table4_key
@@ -88,9 +88,7 @@ def _controllers(data) -> list:
 def _checks(data) -> list:
     if not data["checks"]:
         return []
-    return [Heading(2, "Checks against the paper"), Table(
-        ["check", "result", "detail"],
-        [[c["name"], "PASS" if c["passed"] else "**FAIL**", c["detail"]] for c in data["checks"]])]
+    return [Heading(2, "Checks against the paper"), *checks_blocks(data["checks"])]
 
 
 def _ranking(data) -> list:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from hiform.control import CONTROLLER_LABELS, CONTROLLERS
 from hiform.paper import published
-from hiform.paper.aggregate import ROBUSTNESS_TOL_PCT
+from hiform.paper.aggregate import ROBUSTNESS_TOL_PCT, SMC_GAP_SECTION, check_summary
 from hiform.paper.plan import ROBUSTNESS_CASES, ROBUSTNESS_REFERENCE, run_name
 from hiform.report.document import Bullets, Heading, Paragraph, Table
 from hiform.report.md_common import (_level_of, _lqr_evidence, _RETURN_PCT, _run, _SMALL_ERROR_M,
@@ -268,7 +268,19 @@ def _case_text(case: str, runs: dict) -> list[str]:
 
 
 def _smc_studies(data) -> list:
-    out: list = [Heading(2, "SMC-PD: step convergence and the calibration study")]
+    out: list = [Heading(2, SMC_GAP_SECTION)]
+    smc = check_summary(data["checks"])["published"].get("smc-pd")
+    if smc:
+        out.append(Paragraph(
+            f"**Why SMC-PD's published figures deviate.** {smc['deviate']} of the {smc['n']} "
+            "checks of SMC-PD against Tables 4-8 are not reproduced within their tolerance "
+            "(Summary). The paper publishes neither SMC-PD's switching gains (Appendix A gives "
+            "lower bounds) nor how the altitude PD enters the thrust sliding surface, so hiform's "
+            "SMC-PD is a reading of the text calibrated on the step's Table 4 row (below), not the "
+            "paper's controller; what the step's calibration leaves on the curves is under Table 4, "
+            "and the fits against all of Tables 4-7 are at the end of this section (hiform's "
+            f"`{PAPER_NOTES_DOC}`, \"SMC-PD unknowns and hiform's calibration\", and "
+            "`docs/tune/smc-calibration.md` give the evidence)."))
     rows = []
     tolerance_s = None
     for name, run in data["runs"].items():
@@ -472,3 +484,117 @@ def _study_verdict(data, ok: list[dict]) -> str:
     return text
 
 
+
+
+# ============================================================================ horizontal convergence
+_TAU_MATCH = 0.1   # a fitted time constant within 10 % of 1/z "is" the lead compensator's zero
+
+
+def _lead_verdict(lr: dict) -> str:
+    """Whether the slow mode's time constant follows the lead compensator's zero (computed from
+    the long run and its rerun with the zero doubled)."""
+    z, tau = lr.get("lead_zero_per_s"), lr.get("tau_s")
+    if not z or tau is None:
+        return ""
+    text = (f" Its lead compensator's zero z = {z:g} 1/s (Table 9's (s + z)/(s + p)) has "
+            f"1/z = {1 / z:g} s")
+    moved = lr.get("lead_zero_doubled") or {}
+    tau2 = moved.get("tau_s")
+    near = abs(tau * z - 1.0) <= _TAU_MATCH
+    if tau2 is None:
+        return text + (f", which tau matches within {100 * _TAU_MATCH:g} %." if near else
+                       f", which tau does not match within {100 * _TAU_MATCH:g} %.")
+    z2 = moved["lead_zero_per_s"]
+    near2 = abs(tau2 * z2 - 1.0) <= _TAU_MATCH
+    text += (f"; flown again with the zero at {z2:g} 1/s, tau = {tau2:.1f} s (1/z = {1 / z2:g} s). ")
+    if near and near2:
+        return text + (f"Both within {100 * _TAU_MATCH:g} % of 1/z: the slow mode is the lead "
+                       "compensator's low zero.")
+    return text + (f"Not both within {100 * _TAU_MATCH:g} % of 1/z: the slow mode is not the lead "
+                   "compensator's zero alone.")
+
+
+def horizontal_lines(data, *, short: bool = False) -> list[str]:
+    """One sentence per controller: how far its followers end the paper's step from their
+    horizontal setpoints and, beyond the bound, the slow mode's time constant (all computed from
+    the document's ``horizontal_convergence``)."""
+    hc = data.get("horizontal_convergence") or {}
+    tol = hc.get("tolerance_m")
+    lines = []
+    for ctrl, rec in (hc.get("controllers") or {}).items():
+        label = CONTROLLER_LABELS.get(ctrl, ctrl)
+        run = data["runs"].get(rec["step_run"]) or {}
+        dur = (run.get("settings") or {}).get("duration_s")
+        worst, drone = rec["worst_follower_final_m"], rec["worst_follower"]
+        lr = rec.get("long_run") or {}
+        head = f"**{label}**: its followers end the {fmt(dur, 'g')} s step "
+        if rec["converged"]:
+            text = (head + f"within {worst:.4f} m of their horizontal setpoints (worst {drone}), "
+                    f"inside the {tol:g} m bound: no slow mode")
+            if lr.get("checkpoints_s"):
+                e_end = max(v[-1] for v in lr["error_at_m"].values())
+                text += (f"; flown for {lr['duration_s']:g} s, every drone is within "
+                         f"{e_end:.1e} m at {lr['checkpoints_s'][-1]:g} s")
+            lines.append(text + ".")
+            continue
+        text = (head + f"up to {worst:.3f} m ({drone}; mean over the followers "
+                f"{rec['mean_follower_final_m']:.3f} m) off their horizontal setpoints, beyond the "
+                f"{tol:g} m bound")
+        if lr.get("tau_s") is None:
+            lines.append(text + (": a slow mode (its time constant needs the long step run, "
+                                 "flown with the nominal step run)." if not lr else
+                                 ": the long step run shows no exponential decay."))
+            continue
+        errs = lr["error_at_m"][lr["worst_drone"]]
+        at = ", ".join(f"{e:.3f} m at {c:g} s" for c, e in zip(lr["checkpoints_s"], errs)
+                       if c > lr["paper_duration_s"])
+        within = lr.get("within_tol_from_s")
+        text += (f": a slow mode with tau = {lr['tau_s']:.1f} s" if short else
+                 f": a slow mode. Flown for {lr['duration_s']:g} s, {lr['worst_drone']}'s error "
+                 f"decays as one exponential with tau = {lr['tau_s']:.1f} s (fitted from "
+                 f"{lr['fit_from_s']:g} to {lr['fit_to_s']:g} s; {lr['tau_first_half_s']:.1f} and "
+                 f"{lr['tau_second_half_s']:.1f} s on each half): {at}")
+        text += (f"; within {tol:g} m from t = {within:.0f} s" if within is not None else
+                 f"; still beyond {tol:g} m at {lr['duration_s']:g} s")
+        lines.append(text + ("." if short else "." + _lead_verdict(lr)))
+    return lines
+
+
+def _horizontal(data) -> list:
+    hc = data.get("horizontal_convergence")
+    out: list = [Heading(2, "Horizontal convergence")]
+    if not hc or not hc.get("by_run"):
+        return out + [Paragraph("(No step-reference run was flown.)")]
+    tol = hc["tolerance_m"]
+    out.append(Paragraph(
+        "t_PE and the settled judgement look at the altitude (the potential energy) only. Here, "
+        "each follower's distance from its horizontal setpoint |(x, y) - (x_s, y_s)| at the end "
+        f"of every step-reference run (bound {tol:g} m, a tenth of the paper's safety distance), "
+        f"and each controller's nominal step flown again for {hc['long_duration_s']:g} s to see "
+        "what is left decay (module `hiform.paper.convergence`)."))
+    rows = [[name, CONTROLLER_LABELS.get(r["controller"], r["controller"]),
+             f"{r['worst_follower_final_m']:.4f} ({r['worst_follower']})",
+             f"{r['mean_follower_final_m']:.4f}", "yes" if r["converged"] else "**no**"]
+            for name, r in hc["by_run"].items()]
+    out.append(Table(["run", "controller", "worst follower, final [m]", "mean over followers [m]",
+                      f"within {tol:g} m"], rows))
+    long_rows = []
+    cps = None
+    for ctrl, rec in hc["controllers"].items():
+        lr = rec.get("long_run")
+        if not lr:
+            continue
+        cps = cps or lr["checkpoints_s"]
+        z = lr.get("lead_zero_per_s")
+        moved = lr.get("lead_zero_doubled") or {}
+        long_rows.append([CONTROLLER_LABELS.get(ctrl, ctrl), lr["worst_drone"]]
+                         + [f"{e:.4f}" for e in lr["error_at_m"][lr["worst_drone"]]]
+                         + [fmt(lr["tau_s"], ".1f"), fmt(1 / z if z else None, "g"),
+                            fmt(moved.get("tau_s"), ".1f")])
+    if long_rows:
+        out.append(Table(["controller", "drone"] + [f"at {c:g} s [m]" for c in cps]
+                         + ["tau [s]", "1/z of the lead [s]", "tau, zero doubled [s]"], long_rows))
+    lines = horizontal_lines(data)
+    if lines:
+        out.append(Bullets(lines))
+    return out
