@@ -177,7 +177,7 @@ def test_bad_input_exits_2_with_one_line(args, words, factory_file, tmp_path, ca
 def _run(ctrl, ke, tp, sep, cost, case="nominal", err_pct=None, status="success"):
     rec = {"controller": ctrl, "reference": "step", "case": case, "status": status,
            "metrics": {"KE_max_J": ke, "t_PE_s": tp, "min_separation_m": {"distance_m": sep},
-                       "cost": {"swarm_total": cost}}}
+                       "tracking_cost": {"swarm_total": cost}}}
     if err_pct is not None:
         rec["robustness"] = {"per_drone": {"L": {"final_error_pct": err_pct},
                                            "f1": {"final_error_pct": -err_pct / 2}}}
@@ -197,13 +197,13 @@ def test_ranks_ties_and_missing_numbers_by_hand():
     assert ranks["settling"] == {"a": 1, "b": 1, "c": 3}
     assert ranks["peak_energy"] == {"a": 1, "c": 2, "b": 3}
     assert ranks["separation"] == {"b": 1, "c": 2, "a": 3}
-    assert ranks["cost"] == {"c": 1, "a": 2, "b": 2}
+    assert ranks["tracking_cost"] == {"c": 1, "a": 2, "b": 2}
     assert ranks["robustness"] == {"a": 1, "b": 2, "c": 3}      # the diverged run ranks last
     assert r["peak_energy"]["mean_rank"] == {"a": 1.0, "b": 3.0, "c": 2.0}
     pairs = compare_pairs(runs, ["a", "b", "c"], ["step"], ["nominal", "disturbance"])
     ab = pairs[0]
     assert [(row["criterion"], row["better"]) for row in ab["rows"]] == [
-        ("settling", None), ("peak_energy", "a"), ("separation", "b"), ("cost", None),
+        ("settling", None), ("peak_energy", "a"), ("separation", "b"), ("tracking_cost", None),
         ("robustness", "a")]
     assert (ab["a_better"], ab["b_better"], ab["ties"]) == (2, 1, 2)
     assert ab["indices"]["step"]["E_KE_pct"] == pytest.approx(100 * (40 - 50) / 90, rel=1e-12, abs=0)

@@ -29,6 +29,7 @@ import numpy as np
 
 from hiform.paper.convergence import final_horizontal_error, halved_step_substeps
 from hiform.paper.plan import Job, JobKind, RunSpec
+from hiform.paper.tracking_cost import tracking_cost
 
 __all__ = ["JobOutcome", "run_metrics", "run_job", "run_jobs", "worker_count", "resolved_inputs"]
 
@@ -51,7 +52,9 @@ def run_metrics(res) -> dict[str, Any]:
     (``pe_stepinfo``), the nominal distances (``d_nom_m``), the error statistics per level
     (``level_error_m``), each drone's horizontal error at the last sample
     (``final_horizontal_error_m``, :func:`hiform.paper.convergence.final_horizontal_error`) and
-    the Table 8 cost per drone, per level and for the swarm (``cost``).
+    the Table 8 cost per drone, per level and for the swarm (``cost``, the paper's, on absolute
+    states) and the tracking cost ``hiform compare`` ranks by (``tracking_cost``,
+    :func:`hiform.paper.tracking_cost.tracking_cost`).
     """
     from hiform import metrics
 
@@ -63,6 +66,7 @@ def run_metrics(res) -> dict[str, Any]:
     out["d_nom_m"] = metrics.nominal_distances(res)
     out["level_error_m"] = {str(k): v for k, v in metrics.level_error_stats(res).items()}
     out["final_horizontal_error_m"] = final_horizontal_error(res)
+    out["tracking_cost"] = tracking_cost(res)
     cost = metrics.control_cost(res)
     out["cost"] = {
         "per_drone": {n: {"from_e": float(cost.from_e[i]), "from_x": float(cost.from_x[i]),

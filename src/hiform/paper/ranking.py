@@ -13,14 +13,18 @@ criterion                 number (runs)                                       be
                           (Table 4; nominal runs)
 ``separation``            closest pair of the whole flight [m] (every pair,   higher   0.0005 m
                           every sample; nominal runs)
-``cost``                  swarm total of Table 8's quadratic cost (nominal    lower    0.1 %
-                          runs)
+``tracking_cost``         swarm total of the tracking cost: tracking error    lower    0.1 %
+                          and input deviation from hover
+                          (:mod:`hiform.paper.tracking_cost`; nominal runs)
 ``robustness``            worst final altitude error of a drone [% of its     lower    0.001 %
                           setpoint] (Sec. VI; robustness runs per case)
 ========================  ==================================================  =======  ==========
 
 A run that diverged, or whose potential energy did not settle (t_PE not reported), has no
-number for the criterion and ranks last. The tie tolerances are the resolutions the rest of hiform
+number for the criterion and ranks last. The paper's Table 8 cost (absolute states and inputs,
+dominated by :math:`Q_Z Z^2` at 10 m, :func:`hiform.metrics.control_cost`) is tabulated as Table 8
+and not ranked: it measures where a formation flies, not how well it tracks
+(:mod:`hiform.paper.tracking_cost`). The tie tolerances are the resolutions the rest of hiform
 reads these numbers at: t_PE's step-halving tolerance (:data:`hiform.paper.convergence.CONVERGENCE_TOL_S`),
 Table 4's KE_max and Tables 5-7's distance tolerances (:mod:`hiform.paper.aggregate`,
 :data:`hiform.report.tables.DISTANCE_MATCH_TOL_M`).
@@ -51,8 +55,8 @@ def _separation(run: dict) -> float | None:
     return (run["metrics"].get("min_separation_m") or {}).get("distance_m")
 
 
-def _cost(run: dict) -> float | None:
-    return (run["metrics"].get("cost") or {}).get("swarm_total")
+def _tracking_cost(run: dict) -> float | None:
+    return (run["metrics"].get("tracking_cost") or {}).get("swarm_total")
 
 
 def _altitude_error(run: dict) -> float | None:
@@ -113,7 +117,8 @@ CRITERIA = (
               _metric("KE_max_J")),
     Criterion("separation", "separation: closest pair [m]", True, False, DISTANCE_MATCH_TOL_M,
               False, _separation),
-    Criterion("cost", "cost: swarm total of Table 8", False, False, 1e-3, True, _cost),
+    Criterion("tracking_cost", "tracking cost: swarm total of int e'Q_e e + du'R du dt", False,
+              False, 1e-3, True, _tracking_cost),
     Criterion("robustness", "robustness: worst final altitude error [%]", False, True, 1e-3,
               False, _altitude_error),
 )

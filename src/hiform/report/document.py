@@ -4,8 +4,10 @@ A report (``hiform reproduce``'s, ``hiform compare``'s) is built once as blocks 
 :class:`Heading`, :class:`Paragraph`, :class:`Bullets`, :class:`Table`, :class:`Figure` — and
 rendered twice: :func:`to_markdown` gives ``report.md``, :func:`to_html` gives ``report.html``,
 which embeds every figure as a ``data:`` URI and links nothing outside itself, so that it reads
-offline. Text in blocks is the small Markdown subset the reports use (``**bold**``, ``*italic*``,
-```code```), which :func:`inline_html` turns into HTML.
+offline. Text in headings, paragraphs, lists and tables is the small Markdown subset the reports
+use (``**bold**``, ``*italic*``, ```code```, backslash escapes such as ``2\\*pi``), which
+:func:`inline_html` turns into HTML as CommonMark reads it; a figure's caption is plain text
+(escaped for Markdown by :func:`md_escape`, shown as it is in HTML).
 
 :class:`Animation` is the hook for a movie of a run (a GIF, embedded like a figure): the report
 modules put one where a caller passes its file; hiform draws none itself yet (see
@@ -22,7 +24,7 @@ from pathlib import Path
 from typing import Iterable, Sequence, Union
 
 __all__ = ["Heading", "Paragraph", "Bullets", "Table", "Figure", "Animation", "Block",
-           "to_markdown", "to_html", "inline_html", "md_table"]
+           "to_markdown", "to_html", "inline_html", "plain_text", "md_escape", "md_table"]
 
 
 @dataclass(frozen=True)
@@ -75,7 +77,8 @@ class Table:
 
 @dataclass(frozen=True)
 class Figure:
-    """A figure: an image ``file`` relative to the report's directory, and its caption;
+    """A figure: an image ``file`` relative to the report's directory, and its caption (plain
+    text, not Markdown);
     ``trailing_blank`` as for :class:`Paragraph`."""
 
     file: str
@@ -85,7 +88,7 @@ class Figure:
 
 @dataclass(frozen=True)
 class Animation:
-    """A movie of a run (GIF) relative to the report's directory, and its caption."""
+    """A movie of a run (GIF) relative to the report's directory, and its caption (plain text)."""
 
     file: str
     caption: str
@@ -112,7 +115,8 @@ def _markdown(block: Block) -> str:
     elif isinstance(block, Table):
         text = md_table(block.headers, block.rows)
     elif isinstance(block, (Figure, Animation)):
-        text = f"![{block.caption}]({block.file})\n\n*{block.caption}*"
+        caption = md_escape(block.caption)
+        text = f"![{caption}]({block.file})\n\n*{caption}*"
     else:
         raise TypeError(f"not a report block: {block!r}")
     return text + ("\n" if getattr(block, "trailing_blank", False) else "")
@@ -123,23 +127,48 @@ def to_markdown(blocks: Iterable[Block]) -> str:
     return "\n\n".join(_markdown(b) for b in blocks) + "\n"
 
 
-_INLINE = re.compile(r"`([^`]+)`|\*\*(.+?)\*\*|\*(.+?)\*")
+# CommonMark's inline rules, the subset the reports use: a backslash before ASCII punctuation is
+# that character; a code span is literal; ``**`` and ``*`` open only before a non-space and close
+# only after one, and a ``*`` inside emphasis is an escaped one.
+_INLINE = re.compile(r"\\([!-/:-@\[-`{-~])"
+                     r"|`([^`]+)`"
+                     r"|\*\*(?=\S)((?:\\.|[^\\])+?)(?<=\S)\*\*"
+                     r"|\*(?=[^\s*])((?:\\.|[^\\*])+?)(?<=\S)\*")
+
+_MD_SPECIAL = re.compile(r"([\\`*\[\]<])|(?<![A-Za-z0-9])_|_(?![A-Za-z0-9])")
+
+
+def md_escape(text: str) -> str:
+    r"""Plain text as Markdown that means that text: ``\``, backticks, ``*``, ``[``, ``]``,
+    ``<`` and an ``_`` at a word's edge get a backslash (an ``_`` inside a word, as in
+    ``KE_max``, is already literal).
+
+    Examples
+    --------
+    >>> print(md_escape("2*pi*0.05 rad/s, KE_max [J]"))
+    2\*pi\*0.05 rad/s, KE_max \[J\]
+    """
+    return _MD_SPECIAL.sub(lambda m: "\\" + m.group(0), text)
 
 
 def inline_html(text: str) -> str:
-    """The report's inline Markdown as HTML: ```code```, ``**bold**``, ``*italic*``, the rest
-    escaped.
+    r"""The report's inline Markdown as HTML: ```code```, ``**bold**``, ``*italic*``, backslash
+    escapes (``\*`` is a literal ``*``), the rest escaped.
 
     Examples
     --------
     >>> inline_html("**LQR-I** ends *within* `2 %` of x < y")
     '<strong>LQR-I</strong> ends <em>within</em> <code>2 %</code> of x &lt; y'
+    >>> inline_html(r"2\*pi\*0.05 and a * b * c")
+    '2*pi*0.05 and a * b * c'
     """
     out, pos = [], 0
     for m in _INLINE.finditer(text):
         out.append(html.escape(text[pos:m.start()], quote=False))
-        code, bold, em = m.groups()
-        if code is not None:
+        escaped, code, bold, em = m.groups()
+        if escaped is not None:
+            out.append(html.escape(escaped, quote=False))
+        elif code is not None:
             out.append(f"<code>{html.escape(code, quote=False)}</code>")
         elif bold is not None:
             out.append(f"<strong>{inline_html(bold)}</strong>")
@@ -148,6 +177,17 @@ def inline_html(text: str) -> str:
         pos = m.end()
     out.append(html.escape(text[pos:], quote=False))
     return "".join(out)
+
+
+def plain_text(text: str) -> str:
+    r"""What the report's inline Markdown reads as, without markup (a page's title).
+
+    Examples
+    --------
+    >>> plain_text(r"Reproduction of *A \*B\** and `c*d`")
+    'Reproduction of A *B* and c*d'
+    """
+    return html.unescape(re.sub(r"<[^>]+>", "", inline_html(text)))
 
 
 _MIME = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".jpeg": "image/jpeg",
@@ -197,7 +237,8 @@ def to_html(blocks: Sequence[Block], *, base_dir: str | Path, title: str | None 
     base_dir : path
         The directory the figures' files are relative to (the report's).
     title : str, optional
-        The page title (default: the first heading's text).
+        The page title, plain text (default: the first heading's text without its markup,
+        :func:`plain_text`).
 
     Raises
     ------
@@ -206,7 +247,8 @@ def to_html(blocks: Sequence[Block], *, base_dir: str | Path, title: str | None 
     """
     base_dir = Path(base_dir)
     if title is None:
-        title = next((b.text for b in blocks if isinstance(b, Heading)), "hiform report")
+        title = next((plain_text(b.text) for b in blocks if isinstance(b, Heading)),
+                     "hiform report")
     used: set[str] = set()
     ids = {i: _slug(b.text, used) for i, b in enumerate(blocks) if isinstance(b, Heading)}
     toc = [f'<li><a href="#{ids[i]}">{inline_html(b.text)}</a></li>'
@@ -234,7 +276,7 @@ def to_html(blocks: Sequence[Block], *, base_dir: str | Path, title: str | None 
             alt = html.escape(b.caption)
             body.append(f'<figure class="{kind}"><img src="{_data_uri(base_dir / b.file)}" '
                         f'alt="{alt}" data-file="{html.escape(b.file)}">'
-                        f"<figcaption>{inline_html(b.caption)}</figcaption></figure>")
+                        f"<figcaption>{html.escape(b.caption, quote=False)}</figcaption></figure>")
         else:
             raise TypeError(f"not a report block: {b!r}")
     return "\n".join(['<!DOCTYPE html>', '<html lang="en">', "<head>", '<meta charset="utf-8">',

@@ -30,7 +30,8 @@ metrics.json)."""
 
 CLOSEST_ROWS = 20
 
-_UNITS = {"settling": "s", "peak_energy": "J", "separation": "m", "cost": "", "robustness": "%"}
+_UNITS = {"settling": "s", "peak_energy": "J", "separation": "m", "tracking_cost": "",
+          "robustness": "%"}
 
 
 def _label(data, key: str) -> str:
@@ -42,7 +43,7 @@ def _keys(data) -> list[str]:
 
 
 def _number(v, crit: str) -> str:
-    spec = {"cost": ".4E", "robustness": ".5f"}.get(crit, ".4f")
+    spec = {"tracking_cost": ".4E", "robustness": ".5f"}.get(crit, ".4f")
     return fmt(v, spec)
 
 
@@ -226,10 +227,15 @@ def _distances(data) -> list:
 def _table8(data) -> list:
     t8 = data["comparison"]["table8"]
     keys = _keys(data)
-    out: list = [Heading(2, "Table 8: quadratic cost per drone, grouped by level"), Paragraph(
-           "Per drone (the mean over the drones of the group), for each term (from e = int "
-           "e'Q_e e dt, from x = int x'Q_x x dt, from u = int u'R u dt) and the total; the paper's "
-           "value and the deviation in % beside LQR-I and SMC-PD where shown.")]
+    out: list = [Heading(2, "Table 8: the paper's quadratic cost per drone, grouped by level"),
+                 Paragraph(
+           "The paper's Table 8 cost, on the absolute state and input: per drone (the mean over the "
+           "drones of the group), for each term (from e = int e'Q_e e dt, from x = int x'Q_x x dt, "
+           "from u = int u'R u dt) and the total; the paper's value and the deviation in % beside "
+           "LQR-I and SMC-PD where shown. Its from x and from u terms are dominated by flying at "
+           "z = 10 m and by the hover thrust, which every controller that holds the formation pays, "
+           "so it is not a ranking criterion: the ranking's **tracking cost** integrates the "
+           "tracking error and the input's deviation from hover instead (`hiform.paper.tracking_cost`).")]
     for ref, by_ctrl in t8.items():
         if all(rec["total"]["ours"] is None for k in keys for rec in by_ctrl[k].values()):
             out.append(Heading(3, f"{_REF_TITLE[ref]}: not run"))

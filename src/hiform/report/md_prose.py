@@ -46,7 +46,7 @@ def _choices(data) -> list:
              "tuned, but these readings were chosen because they reproduce the tables"
              + (f": {ev}." if (ev := _lqr_evidence(data)) else "."),
              "* **References**: the 8 curve and the spiral at **0.05 rad/s**, not Table 3's "
-             "printed 2*pi*0.05; both readings are compared below"
+             "printed 2\\*pi\\*0.05; both readings are compared below"
              + _reference_evidence(data) + ".",
              "* **t_PE**: MATLAB `stepinfo` on data, 2 % band of the step (final value = last "
              "sample), settling time interpolated at the last exit from the band.",

@@ -153,7 +153,7 @@ def _readings(data) -> list:
                     continue
                 d = r["d_min"]
                 rows.append([variant, "0.05 rad/s (flown)" if variant == base
-                             else "2*pi*0.05 rad/s (printed)", CONTROLLER_LABELS[ctrl],
+                             else "2\\*pi\\*0.05 rad/s (printed)", CONTROLLER_LABELS[ctrl],
                              fmt(r["KE_max_J"]["ours"]), fmt(r["KE_max_J"]["paper"]),
                              fmt(r["t_PE_s"]["ours"]), fmt(r["t_PE_s"]["paper"]),
                              fmt(d["mean_abs_dev_m"]) if d else _NOT_RUN,
@@ -162,9 +162,9 @@ def _readings(data) -> list:
         if m:
             verdict.append(f"the paper's {_REF_TITLE[base]} numbers match **{m}** "
                            + ("(0.05 rad/s)" if m == base else "(Table 3 as printed)"))
-    out: list = [Heading(2, "Table 3 read two ways: 0.05 rad/s (flown) vs 2*pi*0.05 rad/s (printed)"),
+    out: list = [Heading(2, "Table 3 read two ways: 0.05 rad/s (flown) vs 2\\*pi\\*0.05 rad/s (printed)"),
                  Paragraph(
-           "Table 3 prints the trig argument as 2*pi*0.05*t; the nominal curves are flown at "
+           "Table 3 prints the trig argument as 2\\*pi\\*0.05\\*t; the nominal curves are flown at "
            "0.05 rad/s. Both readings were flown with both controllers and compared with the "
            "paper's Table 4 and Tables 6-7:")]
     if rows:
@@ -213,7 +213,9 @@ def _distance_tables(data) -> list:
 def _table8(data) -> list:
     t8 = data["comparison"]["table8"]
     out: list = [Heading(2, "Table 8: quadratic cost per drone, grouped by level"), Paragraph(
-           "Per drone (the mean over the drones of the group), for each term "
+           "The paper's Table 8 cost, on the absolute state and input (`metrics.cost`; `hiform "
+           "compare` ranks by a tracking cost instead, `metrics.tracking_cost`). Per drone (the "
+           "mean over the drones of the group), for each term "
            "(from e = int e'Q_e e dt, from x = int x'Q_x x dt, from u = int u'R u dt) and the "
            "total. Deviations in %.")]
     for ref in PAPER_REFERENCES:
