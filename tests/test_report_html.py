@@ -127,3 +127,55 @@ def test_html_and_markdown_come_from_the_same_blocks(report_dir):
     n_tables = sum(isinstance(b, Table) for b in blocks)
     assert len(page.all("table")) == n_tables == md.count("\n|---|")
     assert len(page.all("tr")) == sum(len(b.rows) + 1 for b in blocks if isinstance(b, Table))
+
+
+# ------------------------------------------------------------ inline Markdown as report.md means it
+import html as _html  # noqa: E402
+import re  # noqa: E402
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+from hiform.report.document import md_escape, plain_text  # noqa: E402
+
+
+def test_backslash_escapes_and_flanking_follow_commonmark():
+    assert inline_html(r"2\*pi\*0.05") == "2*pi*0.05"
+    assert inline_html("2*pi*0.05") == "2<em>pi</em>0.05"      # unescaped, CommonMark's emphasis too
+    assert inline_html("a * b * c") == "a * b * c"              # a star before a space opens nothing
+    assert inline_html("a * b* and x *y *") == "a * b* and x *y *"  # nor one after a space closes
+    assert inline_html(r"*x \* y*") == "<em>x * y</em>"
+    assert inline_html(r"`a\*b`") == r"<code>a\*b</code>"       # code spans are literal
+    assert inline_html(r"\\ and \[x\] and a\b") == r"\ and [x] and a\b"
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(alphabet=st.sampled_from(list("ab 2*_`[]<>\\&.-%")), max_size=30) | st.text(max_size=30))
+def test_escaped_plain_text_reads_back_as_itself(text):
+    assert inline_html(md_escape(text)) == _html.escape(text, quote=False)
+    assert plain_text(md_escape(text)) == text
+
+
+def test_title_and_captions_are_plain_text(tmp_path):
+    (tmp_path / "f.png").write_bytes(PNG_MAGIC)
+    blocks = [Heading(1, r"Reproduction of *A 2\*pi* paper"), Figure("f.png", "as printed, 2*pi*0.05 [rad/s]")]
+    page = to_html(blocks, base_dir=tmp_path)
+    assert "<title>Reproduction of A 2*pi paper</title>" in page
+    assert "<figcaption>as printed, 2*pi*0.05 [rad/s]</figcaption>" in page
+    md = to_markdown(blocks)
+    assert r"*as printed, 2\*pi\*0.05 \[rad/s\]*" in md
+    assert inline_html(r"*as printed, 2\*pi\*0.05 \[rad/s\]*") == "<em>as printed, 2*pi*0.05 [rad/s]</em>"
+
+
+def test_report_html_means_what_report_md_means(report_dir):
+    text = (report_dir / "report.html").read_text(encoding="utf-8")
+    md = (report_dir / "report.md").read_text()
+    title = re.search("<title>(.*)</title>", text).group(1)
+    assert "*" not in title and title.startswith("Reproduction of Comparison of Linear")
+    assert "<em>pi</em>" not in text and "2*pi*0.05" in text
+    page = _parse(text)
+    assert "Table 3 read two ways: 0.05 rad/s (flown) vs 2*pi*0.05 rad/s (printed)" in \
+        [t for tag, t in page.headings if tag == "h2"]
+    ems = re.findall(r"<em>([^<]*)</em>", text)
+    assert ems and "ours - paper" in ems
+    for em in ems:   # every emphasis of the page is one report.md writes
+        assert "*" + md_escape(_html.unescape(em)) + "*" in md, em
