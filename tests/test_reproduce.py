@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from hiform.cli import main
@@ -88,3 +89,162 @@ def test_lqr_step_distances_match_table5(lqr_step_report):
     assert data["comparison"]["table5"]["f4-f8"]["lqr-i"]["unreliable"] is True
 
 
+
+
+# ------------------------------------------------------------ checks of both controllers
+import copy  # noqa: E402
+
+from hiform.paper.aggregate import (EXPLAINED_IN, INDEX_TOL_PP, SMC_TABLE4_TOL_PCT,  # noqa: E402
+                                    TABLE8_TOL_PCT, check_summary, evaluate_checks, summary_line)
+from hiform.report import tables as tb  # noqa: E402
+
+
+def _comparison(scale=None):
+    """Tables 4-8 compared with ours = the paper's published values (times ``scale[(controller,
+    reference, metric)]`` where given): what evaluate_checks sees when every figure is met."""
+    scale = scale or {}
+    key = published.TABLE_KEY_OF_CONTROLLER
+    ours4 = {ref: {c: {m: published.table4(ref)[tb.table4_key(c, m)] * scale.get((c, ref, m), 1.0)
+                       for m in ("KE_max_J", "t_PE_s")} for c in key} for ref in tb.PAPER_REFERENCES}
+    rows = published.tables()["table8_cost_per_level"]["rows"]
+    per_level = {ref: {c: {lv: {t: rows[n + tb.TABLE8_ROW_SUFFIX[c]][f"{label}|{ref}"]
+                                * scale.get((c, ref, "table8"), 1.0)
+                                for t, n in tb.TABLE8_TERMS.items()}
+                           for lv, label in tb.LEVEL_LABELS.items()} for c in key}
+                 for ref in tb.PAPER_REFERENCES}
+    text = published.tables()["table8_cost_totals_text"]
+    totals = {ref: {c: text[key[c]][ref] for c in key} for ref in tb.PAPER_REFERENCES}
+    summary = {}
+    for ref in tb.PAPER_REFERENCES:
+        d_min = {c: {p: v + scale.get((c, ref, "d_min"), 0.0)
+                     for p, v in published.distance_table(ref, c).items()} for c in key}
+        table = tb.distance_comparison(ref, None, d_min)
+        summary[ref] = {c: tb.distance_summary(table, c) for c in key}
+    return {"runs": {}, "comparison": {"table4": tb.table4_comparison(ours4),
+                                       "distance_summary": summary,
+                                       "table8": tb.cost_comparison(per_level),
+                                       "table8_totals": tb.cost_totals_comparison(totals)}}
+
+
+def test_checks_cover_every_published_figure_of_both_controllers():
+    checks = evaluate_checks(_comparison())
+    by = {c: [k for k in checks if k["controller"] == c] for c in ("lqr-i", "smc-pd")}
+    # LQR-I: Table 4 per reference, Tables 5-7, Table 8 entries and totals
+    assert len(by["lqr-i"]) == 3 + 3 + 3 + 3
+    # SMC-PD: KE_max, t_PE, E_KE, E_PE per reference, Tables 5-7, Table 8 (the spiral's total
+    # is the paper's erratum: left out)
+    assert len(by["smc-pd"]) == 3 * 4 + 3 + 3 + 2
+    assert {k["table"] for k in by["smc-pd"]} == {"Table 4", "Table 5", "Table 6", "Table 7",
+                                                  "Table 8"}
+    assert all(k["passed"] and k["kind"] == "published" and k["explained_in"] is None
+               for k in checks)
+    s = check_summary(checks)
+    assert s["published"]["smc-pd"]["reproduced"] == 20 and s["all_pass"]
+    assert summary_line(checks).startswith(
+        "LQR-I: 12/12 published figures reproduced within tolerance; "
+        "SMC-PD: 20/20 published figures reproduced within tolerance")
+
+
+def test_smc_pd_verdicts_are_computed_from_the_numbers():
+    beyond = 1 + 1.5 * SMC_TABLE4_TOL_PCT / 100
+    within = 1 + 0.5 * SMC_TABLE4_TOL_PCT / 100
+    checks = evaluate_checks(_comparison({("smc-pd", "eight", "KE_max_J"): beyond,
+                                          ("smc-pd", "spiral", "t_PE_s"): within,
+                                          ("smc-pd", "step", "d_min"): 0.01,
+                                          ("smc-pd", "eight", "table8"): 1.02}))
+    failed = {k["name"]: k for k in checks if not k["passed"]}
+    assert set(failed) == {
+        f"Table 4 SMC-PD eight: KE_max within {SMC_TABLE4_TOL_PCT:g} %",
+        f"Table 4 eight: E_KE (LQR-I vs SMC-PD) within {INDEX_TOL_PP:g} percentage point",
+        "d_min SMC-PD step: every reliable pair within 0.0005 m",
+        f"Table 8 SMC-PD eight: every reliable entry within {TABLE8_TOL_PCT:g} %"}
+    ke = failed[f"Table 4 SMC-PD eight: KE_max within {SMC_TABLE4_TOL_PCT:g} %"]
+    assert ke["deviation"] == pytest.approx(1.5 * SMC_TABLE4_TOL_PCT, rel=1e-9)
+    assert all(k["explained_in"] == EXPLAINED_IN["smc-pd"] for k in failed.values())
+    s = check_summary(checks)
+    assert (s["published"]["smc-pd"]["reproduced"], s["published"]["smc-pd"]["explained"]) == (16, 4)
+    assert s["all_pass"]     # SMC-PD's misses are explained
+    assert "SMC-PD: 16/20 published figures reproduced within tolerance, 4 deviate (explained in " \
+           "section \"SMC-PD: step convergence and the calibration study\")" in summary_line(checks)
+
+
+def test_a_missed_lqr_i_figure_is_a_failure_not_an_explained_deviation():
+    doc = _comparison()
+    rec = doc["comparison"]["table4"]["step"]["KE_max_lqr_int_J"]
+    rec["dev"] = 0.002
+    checks = evaluate_checks(doc)
+    bad = [k for k in checks if not k["passed"]]
+    assert [k["name"] for k in bad] == ["Table 4 LQR-I step: KE_max within 0.001 J and t_PE within 0.001 s"]
+    assert bad[0]["explained_in"] is None
+    assert not check_summary(checks)["all_pass"] and "LQR-I: 11/12" in summary_line(checks)
+    assert "1 FAIL" in summary_line(checks)
+    doc2 = copy.deepcopy(doc)
+    doc2["comparison"]["table4"]["step"]["KE_max_lqr_int_J"]["dev"] = 0.0009
+    assert all(k["passed"] for k in evaluate_checks(doc2))
+
+
+def test_reproduce_summary_counts_both_controllers(tmp_path, capsys):
+    """The line `hiform reproduce` prints and report.md's Summary count SMC-PD's checks too."""
+    reproduce(tmp_path, only=["lqr-i/step", "smc-pd/step"], jobs=1, animation=False, progress=True)
+    data = json.loads((tmp_path / "metrics.json").read_text())
+    err = capsys.readouterr().err
+    line = summary_line(data["checks"])
+    assert "SMC-PD: " in line and f"checks: {line}" in err
+    assert f"**Checks:** {line}." in (tmp_path / "report.md").read_text()
+    smc = [c for c in data["checks"] if c["controller"] == "smc-pd" and c["kind"] == "published"]
+    assert len(smc) == 4 + 1 + 2                 # Table 4 step (4), Table 5, Table 8 step (2)
+    t4 = data["comparison"]["table4"]["step"]["KE_max_smc_pd_J"]
+    ke = next(c for c in smc if c["name"].startswith("Table 4 SMC-PD step: KE_max"))
+    assert ke["passed"] == (abs(t4["dev_pct"]) <= SMC_TABLE4_TOL_PCT) and ke["deviation"] == t4["dev_pct"]
+    hc = data["horizontal_convergence"]["controllers"]
+    assert set(hc) == {"lqr-i", "smc-pd"}
+    assert set(data["runs"]) == {"lqr-i/step", "smc-pd/step"}   # the long runs are not runs
+    smc, lqr = hc["smc-pd"], hc["lqr-i"]
+    assert lqr["converged"] and not smc["converged"]
+    # the run's own final error, and the long run's at the paper's 25 s, are the same flight
+    fin = data["runs"]["smc-pd/step"]["metrics"]["final_horizontal_error_m"]
+    assert smc["worst_follower_final_m"] == fin["worst_follower_final_m"] == max(
+        v for n, v in fin["per_drone"].items() if n != "L")
+    lr = smc["long_run"]
+    assert lr["error_at_m"][lr["worst_drone"]][0] == pytest.approx(fin["per_drone"][lr["worst_drone"]],
+                                                                   rel=0, abs=1e-9)
+    # SMC-PD's slow mode is its lead compensator's zero: tau ~ 1/z, and half with z doubled
+    z = data["runs"]["smc-pd/step"]["settings"]["controller_settings"]["lead"][0]
+    assert lr["lead_zero_per_s"] == z and lr["slow_mode"]
+    assert abs(lr["tau_s"] * z - 1) < 0.1 and abs(lr["tau_first_half_s"] / lr["tau_second_half_s"] - 1) < 0.01
+    moved = lr["lead_zero_doubled"]
+    assert abs(moved["tau_s"] * 2 * z - 1) < 0.1
+    assert lqr["long_run"]["tau_s"] is None and lqr["long_run"]["lead_zero_per_s"] is None
+
+
+def _fake_run(e0, tau, names=("L", "f1")):
+    """A step run whose follower's horizontal error is e0 exp(-(t - 25)/tau) (the root's is 0)."""
+    from types import SimpleNamespace
+
+    from hiform.result import ExitStatus
+
+    t = np.round(np.arange(0.0, 300.0 + 1e-9, 0.5), 9)
+    pos = np.zeros((t.size, len(names), 3))
+    pos[:, 1, 0] = e0 * np.exp(-(t - 25.0) / tau)
+    return SimpleNamespace(t=t, pos_w=pos, setpoint=np.zeros_like(pos), names=names,
+                           leader=np.array([-1, 0]), status=ExitStatus.SUCCESS)
+
+
+def test_slow_mode_by_hand():
+    from hiform.paper.convergence import HORIZONTAL_TOL_M, final_horizontal_error, slow_mode
+
+    rec = slow_mode(_fake_run(0.15, 99.0), 25.0)
+    assert rec["slow_mode"] and rec["worst_drone"] == "f1"
+    assert rec["worst_at_paper_end_m"] == pytest.approx(0.15, rel=1e-12)
+    assert rec["tau_s"] == pytest.approx(99.0, rel=1e-9)
+    assert rec["tau_first_half_s"] == pytest.approx(99.0, rel=1e-9)
+    # e < 0.05 m from 25 + 99 ln 3 = 133.76 s: the next 0.5 s sample
+    assert rec["within_tol_from_s"] == 134.0 and HORIZONTAL_TOL_M == 0.05
+    assert rec["checkpoints_s"] == [25.0, 50.0, 100.0, 200.0, 300.0]
+    assert rec["error_at_m"]["f1"][2] == pytest.approx(0.15 * np.exp(-75 / 99), rel=1e-12)
+    small = slow_mode(_fake_run(0.01, 99.0), 25.0)
+    assert not small["slow_mode"] and small["tau_s"] is None and small["within_tol_from_s"] == 0.0
+    fin = final_horizontal_error(_fake_run(0.15, 99.0))
+    assert fin["worst_follower"] == "f1" and fin["per_drone"]["L"] == 0.0
+    assert fin["worst_follower_final_m"] == pytest.approx(0.15 * np.exp(-275 / 99), rel=1e-12)
+    assert fin["mean_follower_final_m"] == fin["worst_follower_final_m"]   # the root is no follower
