@@ -229,11 +229,11 @@ def test_table4_carry_over_and_lqr_evidence_follow_the_numbers(doc):
 
     rep = render_report(doc)
     assert "no free parameter" not in rep
-    assert "2 of 2 LQR-I checks" in _line(rep, "**SMC-PD entries.**")
+    assert "4 of 4 LQR-I checks against Tables 4-8" in _line(rep, "**SMC-PD entries.**")
 
     def fail(d):
         next(c for c in d["checks"] if c["name"].startswith("Table 4 LQR-I"))["passed"] = False
-    assert "1 of 2 LQR-I checks" in _altered(doc, fail)
+    assert "3 of 4 LQR-I checks" in _altered(doc, fail)
 
 
 def test_reading_verdict_follows_the_readings(doc):
@@ -321,3 +321,51 @@ def test_3d_figure_explains_its_markers_and_frame():
         assert any("left-handed" in t.get_text() for t in ax.figure.texts)
         import matplotlib.pyplot as plt
         plt.close(ax.figure)
+
+
+def test_summary_counts_both_controllers_from_the_checks(doc):
+    from hiform.paper.aggregate import summary_line
+
+    rep = render_report(doc)
+    line = _line(rep, "**Checks:**")
+    assert line == f"**Checks:** {summary_line(doc['checks'])}."
+    assert "LQR-I: " in line and "SMC-PD: " in line
+    n_smc = sum(c["controller"] == "smc-pd" and c["kind"] == "published" for c in doc["checks"])
+    n_ok = sum(c["controller"] == "smc-pd" and c["kind"] == "published" and c["passed"]
+               for c in doc["checks"])
+    assert f"SMC-PD: {n_ok}/{n_smc} published figures" in line
+
+    def miss(d):
+        c = next(c for c in d["checks"] if c["name"].startswith("Table 4 SMC-PD step: KE_max"))
+        c["passed"], c["explained_in"] = False, "somewhere"
+    line = _line(_altered(doc, miss), "**Checks:**")
+    assert f"SMC-PD: {n_ok - 1}/{n_smc} published figures" in line and "deviate (explained in" in line
+    rep = _altered(doc, miss)
+    assert "| SMC-PD | Table 4 SMC-PD step: KE_max within 2 % | **deviates** (explained) |" in rep
+
+    def lqr_fails(d):
+        next(c for c in d["checks"] if c["name"].startswith("Table 4 LQR-I step"))["passed"] = False
+    rep = _altered(doc, lqr_fails)
+    assert "1 FAIL" in _line(rep, "**Checks:**") and "| LQR-I | Table 4 LQR-I step" in rep
+    assert "| **FAIL** |" in rep
+
+
+def test_horizontal_convergence_sentences_follow_the_numbers(doc):
+    rep = render_report(doc)
+    lr = doc["horizontal_convergence"]["controllers"]["smc-pd"]["long_run"]
+    line = _line(rep, "* **SMC-PD**: its followers end the 25 s step")
+    assert f"tau = {lr['tau_s']:.1f} s" in line and "the slow mode is the lead compensator's low zero" in line
+    assert _line(rep, "* **LQR-I**: its followers end the 25 s step").count("no slow mode") == 1
+    assert _line(rep, "- **SMC-PD**: its followers end").endswith(
+        f"within 0.05 m from t = {lr['within_tol_from_s']:.0f} s.")
+
+    def slower(d):
+        d["horizontal_convergence"]["controllers"]["smc-pd"]["long_run"]["tau_s"] = 150.0
+    line = _line(_altered(doc, slower), "* **SMC-PD**: its followers end the 25 s step")
+    assert "tau = 150.0 s" in line and "the slow mode is not the lead compensator's zero alone" in line
+
+    def converged(d):
+        rec = d["horizontal_convergence"]["controllers"]["smc-pd"]
+        rec["worst_follower_final_m"], rec["converged"] = 0.01, True
+    line = _line(_altered(doc, converged), "* **SMC-PD**: its followers end the 25 s step")
+    assert "within 0.0100 m" in line and "no slow mode" in line
