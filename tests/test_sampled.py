@@ -266,11 +266,19 @@ def test_root_failure_promotes_the_first_child_by_level_and_name():
 
     ref, _ = get_reference("step").evaluate(r.t[later])
     np.testing.assert_allclose(r.setpoint[later, i1], ref + f.offset_m[i1], rtol=0, atol=1e-12)
-    # f2 joins f1; the record of L is frozen from its failure on
+    # f2 joins f1; L, its motors off, falls ballistically from its failure on (no ground): RK4 is
+    # exact on the parabola Z(t) = Z5 + Zdot5 (t - 5) - g (t - 5)^2 / 2 (a world velocity that is
+    # constant horizontally), to round-off over 700 samples
     assert any(e["drone"] == "f2" and e["new_leader"] == "f1" for e in r.events)
     iL = f.names.index("L")
-    frozen = r.t >= 5.0
-    assert np.all(r.x[frozen, iL] == r.x[np.argmax(frozen), iL])
+    from hiform.dynamics import world_velocity
+
+    falling = r.t >= 5.0 - 1e-9
+    k5 = int(np.argmax(falling))
+    v5 = world_velocity(r.x[k5, iL])
+    tau = r.t[falling] - r.t[k5]
+    expected = r.x[k5, iL, 9:12] + v5 * tau[:, None] - 0.5 * r.g * np.outer(tau**2, [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(r.x[falling, iL, 9:12], expected, rtol=0, atol=1e-9)
 
 
 def test_motor_off_with_ground_crashes():
@@ -280,8 +288,12 @@ def test_motor_off_with_ground_crashes():
     g = simulate(None, "smc-pd", "step", 10.0, control_rate_hz=2000, ground=True,
                  faults=["f9@6:motor-off"])
     i9 = g.names.index("f9")
-    assert g.drone_status[i9] == "crashed" and g.pos_w[-1, i9, 2] == 0.0
+    # its status stays the fault asked for; the crash is recorded beside it, and is not the run's
+    assert g.drone_status[i9] == "motor-off" and g.pos_w[-1, i9, 2] == 0.0
     assert g.failed_at_s[i9] == 6.0     # the failure, not the crash
+    assert 6.0 < g.crashed_at_s[i9] < 10.0 and g.impact_mps[i9] > 2.0
+    assert np.all(np.isinf(np.delete(g.crashed_at_s, i9)))
+    assert g.outcome.value != "crashed", g.outcome_reason
     # thrust off: it falls (nearly freely: it was hovering level) from z(6) and lands after
     # about sqrt(2 z / g); the record is frozen on the ground from then on
     k6 = int(round(6.0 / 0.01))
@@ -414,7 +426,9 @@ def test_failed_drones_leave_the_metrics():
     live = r.live_mask()
     assert live is not None and live[:, i9].sum() == 500
     ke = kinetic_energy(r, per_drone=True)
-    assert np.all(ke[r.t >= 5.0, i9] == 0.0) and np.any(ke[r.t < 5.0, i9] > 0)
+    # the energies are the formation's after the last failure: f9 counts as 0 throughout, so that
+    # its leaving is not a step in the sum; the others' energies are those of the run
+    assert np.all(ke[:, i9] == 0.0) and np.all(ke[:, np.arange(10) != i9].max(axis=0) > 0)
     assert np.isfinite(mean_tracking_error(r)[i9])
     # separations without f9 from 5 s on: the per-sample minimum over the other pairs
     sep = min_separation(r)

@@ -73,6 +73,13 @@ class BatchResult:
             return None
         return self.t[None, :, None] < np.asarray(self.failed_at_s)[:, None, :] - 1e-9
 
+    def final_formation_mask(self) -> np.ndarray | None:
+        """(B, 1, N) bool: the drones still in each sample's formation at its end
+        (:meth:`hiform.result.SimResult.final_formation_mask`); None when none failed."""
+        if self.failed_at_s is None or not np.any(np.isfinite(self.failed_at_s)):
+            return None
+        return (np.asarray(self.failed_at_s) > self.t[-1] + 1e-9)[:, None, :]
+
     @property
     def n_samples(self) -> int:
         return self.x.shape[0]

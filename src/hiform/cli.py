@@ -12,8 +12,9 @@ Subcommands each call one library function:
 * ``hiform sweep run|show|plot|rerun|params``: studies of many runs (:mod:`hiform.studies`);
 * ``hiform animate RESULT [RESULT2] --out FILE``: a movie of saved results (:mod:`hiform.report.animate`).
 
-Bad input prints one line ``hiform: error: ...`` on stderr and exits with status 2; a run that
-diverges prints its message on stderr and exits with status 1.
+Bad input prints one line ``hiform: error: ...`` on stderr and exits with status 2. A run exits
+with its outcome's status (:data:`hiform.result.EXIT_STATUS`: settled 0, diverged 1, unsettled 3,
+crashed 4, interrupted 130) and prints the outcome's reason on stderr unless it settled.
 """
 
 from __future__ import annotations
@@ -199,7 +200,9 @@ def _cmd_run(args) -> int:
     from hiform.cases import get_case
     from hiform.formation import load_formation, paper_formation
     from hiform.metrics import level_error_stats, to_json_metrics
+    from hiform.outcome import outcome_json
     from hiform.references import get_reference
+    from hiform.result import Outcome
     from hiform.errors import ConfigError
     from hiform.simulation import MAX_OUTPUT_STEPS, default_duration_s, get_controller, simulate
 
@@ -250,6 +253,7 @@ def _cmd_run(args) -> int:
         "record_mib": (n_out // record_every + 1) * formation.n_drones * doubles * 8 / 2**20,
     }
     out.update(to_json_metrics(result))
+    out.update(outcome_json(result))
     out["level_error_m"] = {str(k): v for k, v in level_error_stats(result).items()}
     if net:
         out["sampled"] = {k: result.settings[k] for k in ("control_rate_hz", "plant_step_s", "network",
@@ -281,13 +285,11 @@ def _cmd_run(args) -> int:
 
         print(describe(animate(result, args.animate, progress=True)),
               file=sys.stderr if args.json else sys.stdout)
-    if not result.success:
-        print(f"hiform: {result.message}", file=sys.stderr)
-        return EXIT_DIVERGED
-    if out.get("settled") is False:
-        print(f"hiform: warning: the run ended unsettled: {out['unsettled_reason']}",
-              file=sys.stderr)
-    return EXIT_OK
+    if result.outcome is not Outcome.SETTLED:
+        print(f"hiform: {result.outcome.value}: {result.outcome_reason}", file=sys.stderr)
+    elif result.converged is False:
+        print(f"hiform: warning: settled, but not converged: {out['converged_reason']}", file=sys.stderr)
+    return result.exit_status
 
 
 def _fmt(v, spec=".4f"):
@@ -313,17 +315,23 @@ def _summary(out: dict, n: int, *, automatic: bool = True) -> str:
 
     lines = [
         f"hiform {out['hiform_version']}: {out['controller']} on {out['reference']} "
-        f"({out['case']}), {n} drones, {out['duration_s']:g} s: {out['status']}",
+        f"({out['case']}), {n} drones, {out['duration_s']:g} s: {out['outcome'].upper()} "
+        f"({out['outcome_reason']})",
         f"  peak kinetic energy KE_max = {_fmt(out.get('KE_max_J'))} J",
         "  potential-energy settling time t_PE = "
-        + (f"{_fmt(out['t_PE_s'])} s" if out.get("t_PE_s") is not None
-           else "n/a (the potential energy had not settled)")
+        + (f"{_fmt(out['t_PE_s'])} s" + ("" if out.get("t_PE_from", "start") == "start" else
+                                           f" ({_fmt(out['t_PE_after_event_s'], '.3f')} s after "
+                                           f"{out['t_PE_from']})")
+           if out.get("t_PE_s") is not None
+           else f"n/a ({out.get('t_PE_reason') or 'the potential energy had not settled'})")
         + (" (the energy settled; the run did not, see below)"
            if out.get("t_PE_s") is not None and out.get("settled") is False else ""),
     ]
-    if out.get("settled") is False:
+    if out.get("settled") is False and out.get("outcome") == "unsettled":
         lines.append(f"  ENDED UNSETTLED: {out['unsettled_reason']}; "
                      f"fly longer (--duration) before reading its figures")
+    if out.get("converged") is False:
+        lines.append(f"  NOT CONVERGED: {out['converged_reason']}")
     ms = out.get("min_separation_m") or {}
     if ms:
         d = ms.get("distance_m")

@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 
 from hiform.dynamics import STATE_NAMES, INPUT_NAMES
+from hiform.files import atomic_path
 
-__all__ = ["ExitStatus", "SimResult"]
+__all__ = ["ExitStatus", "Outcome", "EXIT_STATUS", "SimResult"]
 
 
 class ExitStatus(enum.Enum):
@@ -29,6 +30,33 @@ class ExitStatus(enum.Enum):
     """A state became non-finite or left the plausible range; the samples so far are kept."""
     INTERRUPTED = "interrupted"
     """Stopped by the user (Ctrl-C, SIGTERM) in ``hiform fly``; the samples so far are kept."""
+
+
+class Outcome(enum.Enum):
+    """What happened to a run: the one outcome every front door reports (:mod:`hiform.outcome`
+    judges it; :data:`EXIT_STATUS` gives each its exit status)."""
+
+    SETTLED = "settled"
+    """The run completed, every drone that no requested fault took out is alive, and it ended
+    settled (:func:`hiform.metrics.settling`)."""
+    UNSETTLED = "unsettled"
+    """The run completed with its drones alive but had not settled by its end (or no drone was
+    left to judge)."""
+    CRASHED = "crashed"
+    """A drone that no requested fault brought down hit the ground (:mod:`hiform.ground`)."""
+    DIVERGED = "diverged"
+    """A live drone's state became non-finite or left the plausible envelope
+    (:data:`hiform.outcome.ENVELOPE`)."""
+    INTERRUPTED = "interrupted"
+    """Stopped before its end (Ctrl-C, SIGTERM, a coordinator that died); the samples so far are kept."""
+    ERROR = "error"
+    """A run of a study that could not be set up or raised; it has no samples."""
+
+
+EXIT_STATUS = {Outcome.SETTLED: 0, Outcome.DIVERGED: 1, Outcome.ERROR: 2, Outcome.UNSETTLED: 3,
+               Outcome.CRASHED: 4, Outcome.INTERRUPTED: 130}
+"""The exit status of ``hiform run`` (and ``fly``, ``sweep run-one``) by outcome: 0 only for a
+settled run; 2 is also bad input; 130 is the shells' code for Ctrl-C."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,9 +88,18 @@ class SimResult:
     g : float
         Gravitational acceleration [m/s^2].
     status : ExitStatus
-        How the run ended.
+        How the loop ended: it reached its duration (``success``), a state became non-finite or
+        out of range (``diverged``), or it was stopped (``interrupted``). What happened to the
+        drones is :attr:`outcome`.
     message : str
         Human-readable account of the end (names drone, time and state on divergence).
+    outcome : Outcome or None
+        What happened to the run (:mod:`hiform.outcome`); None only for a result built by hand.
+    outcome_reason : str
+        One line saying why (the drone, the time and the figure that decided it).
+    converged : bool or None
+        Every live drone ended within :data:`hiform.outcome.CONVERGED_TOL_M` of its setpoint
+        (judged when the roots' setpoints are at rest at the end; None otherwise).
     settings : dict
         Every setting used (controller, reference, case, duration, steps, method, version, ...).
     aux : dict of str to ndarray
@@ -78,6 +115,11 @@ class SimResult:
         failed: the metrics of :mod:`hiform.metrics` leave it out (:meth:`live_mask`).
     network : dict
         Sampled-data runs: the network's statistics (:func:`hiform.simulation.network_statistics`).
+    crashed_at_s : ndarray, shape (N,), or None
+        Sampled-data runs with a ground: when each drone crashed into it [s] (inf: never); a
+        motor-off drone that falls and crashes keeps ``motor-off`` as its status.
+    impact_mps : ndarray, shape (N,), or None
+        The downward speed of each crash [m/s] (0 where none).
     """
 
     t: np.ndarray
@@ -98,6 +140,11 @@ class SimResult:
     drone_status: tuple | None = None
     failed_at_s: np.ndarray | None = None
     network: dict = field(default_factory=dict)
+    outcome: Outcome | None = None
+    outcome_reason: str = ""
+    converged: bool | None = None
+    crashed_at_s: np.ndarray | None = None
+    impact_mps: np.ndarray | None = None
 
     def live_mask(self) -> np.ndarray | None:
         """(T, N) bool: the drone had not failed at that sample; None when no drone failed."""
@@ -105,10 +152,26 @@ class SimResult:
             return None
         return self.t[:, None] < np.asarray(self.failed_at_s)[None, :] - 1e-9
 
+    def final_formation_mask(self) -> np.ndarray | None:
+        """(1, N) bool: the drones of the formation at the end, the ones still in it after the last
+        failure (the energies count these, over the whole run: a drone leaving is not a step in
+        the sum); None when no drone failed."""
+        if self.failed_at_s is None or not np.any(np.isfinite(self.failed_at_s)):
+            return None
+        return (np.asarray(self.failed_at_s) > self.t[-1] + 1e-9)[None, :] if self.t.size else None
+
     @property
     def success(self) -> bool:
-        """True when the run reached its duration."""
+        """True when the loop reached its duration (``status`` ``success``); whether the run
+        settled, crashed or diverged is :attr:`outcome`."""
         return self.status is ExitStatus.SUCCESS
+
+    @property
+    def exit_status(self) -> int:
+        """The command line's exit status for this run (:data:`EXIT_STATUS`)."""
+        if self.outcome is None:
+            return 0 if self.success else 1
+        return EXIT_STATUS[self.outcome]
 
     @property
     def n_drones(self) -> int:
@@ -138,15 +201,19 @@ class SimResult:
             "mass_kg": self.mass_kg,
         }
         arrays.update({f"aux__{k}": v for k, v in self.aux.items()})
-        if self.failed_at_s is not None:
-            arrays["failed_at_s"] = np.asarray(self.failed_at_s)
+        for name in ("failed_at_s", "crashed_at_s", "impact_mps"):
+            if getattr(self, name) is not None:
+                arrays[name] = np.asarray(getattr(self, name))
         meta = {
             "names": list(self.names), "g": self.g, "status": self.status.value,
             "message": self.message, "settings": self.settings, "events": list(self.events),
             "drone_status": None if self.drone_status is None else list(self.drone_status),
             "network": self.network,
+            "outcome": None if self.outcome is None else self.outcome.value,
+            "outcome_reason": self.outcome_reason, "converged": self.converged,
         }
-        np.savez_compressed(path, __meta__=np.array(json.dumps(meta, default=_json_default)), **arrays)
+        with atomic_path(path) as tmp:  # a kill while writing leaves no half file
+            np.savez_compressed(tmp, __meta__=np.array(json.dumps(meta, default=_json_default)), **arrays)
         return path
 
     @classmethod
@@ -164,6 +231,10 @@ class SimResult:
                 drone_status=None if meta.get("drone_status") is None else tuple(meta["drone_status"]),
                 failed_at_s=data["failed_at_s"] if "failed_at_s" in data.files else None,
                 network=meta.get("network", {}),
+                outcome=None if meta.get("outcome") is None else Outcome(meta["outcome"]),
+                outcome_reason=meta.get("outcome_reason", ""), converged=meta.get("converged"),
+                crashed_at_s=data["crashed_at_s"] if "crashed_at_s" in data.files else None,
+                impact_mps=data["impact_mps"] if "impact_mps" in data.files else None,
             )
 
     def to_pandas(self):

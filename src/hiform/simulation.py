@@ -22,6 +22,7 @@ from hiform.engine import (STATUS_NONFINITE, STATUS_OK, ClosedLoopProblem, close
                            get_controller, integrate)
 from hiform.engine.loop import METHOD_CODES
 from hiform.errors import ConfigError, HiformWarning, shown
+from hiform.ground import Ground, as_ground
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.references import Reference
 from hiform.result import ExitStatus, SimResult
@@ -135,15 +136,17 @@ def _sim_result(prob, ctrl, rec, record_dt_s, outs, *, model, status, message, s
                 **sampled) -> SimResult:
     """A :class:`SimResult` of the first ``rec`` records ``outs = (z, u, setpoint, aux)`` of the
     loop, sampled every ``record_dt_s``; ``sampled``: the sampled-data fields."""
+    from hiform.outcome import with_outcome
+
     out_z, out_u, out_sp, out_aux = outs
-    return SimResult(
+    return with_outcome(SimResult(
         t=np.arange(rec) * record_dt_s, x=out_z[:rec, :, :12], u=out_u[:rec], setpoint=out_sp[:rec],
         names=prob.names, leader=prob.leader, level=prob.level, offset_m=prob.offset,
         mass_kg=prob.plant.mass_kg.copy(), g=float(model.g), status=status, message=message,
         settings=settings,
         aux={name: out_aux[:rec, :, k] for k, name in enumerate(ctrl.aux_names)}
         if len(ctrl.aux_names) else {},
-        **sampled)
+        **sampled))
 
 
 def simulate(formation=None, controller: str | Controller = "lqr-i",
@@ -151,7 +154,7 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
              dt_s: float = 0.01, case: str | Case = "nominal", substeps: int | None = None,
              method: str | None = None, record_every: int = 1, model: QuadParams = PAPER_PARAMS,
              plant_mass_kg: np.ndarray | None = None, threads: int | None = None,
-             control_rate_hz: float | None = None, network=None, faults=None, ground: bool = False,
+             control_rate_hz: float | None = None, network=None, faults=None, ground: bool | Ground = False,
              seed: int = 0, clock_phase: bool = False, discrete_design: bool = True) -> SimResult:
     """Fly a formation: the continuous-time closed loop of every drone, sampled every ``dt_s``.
 
@@ -204,9 +207,10 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         links at the control rate (each follower reads its leader's sample of the same instant).
     faults : list of hiform.network.Fault or "NAME@SECONDS[:KIND]" strings, optional
         Drone failures (``silent``, ``motor-off``).
-    ground : bool
-        A ground plane at z = 0 that stops drones and marks them crashed (off by default: the
-        paper's drones start by sinking below z = 0).
+    ground : bool or hiform.ground.Ground
+        A ground plane at z = 0 (:mod:`hiform.ground`; off by default, as in the paper): drones
+        rest on it while their thrust does not lift them, and crash when they touch down faster
+        or more tilted than its limits (True: the default limits).
     seed : int
         Seed of the keyed random draws (loss, jitter, clock phases): the same seed gives the same
         run, bit for bit.
@@ -222,14 +226,15 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
     -------
     SimResult
         With ``status`` SUCCESS, or DIVERGED and the samples up to the last good one, with a
-        message naming the drone, the time and the state.
+        message naming the drone, the time and the state; and its ``outcome`` (settled,
+        unsettled, crashed, diverged: :mod:`hiform.outcome`) with a one-line reason.
 
     Examples
     --------
     >>> from hiform import simulate
     >>> res = simulate(controller="lqr-i", reference="step", duration_s=1.0)
-    >>> res.x.shape, res.status.value
-    ((101, 10, 12), 'success')
+    >>> res.x.shape, res.status.value, res.outcome.value
+    ((101, 10, 12), 'success', 'unsettled')
     """
     wall0 = time.perf_counter()
     case_obj = get_case(case)
@@ -339,7 +344,7 @@ def _simulate_sampled(formation, controller, reference, duration_s, *, dt_s, cas
     n = run.prob.z0.shape[0]
     status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
         run.prob, run.timing, run.n_out, int(record_every), run.network, run.f_time, run.f_kind,
-        bool(ground), np.full(n, run.seed, dtype=np.int64), bool(clock_phase))
+        run.ground, np.full(n, run.seed, dtype=np.int64), bool(clock_phase))
     return sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0)
 
 
@@ -386,7 +391,7 @@ def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, ca
     return SimpleNamespace(prob=prob, ctrl=ctrl, timing=timing, n_out=n_out, network=network, faults=faults,
                            f_time=f_time, f_kind=f_kind, seed=seed, case=case, duration_s=duration_s,
                            dt_s=float(dt_s), record_every=int(record_every), model=model,
-                           control_rate_hz=control_rate_hz, ground=bool(ground),
+                           control_rate_hz=control_rate_hz, ground=as_ground(ground),
                            clock_phase=bool(clock_phase), discrete_design=bool(discrete_design))
 
 
@@ -400,11 +405,6 @@ def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0
 
     prob, ctrl, dt_s, n_out = run.prob, run.ctrl, run.dt_s, run.n_out
     record_every = run.record_every
-    early = int(np.count_nonzero((st.status == 3) & (st.fail_t <= 0.1)))
-    if run.ground and early:
-        warnings.warn(f"{early} drone(s) went below z = 0 within 0.1 s and crashed: drones starting on the "
-                      f"ground sink first (LQR-I has no hover trim), so ground=True crashes them",
-                      HiformWarning, stacklevel=3)
     if exit_status is None:
         exit_status, message = _exit_of_run(prob, n_out, dt_s, status, drone, step, comp, z)
     settings = {
@@ -413,7 +413,7 @@ def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0
         "dt_s": float(dt_s), "method": "sampled", "control_rate_hz": float(run.control_rate_hz),
         "plant_step_s": float(run.timing.h), "record_every": int(record_every),
         "network": run.network.as_dict(), "faults": [f.text() for f in run.faults],
-        "ground": run.ground, "seed": run.seed, "clock_phase": run.clock_phase,
+        "ground": False if run.ground is None else run.ground.as_dict(), "seed": run.seed, "clock_phase": run.clock_phase,
         "discrete_design": run.discrete_design, "hiform_version": hiform.__version__,
         "wall_time_s": time.perf_counter() - wall0, "compiled": prob.kernel != "python",
     }
@@ -424,4 +424,6 @@ def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0
         drone_status=drone_status or tuple(STATUS_NAMES[int(c)] for c in st.status),
         failed_at_s=np.where(np.isfinite(st.fail_t), st.fail_t, np.inf),
         network=network_statistics(prob, st, stats, run.timing.h),
+        crashed_at_s=np.asarray(st.down_t, dtype=float).copy() if run.ground is not None else None,
+        impact_mps=np.asarray(st.impact, dtype=float).copy() if run.ground is not None else None,
     )

@@ -18,13 +18,14 @@ Every random number is a keyed draw (:func:`hiform.network.keyed.keyed_uniform`)
 
 from __future__ import annotations
 
+import math
 from collections import namedtuple
 
 import numpy as np
 
 from hiform._jit import njit
 from hiform._laws import call_law
-from hiform.dynamics import X, Z, derivatives_into, world_velocity_into
+from hiform.dynamics import P_G, P_MASS, PHI, THETA, X, Z, derivatives_into, world_velocity_into
 from hiform.engine.bundles import Eval
 from hiform.engine.rhs import STATUS_OK, check_live, record
 from hiform.network.keyed import BURST, JITTER, LOSS, keyed_uniform
@@ -64,20 +65,21 @@ and its seed, for the keyed draws, and its sample (in a batch); formation coordi
 level, name), ``succ_lo`` (N,) where each root's block starts; ``ref_of`` (N,) each drone's
 tree's reference row; ``cap`` the ring size of messages."""
 
-Faults = namedtuple("Faults", ["time", "kind", "ground"])
+Faults = namedtuple("Faults", ["time", "kind", "ground", "limits"])
 """Fault ``time`` (N,) [s] (inf: never) and ``kind`` (N,) (SILENT, MOTOR_OFF); ``ground``: a
-ground plane at z = 0."""
+ground plane at z = 0 (:mod:`hiform.ground`), ``limits`` (2,) its crash speed [m/s] and tilt [rad]."""
 
 NetState = namedtuple("NetState", ["pub_t", "pub_k", "pub_d", "npub", "qi", "qf", "held_d", "if_j",
                                    "if_a", "cur", "status", "fail_t", "frozen", "sp", "spd", "u",
-                                   "aux", "cdot", "xs", "ts", "ks"])
+                                   "aux", "cdot", "xs", "ts", "ks", "down_t", "impact"])
 """The loop's state (:func:`net_state`): each drone's publications (rings of ``cap``: time,
 sample index, position and world velocity; count); each follower's two links (0: to its own
 leader, 1: to the one it re-attached to): integer state ``qi`` (``Q_*``), float state ``qf``
 (``F_*``), newest sample ``held_d`` (N, 2, 6), in-flight ring (publication, arrival time); its
 current leader ``cur`` (-1: following the reference), status, failure time, frozen flag; held
 setpoint, input, diagnostics, memory derivative; the state and time of its last sample (RK4
-memory) and its sample count ``ks``."""
+memory) and its sample count ``ks``; when it crashed into the ground ``down_t`` (inf: never) and
+how fast ``impact`` [m/s]."""
 
 Stats = namedtuple("Stats", ["counts", "age", "hist", "events", "n_events"])
 """Per follower ``counts`` (N, 4; ``N_*``: messages sent to it, lost, delivered, samples used)
@@ -101,7 +103,7 @@ def net_state(n: int, nc: int, na: int, cap: int, leader: np.ndarray, cfg: np.nd
         np.array(leader, dtype=np.int64), np.zeros(n, dtype=np.int64), np.full(n, np.inf),
         np.zeros(n, dtype=np.bool_), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 4)),
         np.zeros((n, max(na, 1))), np.zeros((n, nc)), np.zeros((n, 12)), np.zeros(n),
-        np.zeros(n, dtype=np.int64))
+        np.zeros(n, dtype=np.int64), np.full(n, np.inf), np.zeros(n))
 
 
 def new_stats(n: int, samples: int = 1) -> Stats:
@@ -290,6 +292,27 @@ def _plant_step(z, i, u, p, gain, amp, onset, t, h, x, k1, k2, k3, k4, ub):
         z[i, k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
 
 
+@njit(inline="always")
+def _pressed_down(z, i, u, p, gain, amp, onset, t):
+    """Whether drone ``i``'s net vertical force points down (or is zero): its thrust's vertical
+    component at most its weight (:mod:`hiform.ground`)."""
+    thrust = u[i, 0] * gain[i]
+    if t >= onset[i] - 1e-9:
+        thrust += amp[i]
+    return thrust * math.cos(z[i, THETA]) * math.cos(z[i, PHI]) <= p[i, P_MASS] * p[i, P_G]
+
+
+@njit(inline="always")
+def _rest(z, i):
+    """Drone ``i`` rests on the ground: at z = 0, level, still, its heading and horizontal
+    position kept."""
+    for r in range(6):
+        z[i, r] = 0.0
+    z[i, THETA] = 0.0
+    z[i, PHI] = 0.0
+    z[i, Z] = 0.0
+
+
 @njit(nogil=True)
 def run_sampled(law, smp, z, drones, refs, lk, flt, st, stats, out, s):
     """The sampled-data loop (module docstring) over ``smp.n_ticks`` ticks; ``z`` (N, ns) advances
@@ -315,9 +338,10 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
     amp, onset = drones.dist
     ref_r, ref_rd = refs
     cfg, keys, pc, root_of, succ, succ_lo, ref_of, cap = lk
-    f_time, f_kind, ground = flt
+    f_time, f_kind, ground, limits = flt
+    crash_speed, crash_tilt = limits[0], limits[1]
     pub_t, pub_k, pub_d, npub, qi, qf, held_d, if_j, if_a = st[:9]
-    cur, status, fail_t, frozen, sp, spd, u, aux, cdot, xs, ts, ks = st[9:]
+    cur, status, fail_t, frozen, sp, spd, u, aux, cdot, xs, ts, ks, down_t, impact = st[9:]
     counts, age_acc, hist, events, n_events = stats
     na = out.aux.shape[2]
     xb, cb, fc, spb, spdb, x0b, ub, ab = s.x, s.c, s.fc, s.sp, s.spd, s.x0, s.u, s.aux
@@ -341,12 +365,9 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
             if status[i] == ALIVE and t >= f_time[i] - 1e-9:
                 status[i] = f_kind[i]
                 fail_t[i] = t
-                if f_kind[i] == MOTOR_OFF:
+                if f_kind[i] == MOTOR_OFF:  # it falls from here on, its input zero
                     for k in range(4):
                         u[i, k] = 0.0
-                    if not ground:
-                        frozen[i] = True
-                        continue
             if status[i] >= MOTOR_OFF:
                 continue
             ph = phase[i]
@@ -459,13 +480,25 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
         for i in range(n):
             if frozen[i] or (only >= 0 and i != only):
                 continue
-            _plant_step(z, i, u, params, gain, amp, onset if status[i] != MOTOR_OFF else never, t, h,
-                        px, k1, k2, k3, k4, ubuf)
-            if ground and z[i, Z] < 0.0:  # on the ground: stopped, crashed
-                z[i, Z] = 0.0
-                for r in range(6):
-                    z[i, r] = 0.0
-                status[i] = CRASHED
-                fail_t[i] = min(fail_t[i], t + h)
-                frozen[i] = True
+            on = onset if status[i] != MOTOR_OFF else never
+            if ground and z[i, Z] <= 0.0 and _pressed_down(z, i, u, params, gain, amp, on, t):
+                _rest(z, i)  # resting on the ground (hiform.ground)
+                continue
+            _plant_step(z, i, u, params, gain, amp, on, t, h, px, k1, k2, k3, k4, ubuf)
+            if ground and z[i, Z] < 0.0:  # touching down: resting, or crashed
+                world_velocity_into(z[i], wv)
+                speed = -wv[2]
+                tilt = math.acos(min(1.0, math.cos(z[i, THETA]) * math.cos(z[i, PHI])))
+                if speed > crash_speed or tilt > crash_tilt:
+                    for r in range(6):
+                        z[i, r] = 0.0
+                    z[i, Z] = 0.0
+                    if status[i] < MOTOR_OFF:  # a motor-off drone keeps its fault as its status
+                        status[i] = CRASHED
+                        fail_t[i] = min(fail_t[i], t + h)
+                    down_t[i] = t + h
+                    impact[i] = speed
+                    frozen[i] = True
+                else:
+                    _rest(z, i)
     return STATUS_OK, rec, -1, min(tick_hi - 1, n_ticks) // tpo, -1

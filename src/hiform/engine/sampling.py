@@ -20,6 +20,7 @@ from hiform.engine.bundles import Record, make_scratch
 from hiform.engine.dispatch import check_memory
 from hiform.engine.problem import ClosedLoopProblem, row_classes
 from hiform.errors import ConfigError, shown
+from hiform.ground import Ground, as_ground
 from hiform.network.keyed import PHASE, keyed_uniform
 from hiform.network.settings import Fault, Network
 
@@ -206,7 +207,7 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
 
 
 def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
-                    network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground: bool,
+                    network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground,
                     seeds: np.ndarray, clock_phase: bool, n_local: int | None = None,
                     record: bool = True) -> SimpleNamespace:
     """The arguments of :func:`~hiform.engine.sampled.run_sampled` for ``prob`` (those of
@@ -253,8 +254,9 @@ def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, 
     P, exact = memory_update(ctrl, prob.cp, timing.period_s)
     smp = Sampling(float(timing.h), int(timing.ticks), phase, P, bool(exact), int(timing.tpo),
                    int(n_ticks), int(record_every))
+    plane = as_ground(ground)
     flt = Faults(np.ascontiguousarray(fault_time, dtype=float), np.ascontiguousarray(fault_kind, dtype=np.int64),
-                 bool(ground))
+                 plane is not None, (plane or Ground()).limits())
     st = net_state(n, nc, max(aux_size(ctrl), 1), cap, prob.leader, cfg)
     stats = new_stats(n, n // n_local)
     out = Record(np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),

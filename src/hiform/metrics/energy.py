@@ -30,8 +30,9 @@ def kinetic_energy(result: SimResult, *, per_drone: bool = False) -> np.ndarray:
     Returns
     -------
     ndarray, shape (T,) or (T, N) (batch: (B, T) or (B, T, N))
-        Translational kinetic energy [J] of the live drones (a drone that failed in a sampled
-        run counts from its failure on as 0). The body velocity ``[vx vy vz]`` is the world velocity
+        Translational kinetic energy [J] of the drones still in the formation at the end (a
+        drone that failed in a sampled run counts as 0 throughout: the energies are the
+        formation's after the last failure). The body velocity ``[vx vy vz]`` is the world velocity
         rotated into the body frame, so its norm is the speed.
     """
     v_b = result.x[..., VX:VZ + 1]
@@ -53,7 +54,7 @@ def potential_energy(result: SimResult, *, per_drone: bool = False) -> np.ndarra
     Returns
     -------
     ndarray, shape (T,) or (T, N) (batch: (B, T) or (B, T, N))
-        Gravitational potential energy [J] of the live drones.
+        Gravitational potential energy [J] of the drones still in the formation at the end.
     """
     pe = np.asarray(result.mass_kg)[..., np.newaxis, :] * result.g * result.pos_w[..., 2]
     pe = _live_only(result, pe)
@@ -61,9 +62,11 @@ def potential_energy(result: SimResult, *, per_drone: bool = False) -> np.ndarra
 
 
 def _live_only(result, e: np.ndarray) -> np.ndarray:
-    """``e`` (T, N) with the drones that had failed (:meth:`SimResult.live_mask`) counted as 0:
-    a run's energies count its live drones only."""
-    mask = getattr(result, "live_mask", None)
+    """``e`` (T, N) with the drones that had left the formation by the end
+    (:meth:`SimResult.final_formation_mask`) counted as 0 throughout: a run's energies are those
+    of the formation that is left after the last failure, so that a drone leaving is not a step
+    in the sum (a step a settling time would be read from)."""
+    mask = getattr(result, "final_formation_mask", None)
     live = mask() if callable(mask) else None
     return e if live is None else np.where(live, e, 0.0)
 

@@ -40,7 +40,13 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
                    help="seconds unheard before a follower re-attaches (default 0.5; inf: never)")
     g.add_argument("--fault", action="append", default=[], metavar="NAME@SECONDS[:KIND]",
                    help="a drone fails: kind silent (default) or motor-off; repeatable")
-    g.add_argument("--ground", action="store_true", help="a ground plane at z = 0 (crashes)")
+    g.add_argument("--ground", action="store_true",
+                   help="a ground plane at z = 0: drones rest on it until their thrust lifts them, and "
+                        "crash when they touch down too fast or too tilted (hiform.ground)")
+    g.add_argument("--ground-crash-speed", type=_number, default=None, metavar="M/S",
+                   help="touchdown speed above which a drone crashes (default 2 m/s; needs --ground)")
+    g.add_argument("--ground-crash-tilt", type=_number, default=None, metavar="DEG",
+                   help="tilt at touchdown above which a drone crashes (default 30 deg; needs --ground)")
     g.add_argument("--seed", type=int, default=0, help="seed of the keyed random draws (default 0)")
     g.add_argument("--clock-phase", action="store_true",
                    help="unsynchronised drones: a seeded clock phase per drone")
@@ -85,8 +91,21 @@ def network_kwargs(args, formation) -> dict[str, Any]:
             raise ConfigError(f"--timeout-s {args.timeout_s!r} must be seconds or inf") from None
         net = Network(link=net.link, links=net.links, timeout_s=timeout)
     return {"control_rate_hz": args.rate_hz, "network": net,
-            "faults": [parse_fault(f) for f in args.fault], "ground": args.ground, "seed": args.seed,
+            "faults": [parse_fault(f) for f in args.fault], "ground": _ground(args), "seed": args.seed,
             "clock_phase": args.clock_phase, "discrete_design": not args.continuous_gains}
+
+
+def _ground(args):
+    """``--ground`` and its limits as :func:`hiform.simulate`'s ``ground``."""
+    from hiform.ground import GROUND_CRASH_SPEED_MPS, GROUND_CRASH_TILT_DEG, Ground
+
+    speed, tilt = getattr(args, "ground_crash_speed", None), getattr(args, "ground_crash_tilt", None)
+    if not args.ground:
+        if speed is not None or tilt is not None:
+            raise ConfigError("--ground-crash-speed and --ground-crash-tilt need --ground")
+        return False
+    return Ground(crash_speed_mps=GROUND_CRASH_SPEED_MPS if speed is None else speed,
+                  crash_tilt_deg=GROUND_CRASH_TILT_DEG if tilt is None else tilt)
 
 
 def network_summary_lines(result) -> list[str]:
@@ -109,7 +128,16 @@ def network_summary_lines(result) -> list[str]:
     for e in result.events:
         new = e["new_leader"] or "the reference (new root)"
         parts.append(f"  t = {e['time_s']:.2f} s: {e['drone']} re-attached from {e['old_leader']} to {new}")
-    failed = [f"{n} {st}" for n, st in zip(result.names, result.drone_status or ()) if st != "ok"]
+    failed = []
+    for i, (name, status) in enumerate(zip(result.names, result.drone_status or ())):
+        crash = result.crashed_at_s[i] if result.crashed_at_s is not None else float("inf")
+        if status != "ok" or crash < float("inf"):
+            when = "" if result.failed_at_s is None or not result.failed_at_s[i] < float("inf") \
+                else f" at {result.failed_at_s[i]:.2f} s"
+            hit = "" if not crash < float("inf") or status == "crashed" else \
+                f", crashed into the ground at {crash:.2f} s"
+            speed = f" ({result.impact_mps[i]:.1f} m/s)" if crash < float("inf") else ""
+            failed.append(f"{name} {status}{when}{hit}{speed}")
     if failed:
         parts.append(f"  failed drones: {', '.join(failed)}")
     return parts
