@@ -30,6 +30,11 @@ def softer():
     params[4] = 2.0          # kp_z
     return FunctionController(law=pd_law_compiled, params=params, name="softer pd")
 
+def sluggish():
+    params = list(PD_PARAMS)
+    params[4] = 0.02         # kp_z: the climb takes minutes, the 25 s step ends unsettled
+    return FunctionController(law=pd_law_compiled, params=params, name="sluggish pd")
+
 def broken():
     raise RuntimeError("no gains")
 
@@ -209,3 +214,44 @@ def test_ranks_ties_and_missing_numbers_by_hand():
     assert ab["indices"]["step"]["E_KE_pct"] == pytest.approx(100 * (40 - 50) / 90, rel=1e-12, abs=0)
     assert "step" not in pairs[1]["indices"]                    # c has no t_PE
     assert [c.key for c in CRITERIA] == list(r)
+
+
+def test_an_unsettled_run_ranks_last_and_is_marked_by_hand():
+    runs = {"a/step": _run("a", 40.0, 7.0, 0.60, 100.0),
+            "b/step": _run("b", 10.0, 3.0, 0.90, 10.0),           # best numbers, but unsettled
+            "c/step": _run("c", 45.0, 7.5, 0.70, 90.0)}
+    runs["b/step"]["outcome"] = "unsettled"
+    runs["c/step"]["outcome"] = "settled"
+    r = rank_controllers(runs, ["a", "b", "c"], ["step"], ["nominal"])
+    for crit, v in r.items():
+        rows = {e["controller"]: e for e in v["by_where"]["step"]}
+        assert rows["b"]["rank"] == 3 and rows["b"]["marked"] and rows["b"]["value"] is None, crit
+        assert rows["b"]["outcome"] == "unsettled" and rows["b"]["measured"] is not None
+        assert not rows["a"]["marked"] and not rows["c"]["marked"]
+    crashed = dict(runs, **{"a/step": dict(runs["a/step"], outcome="crashed")})
+    r = rank_controllers(crashed, ["a", "b", "c"], ["step"], ["nominal"])
+    assert [(e["controller"], e["rank"]) for e in r["peak_energy"]["by_where"]["step"]] == \
+        [("c", 1), ("a", 2), ("b", 2)]                           # both unranked runs share last
+    pairs = compare_pairs(runs, ["a", "b"], ["step"], ["nominal"])
+    assert all(row["better"] == "a" and row["b_outcome"] == "unsettled" for row in pairs[0]["rows"])
+    assert pairs[0]["indices"] == {}                               # no energy index of an unsettled run
+
+
+def test_compare_ranks_an_unsettled_controller_last_and_marks_it(factory_file, tmp_path):
+    report = compare(["lqr-i", f"{factory_file}:sluggish"], references="step", cases="nominal",
+                     out_dir=tmp_path, jobs=1)
+    data = json.loads((tmp_path / "metrics.json").read_text())
+    slow = data["runs"]["sluggish-pd/step"]
+    assert slow["status"] == "success" and slow["outcome"] == "unsettled" and slow["outcome_reason"]
+    assert data["runs"]["lqr-i/step"]["outcome"] == "settled"
+    # its peak energy is far below LQR-I's: ranked on its number it would come first
+    assert slow["metrics"]["KE_max_J"] < data["runs"]["lqr-i/step"]["metrics"]["KE_max_J"]
+    for crit, v in data["ranking"].items():
+        rows = {e["controller"]: e for e in v["by_where"]["step"]}
+        assert rows["sluggish-pd"]["rank"] == 2 and rows["sluggish-pd"]["marked"], crit
+        assert rows["lqr-i"]["rank"] == 1 and not rows["lqr-i"]["marked"], crit
+    text = report.read_text()
+    ke = f"{slow['metrics']['KE_max_J']:.4f} **unsettled** (2)"
+    assert f"| sluggish-pd | 2.00 | {ke} |" in text
+    assert "| sluggish-pd | `" in text and "0/1 (sluggish-pd/step **unsettled**)" in text
+    assert "| step change | sluggish-pd **unsettled** |" in text

@@ -39,10 +39,15 @@ TABLE4_TOL_S = 0.001
 
 # ============================================================================ runs
 def run_record(spec, res, run_metrics: dict[str, Any]) -> dict[str, Any]:
-    """A run's entry of ``runs`` in metrics.json: what was flown, its status, settings, metrics."""
+    """A run's entry of ``runs`` in metrics.json: what was flown, its status, its outcome
+    (:mod:`hiform.outcome`: ``outcome``, ``outcome_reason``, ``converged``), settings, metrics."""
+    outcome = getattr(res, "outcome", None)
     return {"controller": spec.controller, "reference": spec.reference, "case": spec.case,
             "status": res.status.value, "message": res.message, "settings": res.settings,
-            "metrics": run_metrics}
+            "metrics": run_metrics,
+            "outcome": None if outcome is None else outcome.value,
+            "outcome_reason": getattr(res, "outcome_reason", ""),
+            "converged": getattr(res, "converged", None)}
 
 
 def convergence_record(run: dict[str, Any], rerun: dict[str, Any]) -> dict[str, Any]:

@@ -20,12 +20,15 @@ criterion                 number (runs)                                       be
                           setpoint] (Sec. VI; robustness runs per case)
 ========================  ==================================================  =======  ==========
 
-A run that diverged, or whose potential energy did not settle (t_PE not reported), has no
-number for the criterion and ranks last. The paper's Table 8 cost (absolute states and inputs,
-dominated by :math:`Q_Z Z^2` at 10 m, :func:`hiform.metrics.control_cost`) is tabulated as Table 8
-and not ranked: it measures where a formation flies, not how well it tracks
-(:mod:`hiform.paper.tracking_cost`). The tie tolerances are the resolutions the rest of hiform
-reads these numbers at: t_PE's step-halving tolerance (:data:`hiform.paper.convergence.CONVERGENCE_TOL_S`),
+A run whose outcome (:mod:`hiform.outcome`) is not ``settled`` -- it did not settle, crashed,
+diverged or was interrupted -- has no number for any criterion and ranks last; its cell keeps the
+number it measured (``measured``) and its outcome, which the report marks. The paper's Table 8
+cost (absolute states and inputs, dominated by :math:`Q_Z Z^2` at 10 m,
+:func:`hiform.metrics.control_cost`) is tabulated as Table 8 and not ranked: it measures where a
+formation flies, not how well it tracks (:mod:`hiform.paper.tracking_cost`).
+
+The tie tolerances are the resolutions the rest of hiform reads these numbers at: t_PE's
+step-halving tolerance (:data:`hiform.paper.convergence.CONVERGENCE_TOL_S`),
 Table 4's KE_max and Tables 5-7's distance tolerances (:mod:`hiform.paper.aggregate`,
 :data:`hiform.report.tables.DISTANCE_MATCH_TOL_M`).
 
@@ -44,7 +47,8 @@ from hiform.paper.convergence import CONVERGENCE_TOL_S
 from hiform.paper.plan import NOMINAL_CASE, ROBUSTNESS_REFERENCE, run_name
 from hiform.report.tables import DISTANCE_MATCH_TOL_M
 
-__all__ = ["Criterion", "CRITERIA", "rank_controllers", "compare_pairs"]
+__all__ = ["Criterion", "CRITERIA", "RANKED_OUTCOME", "run_outcome", "rank_controllers",
+           "compare_pairs"]
 
 
 def _metric(key: str) -> Callable[[dict], float | None]:
@@ -135,16 +139,32 @@ def _where(criterion: Criterion, references: Sequence[str], cases: Sequence[str]
     return [(ref, ref, NOMINAL_CASE) for ref in references]
 
 
-def _value(criterion: Criterion, runs: Mapping[str, dict], ctrl: str, ref: str, case: str
-           ) -> tuple[bool, float | None]:
-    """(flown, number): a diverged run is flown without a number."""
+RANKED_OUTCOME = "settled"
+"""The only outcome whose numbers are ranked (:class:`hiform.result.Outcome`)."""
+
+
+def run_outcome(run: dict) -> str:
+    """A run record's outcome: its ``outcome`` (:mod:`hiform.outcome`), or for a record without
+    one, its ``status`` when it did not reach its end and else ``settled`` / ``unsettled`` from
+    its ``settled`` metric (:func:`hiform.metrics.settling`)."""
+    if run.get("outcome"):
+        return run["outcome"]
+    if run.get("status", "success") != "success":
+        return str(run["status"])
+    return "unsettled" if (run.get("metrics") or {}).get("settled") is False else RANKED_OUTCOME
+
+
+def _cell(criterion: Criterion, runs: Mapping[str, dict], ctrl: str, ref: str, case: str
+          ) -> tuple[bool, float | None, float | None, str | None]:
+    """(flown, number ranked, number measured, outcome): a run whose outcome is not
+    :data:`RANKED_OUTCOME` is flown without a ranked number."""
     run = runs.get(run_name(ctrl, ref, case))
     if run is None:
-        return False, None
-    if run["status"] != "success":
-        return True, None
-    v = criterion.value(run)
-    return True, None if v is None else float(v)
+        return False, None, None, None
+    outcome = run_outcome(run)
+    v = criterion.value(run) if run.get("metrics") else None
+    v = None if v is None else float(v)
+    return True, (v if outcome == RANKED_OUTCOME else None), v, outcome
 
 
 def rank_controllers(runs: Mapping[str, dict], controllers: Sequence[str],
@@ -164,23 +184,27 @@ def rank_controllers(runs: Mapping[str, dict], controllers: Sequence[str],
     -------
     dict
         ``criterion key -> {"title", "higher_is_better", "tie_within", "relative",
-        "by_where": {where: [{"controller", "value", "rank"}, ...] (best first)},
-        "mean_rank": {controller: float}}``. Ranks are competition ranks (ties share the
-        better rank, the next rank skips: 1, 1, 3); runs without a number rank last; a place
-        where no controller was flown is left out.
+        "by_where": {where: [{"controller", "value", "rank", "measured", "outcome", "marked"},
+        ...] (best first)}, "mean_rank": {controller: float}}``. Ranks are competition ranks
+        (ties share the better rank, the next rank skips: 1, 1, 3); runs without a number rank
+        last: ``value`` is None for a run whose outcome is not ``settled`` (``marked``;
+        ``measured`` is what it measured, ``outcome`` what it was); a place where no controller
+        was flown is left out.
     """
     out: dict[str, Any] = {}
     for crit in CRITERIA:
         by_where: dict[str, list[dict]] = {}
         for label, ref, case in _where(crit, references, cases):
-            vals = {c: _value(crit, runs, c, ref, case) for c in controllers}
-            if not any(flown for flown, _ in vals.values()):
+            cells = {c: _cell(crit, runs, c, ref, case) for c in controllers}
+            if not any(cell[0] for cell in cells.values()):
                 continue
-            numbers = {c: v for c, (_, v) in vals.items()}
+            numbers = {c: cell[1] for c, cell in cells.items()}
             ranks = {c: 1 + sum(1 for o in controllers if crit.better(numbers[o], numbers[c]) > 0)
                      for c in controllers}
             order = sorted(controllers, key=lambda c: ranks[c])
-            by_where[label] = [{"controller": c, "value": numbers[c], "rank": ranks[c]}
+            by_where[label] = [{"controller": c, "value": numbers[c], "rank": ranks[c],
+                                "measured": cells[c][2], "outcome": cells[c][3],
+                                "marked": cells[c][0] and cells[c][3] != RANKED_OUTCOME}
                                for c in order]
         if not by_where:
             continue
@@ -200,7 +224,8 @@ def compare_pairs(runs: Mapping[str, dict], controllers: Sequence[str],
     -------
     list of dict
         One per pair ``(a, b)`` in the order of ``controllers``: ``{"a", "b", "rows": [{"criterion",
-        "where", "a", "b", "better": a | b | None (a tie), "difference"}], "a_better", "b_better", "ties"
+        "where", "a", "b", "better": a | b | None (a tie), "difference", "a_outcome",
+        "b_outcome"}], "a_better", "b_better", "ties"
         (counts), "indices": {reference: {"E_KE_pct", "E_PE_pct"}}}``; ``difference`` is
         ``a - b`` (None without both numbers); the indices are Eqs. 32-33 with ``a`` in LQR-I's
         place, where both have KE_max and t_PE.
@@ -213,20 +238,21 @@ def compare_pairs(runs: Mapping[str, dict], controllers: Sequence[str],
         rows = []
         for crit in CRITERIA:
             for label, ref, case in _where(crit, references, cases):
-                (fa, va), (fb, vb) = (_value(crit, runs, c, ref, case) for c in (a, b))
+                (fa, va, _, oa), (fb, vb, _, ob) = (_cell(crit, runs, c, ref, case) for c in (a, b))
                 if not (fa and fb):
                     continue
                 verdict = crit.better(va, vb)
                 rows.append({"criterion": crit.key, "where": label, "a": va, "b": vb,
                              "better": a if verdict > 0 else b if verdict < 0 else None,
-                             "difference": None if va is None or vb is None else va - vb})
+                             "difference": None if va is None or vb is None else va - vb,
+                             "a_outcome": oa, "b_outcome": ob})
         indices = {}
         if NOMINAL_CASE in cases:
             for ref in references:
                 ra, rb = (runs.get(run_name(c, ref)) for c in (a, b))
                 ma, mb = ((r or {}).get("metrics") or {} for r in (ra, rb))
                 nums = [ma.get("KE_max_J"), mb.get("KE_max_J"), ma.get("t_PE_s"), mb.get("t_PE_s")]
-                if None in nums or ra["status"] != "success" or rb["status"] != "success":
+                if None in nums or any(run_outcome(r) != RANKED_OUTCOME for r in (ra, rb)):
                     continue
                 idx = energy_indices(*nums)
                 indices[ref] = {"E_KE_pct": idx.e_ke_pct, "E_PE_pct": idx.e_pe_pct}

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from hiform.control import CONTROLLER_LABELS, CONTROLLERS
 from hiform.metrics.distances import SAFETY_DISTANCE_M
+from hiform.outcome import CONVERGED_TOL_M
 from hiform.paper.plan import run_name
 from hiform.paper.published import DISTANCE_TABLE_NUMBER
 from hiform.report.document import (Bullets, Figure, Heading, Paragraph, Table, to_html,
@@ -182,13 +183,18 @@ def _runs(data) -> list:
     rows = []
     for name, r in data["runs"].items():
         s = r["settings"]
-        rows.append([name, r["status"], f"{s['duration_s']:g}", s["method"], s["substeps"],
+        outcome = r.get("outcome") or "—"
+        rows.append([name, r["status"], outcome if outcome in ("settled", "—") else f"**{outcome}**",
+                     fmt(r.get("converged")), f"{s['duration_s']:g}", s["method"], s["substeps"],
                      f"{s.get('wall_time_s', 0.0):.2f}", fmt(r["metrics"].get("KE_max_J")),
                      fmt(r["metrics"].get("t_PE_s"))])
     return [Heading(2, "Runs"), Table(
-        ["run", "status", "duration [s]", "method", "substeps", "wall time [s]", "KE_max [J]",
-         "t_PE [s]"], rows), Paragraph("Resolved settings of every run (controller gains included) "
-        "are in `metrics.json` under `runs.<name>.settings`.")]
+        ["run", "status", "outcome", "converged", "duration [s]", "method", "substeps",
+         "wall time [s]", "KE_max [J]", "t_PE [s]"], rows), Paragraph(
+        "Outcome and converged as `hiform.outcome` judges them (settled: the potential energy "
+        f"settled by the end; converged: every drone within {CONVERGED_TOL_M:g} m of its setpoint "
+        "at the end, on the step). Resolved settings of every run (controller gains included) are in "
+        "`metrics.json` under `runs.<name>.settings`.")]
 
 
 def report_blocks(data: dict, *, animations=()) -> list:

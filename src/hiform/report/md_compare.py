@@ -15,6 +15,7 @@ from __future__ import annotations
 from hiform.metrics.distances import SAFETY_DISTANCE_M
 from hiform.paper.aggregate import ROBUSTNESS_TOL_PCT
 from hiform.paper.plan import ROBUSTNESS_REFERENCE, run_name
+from hiform.paper.ranking import RANKED_OUTCOME, run_outcome
 from hiform.paper.published import DISTANCE_TABLE_NUMBER
 from hiform.report.document import Bullets, Heading, Paragraph, Table, to_html, to_markdown
 from hiform.report.markdown import _figures, _runs, checks_blocks
@@ -78,12 +79,15 @@ def _header(data) -> list:
 def _controllers(data) -> list:
     rows = []
     for key, c in data["controllers"].items():
-        runs = [r for r in data["runs"].values() if r["controller"] == key]
-        ok = sum(r["status"] == "success" for r in runs)
+        runs = {n: r for n, r in data["runs"].items() if r["controller"] == key}
+        ok = sum(run_outcome(r) == RANKED_OUTCOME for r in runs.values())
+        others = [f"{n} **{run_outcome(r)}**" for n, r in runs.items()
+                  if run_outcome(r) != RANKED_OUTCOME]
         rows.append([key, f"`{c['given']}`", "built-in" if c["built_in"] else "by reference",
-                     f"{ok}/{len(runs)}", "yes" if c["paper_values"] else "no"])
+                     f"{ok}/{len(runs)}" + (f" ({', '.join(others)})" if others else ""),
+                     "yes" if c["paper_values"] else "no"])
     return [Heading(2, "Controllers"), Table(
-        ["key", "given as", "kind", "runs ended successfully", "paper's values beside"], rows)]
+        ["key", "given as", "kind", "runs settled", "paper's values beside"], rows)]
 
 
 def _checks(data) -> list:
@@ -92,11 +96,25 @@ def _checks(data) -> list:
     return [Heading(2, "Checks against the paper"), *checks_blocks(data["checks"])]
 
 
+def _outcome_mark(outcome) -> str:
+    """`` **unsettled**`` beside a number whose run is not settled (nothing for a settled one)."""
+    return "" if outcome in (None, RANKED_OUTCOME) else f" **{outcome}**"
+
+
+def _rank_cell(e: dict, crit: str) -> str:
+    """A ranking cell: the number and the rank; a marked run (:mod:`hiform.paper.ranking`) shows
+    what it measured and its outcome, ranked last."""
+    if e.get("marked"):
+        return f"{_number(e.get('measured'), crit)}{_outcome_mark(e.get('outcome'))} ({e['rank']})"
+    return f"{_number(e['value'], crit)} ({e['rank']})"
+
+
 def _ranking(data) -> list:
     out: list = [Heading(2, "Ranking per criterion"), Paragraph(
-           "Rank 1 is best; ties (differences within the tolerance given) share a rank; a run that "
-           "diverged or did not settle has no number and ranks last. Controllers are listed by "
-           "their mean rank.")]
+           "Rank 1 is best; ties (differences within the tolerance given) share a rank; a run whose "
+           "outcome is not *settled* (it did not settle, crashed, diverged or was interrupted: "
+           "`hiform.outcome`) ranks last on every criterion, its cell marked with its outcome "
+           "beside what it measured. Controllers are listed by their mean rank.")]
     for crit, r in data["ranking"].items():
         wheres = list(r["by_where"])
         rank = {w: {e["controller"]: e for e in rows} for w, rows in r["by_where"].items()}
@@ -104,7 +122,7 @@ def _ranking(data) -> list:
         tie = (f"{100 * r['tie_within']:g} %" if r["relative"] else
                f"{r['tie_within']:g} {_UNITS[crit]}".strip())
         rows = [[_label(data, k), f"{r['mean_rank'][k]:.2f}"]
-                + [f"{_number(rank[w][k]['value'], crit)} ({rank[w][k]['rank']})" for w in wheres]
+                + [_rank_cell(rank[w][k], crit) for w in wheres]
                 for k in order]
         out += [Heading(3, f"{r['title']}: {'higher' if r['higher_is_better'] else 'lower'} is "
                            f"better (ties within {tie})"),
@@ -134,8 +152,9 @@ def _pairwise(data) -> list:
         out += [Heading(3, f"{la} vs {lb}"), Paragraph(
                 f"**{la}** is better in {p['a_better']} of {n} comparisons ({where(a)}); "
                 f"**{lb}** in {p['b_better']} ({where(b)}); {p['ties']} tie(s).")]
-        rows = [[p["titles"][r["criterion"]], r["where"], _number(r["a"], r["criterion"]),
-                 _number(r["b"], r["criterion"]),
+        rows = [[p["titles"][r["criterion"]], r["where"],
+                 _number(r["a"], r["criterion"]) + _outcome_mark(r.get("a_outcome")),
+                 _number(r["b"], r["criterion"]) + _outcome_mark(r.get("b_outcome")),
                  _label(data, r["better"]) if r["better"] else "tie",
                  fmt(r["difference"], ".4g", sign=True)] for r in p["rows"]]
         out.append(Table(["criterion", "where", la, lb, "better", f"{la} - {lb}"], rows))
@@ -157,7 +176,9 @@ def _table4(data) -> list:
     rows = []
     for ref, row in t4.items():
         for key in _keys(data):
-            cells = [_REF_TITLE.get(ref, ref), _label(data, key)]
+            run = data["runs"].get(run_name(key, ref))
+            mark = _outcome_mark(run_outcome(run)) if run else ""
+            cells = [_REF_TITLE.get(ref, ref), _label(data, key) + mark]
             for metric in TABLE4_INDEX_OF:
                 rec = row[table4_key(key, metric)]
                 cells += _cells(rec, dev_spec=".5f")[:3] if _paper_cols(data, key) else \
