@@ -87,8 +87,12 @@ def test_ranking_and_pairs_follow_the_numbers(three):
     runs = data["runs"]
     ke = {k: runs[f"{k}/step"]["metrics"]["KE_max_J"] for k in data["controllers"]}
     rows = data["ranking"]["peak_energy"]["by_where"]["step"]
-    assert [r["controller"] for r in rows] == sorted(ke, key=ke.get)
-    assert [r["rank"] for r in rows] == [1, 2, 3]
+    # both PDs' level-4 drones are still moving at 25 s: unsettled, so they share the last rank
+    # whatever their numbers, marked; LQR-I is ranked on its own
+    assert [runs[f"{k}/step"]["outcome"] for k in ke] == ["settled", "unsettled", "unsettled"]
+    assert [(r["controller"], r["rank"], r["marked"]) for r in rows] == [
+        ("lqr-i", 1, False), ("custom-pd", 2, True), ("softer-pd", 2, True)]
+    assert [r["measured"] for r in rows] == [ke["lqr-i"], ke["custom-pd"], ke["softer-pd"]]
     assert set(data["ranking"]["robustness"]["by_where"]) == {"mass-mismatch"}
     assert len(data["pairwise"]) == 3
     pair = data["pairwise"][0]
@@ -234,7 +238,7 @@ def test_an_unsettled_run_ranks_last_and_is_marked_by_hand():
         [("c", 1), ("a", 2), ("b", 2)]                           # both unranked runs share last
     pairs = compare_pairs(runs, ["a", "b"], ["step"], ["nominal"])
     assert all(row["better"] == "a" and row["b_outcome"] == "unsettled" for row in pairs[0]["rows"])
-    assert pairs[0]["indices"] == {}                               # no energy index of an unsettled run
+    assert pairs[0]["indices"]["step"]["b_outcome"] == "unsettled"  # its energy index is marked
 
 
 def test_compare_ranks_an_unsettled_controller_last_and_marks_it(factory_file, tmp_path):

@@ -226,9 +226,10 @@ def compare_pairs(runs: Mapping[str, dict], controllers: Sequence[str],
         One per pair ``(a, b)`` in the order of ``controllers``: ``{"a", "b", "rows": [{"criterion",
         "where", "a", "b", "better": a | b | None (a tie), "difference", "a_outcome",
         "b_outcome"}], "a_better", "b_better", "ties"
-        (counts), "indices": {reference: {"E_KE_pct", "E_PE_pct"}}}``; ``difference`` is
-        ``a - b`` (None without both numbers); the indices are Eqs. 32-33 with ``a`` in LQR-I's
-        place, where both have KE_max and t_PE.
+        (counts), "indices": {reference: {"E_KE_pct", "E_PE_pct", "a_outcome", "b_outcome"}}}``;
+        ``difference`` is ``a - b`` (None without both numbers); the indices are Eqs. 32-33 with
+        ``a`` in LQR-I's place, where both runs completed with a KE_max and a t_PE (with their
+        outcomes: an index of a run that is not settled is marked, not ranked).
     """
     from hiform.metrics import energy_indices
 
@@ -252,10 +253,11 @@ def compare_pairs(runs: Mapping[str, dict], controllers: Sequence[str],
                 ra, rb = (runs.get(run_name(c, ref)) for c in (a, b))
                 ma, mb = ((r or {}).get("metrics") or {} for r in (ra, rb))
                 nums = [ma.get("KE_max_J"), mb.get("KE_max_J"), ma.get("t_PE_s"), mb.get("t_PE_s")]
-                if None in nums or any(run_outcome(r) != RANKED_OUTCOME for r in (ra, rb)):
+                if None in nums or ra["status"] != "success" or rb["status"] != "success":
                     continue
                 idx = energy_indices(*nums)
-                indices[ref] = {"E_KE_pct": idx.e_ke_pct, "E_PE_pct": idx.e_pe_pct}
+                indices[ref] = {"E_KE_pct": idx.e_ke_pct, "E_PE_pct": idx.e_pe_pct,
+                                "a_outcome": run_outcome(ra), "b_outcome": run_outcome(rb)}
         out.append({"a": a, "b": b, "rows": rows,
                     "a_better": sum(r["better"] == a for r in rows),
                     "b_better": sum(r["better"] == b for r in rows),

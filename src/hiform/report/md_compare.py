@@ -163,6 +163,9 @@ def _pairwise(data) -> list:
                     f"SMC-PD's (E_KE < 0: {lb}'s peak kinetic energy is the larger; E_PE > 0: {lb} "
                     "settles sooner): "
                     + "; ".join(f"{ref}: E_KE = {v['E_KE_pct']:+.2f} %, E_PE = {v['E_PE_pct']:+.2f} %"
+                                + "".join(f" ({_label(data, k)}{_outcome_mark(v.get(o))})"
+                                          for k, o in ((a, "a_outcome"), (b, "b_outcome"))
+                                          if v.get(o) not in (None, RANKED_OUTCOME))
                                 for ref, v in p["indices"].items()) + "."))
     return out
 
