@@ -183,22 +183,30 @@ def test_a_missed_lqr_i_figure_is_a_failure_not_an_explained_deviation():
     assert all(k["passed"] for k in evaluate_checks(doc2))
 
 
+_NOMINAL = [f"{c}/{r}" for c in ("lqr-i", "smc-pd") for r in ("step", "eight", "spiral")]
+
+
 def test_reproduce_summary_counts_both_controllers(tmp_path, capsys):
-    """The line `hiform reproduce` prints and report.md's Summary count SMC-PD's checks too."""
-    reproduce(tmp_path, only=["lqr-i/step", "smc-pd/step"], jobs=1, animation=False, progress=True)
+    """The line `hiform reproduce` prints and report.md's Summary count SMC-PD's checks too, as
+    README prints them (the nominal runs: every published figure)."""
+    reproduce(tmp_path, only=_NOMINAL, jobs=1, animation=False, progress=True)
     data = json.loads((tmp_path / "metrics.json").read_text())
     err = capsys.readouterr().err
     line = summary_line(data["checks"])
-    assert "SMC-PD: " in line and f"checks: {line}" in err
+    assert line.startswith("LQR-I: 12/12 published figures reproduced within tolerance; SMC-PD: "
+                           "5/20 published figures reproduced within tolerance, 15 deviate "
+                           "(explained in section \"SMC-PD: step convergence and the calibration "
+                           "study\"); step-halving: 3/3 pass")   # README, "The paper reproduction"
+    assert f"checks: {line}" in err
     assert f"**Checks:** {line}." in (tmp_path / "report.md").read_text()
     smc = [c for c in data["checks"] if c["controller"] == "smc-pd" and c["kind"] == "published"]
-    assert len(smc) == 4 + 1 + 2                 # Table 4 step (4), Table 5, Table 8 step (2)
+    assert len(smc) == 20
     t4 = data["comparison"]["table4"]["step"]["KE_max_smc_pd_J"]
     ke = next(c for c in smc if c["name"].startswith("Table 4 SMC-PD step: KE_max"))
     assert ke["passed"] == (abs(t4["dev_pct"]) <= SMC_TABLE4_TOL_PCT) and ke["deviation"] == t4["dev_pct"]
     hc = data["horizontal_convergence"]["controllers"]
     assert set(hc) == {"lqr-i", "smc-pd"}
-    assert set(data["runs"]) == {"lqr-i/step", "smc-pd/step"}   # the long runs are not runs
+    assert set(data["runs"]) == set(_NOMINAL)   # the long step runs are not runs
     smc, lqr = hc["smc-pd"], hc["lqr-i"]
     assert lqr["converged"] and not smc["converged"]
     # the run's own final error, and the long run's at the paper's 25 s, are the same flight
@@ -215,6 +223,13 @@ def test_reproduce_summary_counts_both_controllers(tmp_path, capsys):
     moved = lr["lead_zero_doubled"]
     assert abs(moved["tau_s"] * 2 * z - 1) < 0.1
     assert lqr["long_run"]["tau_s"] is None and lqr["long_run"]["lead_zero_per_s"] is None
+    # README's figures, at their printed precision
+    assert (round(smc["worst_follower_final_m"], 3), round(lqr["worst_follower_final_m"], 4)) == \
+        (0.158, 0.0096)
+    assert (round(lr["tau_s"], 1), round(moved["tau_s"], 1), round(lr["within_tol_from_s"])) == \
+        (98.9, 48.9, 139)
+    assert data["runs"]["smc-pd/step"]["converged"] is False
+    assert data["runs"]["lqr-i/step"]["converged"] is True
 
 
 def _fake_run(e0, tau, names=("L", "f1")):
