@@ -193,7 +193,8 @@ def evaluate(settings: dict, reference: str = "step", *, check_convergence: bool
     the check repeats the run with twice as many.
     """
     r = _run(settings, reference, substeps)
-    row = {"reference": reference, "status": r.status.value, "substeps": r.settings["substeps"], "KE_max_J": math.nan,
+    row = {"reference": reference, "status": r.outcome.value, "outcome_reason": r.outcome_reason,
+           "substeps": r.settings["substeps"], "KE_max_J": math.nan,
            "t_PE_s": math.nan, "d_min_worst_dev_m": math.nan, "d_min_mean_dev_m": math.nan,
            "worst_pair": None, "t_PE_halved_s": math.nan, "converged": False}
     if r.status.value != "success":
