@@ -253,3 +253,24 @@ def test_the_paper_spiral_highlights_its_close_pair():
     step = simulate(controller="lqr-i", reference="step")
     anim = Animation(step, fps=2)
     assert all(anim.close_pair(k) is None for k in range(anim.n_frames))
+
+
+def test_a_motor_off_fall_is_labelled_motor_off_then_crashed():
+    """A motor-off drone falls and then hits the ground: the note says motor-off at t1 and, from
+    its impact on, crashed at t2 (not "crashed" at the fault's time)."""
+    from hiform import simulate
+
+    r = simulate(None, "smc-pd", "step", 13.0, control_rate_hz=100, ground=True, faults=["f2@10:motor-off"])
+    i2 = r.names.index("f2")
+    t2 = float(r.crashed_at_s[i2])
+    assert 10.0 < t2 < 13.0 and r.drone_status[i2] == "motor-off"
+    anim = Animation(r, fps=5, size_px=(320, 240), view="top")
+    notes = {}
+    for k, tk in enumerate(anim.frame_times_s):
+        anim.render(k)
+        notes[tk] = anim._art[0]["note"].get_text()
+    falling = [n for tk, n in notes.items() if 10.0 <= tk < t2]
+    landed = [n for tk, n in notes.items() if tk >= t2 + 1e-9]
+    assert falling and all("f2 motor-off at 10.00 s" in n and "crashed" not in n for n in falling)
+    assert landed and all(f"f2 motor-off at 10.00 s, crashed at {t2:.2f} s" in n for n in landed)
+    anim.close()

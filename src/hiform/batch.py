@@ -18,6 +18,7 @@ import numpy as np
 import hiform
 from hiform.cases import PlantArrays, get_case
 from hiform.errors import ConfigError
+from hiform.ground import as_ground
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.result import ExitStatus, SimResult
 from hiform.engine import STATUS_OK, ClosedLoopProblem, closed_loop_problem, integrate
@@ -43,9 +44,11 @@ class BatchResult:
     names, leader, level, offset_m, g, status, message, settings
         As in :class:`hiform.result.SimResult`; ``status`` is the batch's (a divergence in any
         sample stops the batch; ``message`` names the sample).
-    events, drone_status, failed_at_s, network
+    events, drone_status, failed_at_s, network, crashed_at_s, impact_mps
         Sampled-data batches: per sample, as in :class:`hiform.result.SimResult`
-        (``failed_at_s`` (B, N)).
+        (``failed_at_s``, ``crashed_at_s``, ``impact_mps`` (B, N)).
+
+    Each sample's outcome (:mod:`hiform.outcome`) is that of :meth:`result`.
     """
 
     t: np.ndarray
@@ -66,6 +69,8 @@ class BatchResult:
     drone_status: tuple | None = None
     failed_at_s: np.ndarray | None = None
     network: tuple = ()
+    crashed_at_s: np.ndarray | None = None
+    impact_mps: np.ndarray | None = None
 
     def live_mask(self) -> np.ndarray | None:
         """(B, T, N) bool: the drone had not failed at that sample; None when none failed."""
@@ -90,8 +95,10 @@ class BatchResult:
         return self.x[..., 9:12]
 
     def result(self, b: int) -> SimResult:
-        """Sample ``b`` as a :class:`SimResult`."""
-        return SimResult(t=self.t, x=self.x[b], u=self.u[b], setpoint=self.setpoint[b],
+        """Sample ``b`` as a :class:`SimResult`, with its outcome (:func:`hiform.outcome.judge`)."""
+        from hiform.outcome import with_outcome
+
+        return with_outcome(SimResult(t=self.t, x=self.x[b], u=self.u[b], setpoint=self.setpoint[b],
                          names=self.names, leader=self.leader, level=self.level,
                          offset_m=self.offset_m, mass_kg=self.mass_kg[b], g=self.g,
                          status=self.status, message=self.message,
@@ -100,7 +107,9 @@ class BatchResult:
                          events=tuple(self.events[b]) if self.events else (),
                          drone_status=None if self.drone_status is None else tuple(self.drone_status[b]),
                          failed_at_s=None if self.failed_at_s is None else self.failed_at_s[b],
-                         network=self.network[b] if self.network else {})
+                         network=self.network[b] if self.network else {},
+                         crashed_at_s=None if self.crashed_at_s is None else self.crashed_at_s[b],
+                         impact_mps=None if self.impact_mps is None else self.impact_mps[b]))
 
 
 def _per_sample(value, n: int, label: str) -> list:
@@ -257,7 +266,7 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
                    substeps: int | None = None, method: str | None = None, record_every: int = 1,
                    model: QuadParams = PAPER_PARAMS, threads: int | None = None,
                    control_rate_hz: float | None = None, network=None, faults=None,
-                   ground: bool = False, seed=0, clock_phase: bool = False,
+                   ground=False, seed=0, clock_phase: bool = False,
                    discrete_design: bool = True, _buffers: dict | None = None) -> BatchResult:
     """Fly B independent samples of a formation in one compiled call.
 
@@ -393,7 +402,7 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
     per_faults = [_checked_faults(f) for f in faults]
     f_time, f_kind = fault_arrays(prob, per_faults, n)
     status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
-        prob, timing, n_out, int(record_every), nets, f_time, f_kind, bool(ground),
+        prob, timing, n_out, int(record_every), nets, f_time, f_kind, as_ground(ground),
         np.repeat(np.array(seeds, dtype=np.int64), n), bool(clock_phase), n)
     exit_status, message = _batch_exit(prob, n, n_out, dt_s, status, drone, step, comp, z)
     ctrl = prob.controller
@@ -411,7 +420,8 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
                 "method": "sampled", "control_rate_hz": float(control_rate_hz),
                 "plant_step_s": float(timing.h), "record_every": int(record_every),
                 "network": [net.as_dict() for net in nets], "seed": seeds,
-                "faults": [[f.text() for f in fs] for fs in per_faults], "ground": bool(ground),
+                "faults": [[f.text() for f in fs] for fs in per_faults],
+                "ground": False if as_ground(ground) is None else as_ground(ground).as_dict(),
                 "clock_phase": bool(clock_phase), "discrete_design": bool(discrete_design),
                 "hiform_version": hiform.__version__, "n_samples": b,
                 "wall_time_s": time.perf_counter() - wall0}
@@ -420,7 +430,9 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
         probs, prob, b, rec, dt_s * record_every, (out.z, out.u, out.sp, out.aux), model,
         exit_status, message, settings, events=tuple(events),
         drone_status=tuple(tuple(STATUS_NAMES[int(c)] for c in st.status[j * n:(j + 1) * n]) for j in range(b)),
-        failed_at_s=fail, network=tuple(net_stats))
+        failed_at_s=fail, network=tuple(net_stats),
+        crashed_at_s=np.asarray(st.down_t, dtype=float).reshape(b, n).copy() if as_ground(ground) else None,
+        impact_mps=np.asarray(st.impact, dtype=float).reshape(b, n).copy() if as_ground(ground) else None)
 
 
 def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples: int = 1000, *,
@@ -451,7 +463,8 @@ def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples:
     Returns
     -------
     pandas.DataFrame
-        One row per sample: ``sample``, ``status``, ``KE_max_J``, ``t_PE_s``,
+        One row per sample: ``sample``, ``status`` (the loop's), ``outcome`` and ``outcome_reason``
+        (:mod:`hiform.outcome`), ``KE_max_J``, ``t_PE_s``,
         ``min_separation_m``, ``max_final_error_m`` and the drawn masses ``mass_<name>_kg``.
     """
     import pandas as pd
@@ -502,7 +515,8 @@ def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples:
         err = np.where(np.isnan(final), -np.inf, final).max(axis=1)
         for j in range(m.shape[0]):
             res = batch.result(j)
-            row = {"sample": start + j, "status": res.status.value,
+            row = {"sample": start + j, "status": res.status.value, "outcome": res.outcome.value,
+                   "outcome_reason": res.outcome_reason,
                    "KE_max_J": float(ke_max[j]) if ok else np.nan,
                    "t_PE_s": metrics.stepinfo(batch.t, pe[j]).settling_time if ok else np.nan,
                    "min_separation_m": metrics.min_separation(res).distance_m if ok else np.nan,

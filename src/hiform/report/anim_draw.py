@@ -406,7 +406,8 @@ class Animation:
                     txt.set_position((v[i, 0], v[i, 1]))
             lines = []
             if tk > r.t[-1] + 1e-9:
-                lines.append(f"ended at {r.t[-1]:.2f} s ({r.status.value})")
+                outcome = getattr(r, "outcome", None)
+                lines.append(f"ended at {r.t[-1]:.2f} s ({(outcome or r.status).value})")
             if recent:
                 e = recent[-1]
                 old = r.names[e["old"]] if e["old"] is not None else "the reference"
@@ -415,8 +416,16 @@ class Animation:
             down = np.flatnonzero(failed)
             if down.size:
                 fail_t = np.asarray(r.failed_at_s, dtype=float)
-                named = [f"{r.names[i]} {self._failure_words[p][i]} at {fail_t[i]:.2f} s"
-                         for i in down[np.argsort(fail_t[down])][:3]]
+                crash_t = getattr(r, "crashed_at_s", None)
+
+                def said(i):
+                    text = f"{r.names[i]} {self._failure_words[p][i]} at {fail_t[i]:.2f} s"
+                    if crash_t is not None and self._failure_words[p][i] != "crashed" \
+                            and crash_t[i] <= tk + 1e-9:  # a fall that ended on the ground
+                        text += f", crashed at {crash_t[i]:.2f} s"
+                    return text
+
+                named = [said(i) for i in down[np.argsort(fail_t[down])][:3]]
                 lines.append("; ".join(named) + (f" (+{down.size - 3} more)" if down.size > 3 else ""))
             art["note"].set_text("\n".join(lines))
             art["note"].set_visible(bool(lines))
