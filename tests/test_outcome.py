@@ -198,3 +198,45 @@ def test_exit_status_table_is_one_code_per_outcome():
     assert len(set(codes)) == len(codes) == len(Outcome)
     assert [o for o, c in EXIT_STATUS.items() if c == 0] == [Outcome.SETTLED]
     assert not math.isnan(codes[0])
+
+
+def _doc_table():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "outcome.md").read_text()
+    rows = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) == 6 and cells[0] in ("LQR-I", "SMC-PD"):
+            rows[(cells[0].lower(), cells[1] == "yes")] = cells
+    return rows
+
+
+@pytest.mark.parametrize("controller", ["lqr-i", "smc-pd"])
+@pytest.mark.parametrize("ground", [False, True])
+def test_the_docs_ground_table_at_its_printed_precision(controller, ground):
+    from hiform.metrics import ke_max
+
+    cells = _doc_table()[(controller, ground)]
+    r = simulate(None, controller, "step", control_rate_hz=100, ground=ground)
+    assert f"{ke_max(r):.3f}" == cells[2]
+    assert f"{judge(r).t_pe_s:.3f}" == cells[3]
+    low = r.pos_w[..., 2].min()
+    assert (f"{low:.3f}" == cells[4]) if low < 0 else cells[4].startswith("0")
+    assert r.outcome.value == cells[5]
+    if ground and controller == "lqr-i":
+        takeoff = r.t[np.argmax(np.any(r.pos_w[..., 2] > 0, axis=1))]
+        assert f"rests until {takeoff:.2f} s" in cells[4]
+
+
+def test_the_docs_post_event_figures():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "outcome.md").read_text()
+    r = simulate(None, "lqr-i", "step", control_rate_hz=100, faults=["f2@10:motor-off"])
+    v = judge(r)
+    assert v.t_pe_from == "start" and f"settles at {v.t_pe_s:.2f} s" in text
+    from hiform.metrics import stepinfo
+
+    summed = np.where(r.live_mask(), np.asarray(r.mass_kg) * r.g * r.pos_w[..., 2], 0.0).sum(axis=1)
+    assert f"settling time of {stepinfo(r.t, summed).settling_time:.3f} s" in text
