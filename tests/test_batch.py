@@ -16,8 +16,8 @@ def test_batch_sample_equals_single_simulation(controller):
     assert batch.x.shape == (3, 201, 10, 12)
     for b in range(3):
         single = simulate(None, controller, "spiral", 2.0, plant_mass_kg=masses[b])
-        np.testing.assert_allclose(batch.x[b], single.x, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(batch.mass_kg[b], masses[b], rtol=0, atol=0)
+        np.testing.assert_array_equal(batch.x[b], single.x)  # README: equal
+        np.testing.assert_array_equal(batch.mass_kg[b], masses[b])
 
 
 def test_batch_varies_references_cases_and_gains():
@@ -27,7 +27,7 @@ def test_batch_varies_references_cases_and_gains():
     batch = simulate_batch(None, ctrls, refs, 2.0, case=cases)
     for b in range(2):
         single = simulate(None, ctrls[b], refs[b], 2.0, case=cases[b])
-        np.testing.assert_allclose(batch.x[b], single.x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(batch.x[b], single.x)  # README: equal
 
 
 def test_large_batch_uses_threads_and_matches():
@@ -35,15 +35,19 @@ def test_large_batch_uses_threads_and_matches():
     masses = np.random.default_rng(3).uniform(0.8, 1.2, size=(40, 10))
     threaded = simulate_batch(None, "lqr-i", "step", 1.0, plant_mass_kg=masses)
     serial = simulate_batch(None, "lqr-i", "step", 1.0, plant_mass_kg=masses, threads=1)
-    np.testing.assert_allclose(threaded.x, serial.x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(threaded.x, serial.x)  # results do not depend on threads
 
 
 def test_monte_carlo_is_seeded_and_reports_metrics():
     a = monte_carlo(n_samples=4, seed=11, duration_s=10.0, chunk=3)
     b = monte_carlo(n_samples=4, seed=11, duration_s=10.0, chunk=4)
     assert list(a["sample"]) == [0, 1, 2, 3]
-    np.testing.assert_allclose(a["KE_max_J"], b["KE_max_J"], rtol=1e-12)
+    import pandas as pd
+
+    pd.testing.assert_frame_equal(a, b, check_exact=True)  # chunks never change a result
     assert (a["status"] == "success").all()
+    # 10 s with masses off by up to 20 %: the loop completes, the formation is still settling
+    assert (a["outcome"] == "unsettled").all() and a["outcome_reason"].str.contains("2 % band").all()
     assert a["mass_L_kg"].between(0.8, 1.2).all()
     # Heavier swarms store more energy at the same speed: KE_max grows with the total mass.
     total = a.filter(like="mass_").sum(axis=1)
