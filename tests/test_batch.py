@@ -47,7 +47,7 @@ def test_monte_carlo_is_seeded_and_reports_metrics():
     pd.testing.assert_frame_equal(a, b, check_exact=True)  # chunks never change a result
     assert (a["status"] == "success").all()
     # 10 s with masses off by up to 20 %: the loop completes, the formation is still settling
-    assert (a["outcome"] == "unsettled").all() and a["outcome_reason"].str.contains("2 % band").all()
+    assert (a["outcome"] == "unsettled").all() and a["outcome_reason"].str.contains("still moving").all()
     assert a["mass_L_kg"].between(0.8, 1.2).all()
     # Heavier swarms store more energy at the same speed: KE_max grows with the total mass.
     total = a.filter(like="mass_").sum(axis=1)
