@@ -5,16 +5,89 @@ All hot functions are decorated with :func:`njit`, which is :func:`numba.njit` w
 marks those that only compiled code calls. With the environment
 variable ``NUMBA_DISABLE_JIT=1`` Numba returns the plain Python functions, which tests use as
 the reference for the compiled code.
+
+**The disk cache is keyed by hiform's kernel sources.** Numba keys a cached function by its own
+source file only, but hiform's kernels inline functions of other files (the laws of
+:mod:`hiform.control`, the dynamics, the keyed draws): an edited law would be loaded stale from the
+cache of an unchanged engine file. Every kernel defined in hiform's package is therefore keyed by
+one digest of all the sources kernels are built from (:data:`KERNEL_SOURCES`), so that an edit to
+any of them compiles every kernel again (:func:`kernel_sources_digest`).
+
+**Numba internals used** (hence the upper bound on numba in ``pyproject.toml``): the cache
+locators ``numba.core.caching.CacheImpl._locator_classes``, ``UserProvidedCacheLocator``
+(``NUMBA_CACHE_DIR``), ``InTreeCacheLocator``, ``UserWideCacheLocator`` (the digest above); the overload templates' ``generic`` and
+``_build_impl`` (:func:`_type_once`). Each is used only if this Numba has it laid out so.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import warnings
+from pathlib import Path
 
 import numba
 from numba.core.errors import NumbaIRAssumptionWarning
 
-__all__ = ["njit", "numba_options", "inline_overload"]
+__all__ = ["njit", "numba_options", "inline_overload", "KERNEL_SOURCES", "kernel_sources_digest"]
+
+_PACKAGE = Path(__file__).resolve().parent
+
+KERNEL_SOURCES = ("_jit.py", "_laws.py", "dynamics.py", "engine", "control", "network")
+"""The files and folders of the package (relative to it) whose sources hiform's kernels are built
+from: a change to any ``.py`` file among them changes :func:`kernel_sources_digest`."""
+
+
+@functools.lru_cache(maxsize=1)
+def kernel_sources_digest() -> str:
+    """SHA-256 over the contents of the :data:`KERNEL_SOURCES` ``.py`` files (and their paths
+    relative to the package), computed once per process."""
+    h = hashlib.sha256(numba.__version__.encode())
+    files: list[Path] = []
+    for entry in KERNEL_SOURCES:
+        path = _PACKAGE / entry
+        files.extend(sorted(path.rglob("*.py")) if path.is_dir() else [path])
+    for f in files:
+        h.update(str(f.relative_to(_PACKAGE)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _key_cache_by_sources() -> None:
+    """Make Numba's disk cache of hiform's own kernels key on :func:`kernel_sources_digest`
+    instead of each kernel's own file (module docstring)."""
+    try:
+        from numba.core import caching
+
+        impl = caching.CacheImpl
+        bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator)
+    except AttributeError:  # another Numba's layout: its own keys
+        return
+    if any(getattr(c, "_hiform", False) for c in impl._locator_classes):
+        return
+
+    def keyed(base):
+        class Locator(base):
+            _hiform = True
+
+            @classmethod
+            def from_function(cls, py_func, py_file):
+                try:
+                    inside = Path(py_file).resolve().is_relative_to(_PACKAGE)
+                except (OSError, ValueError):
+                    inside = False
+                return super().from_function(py_func, py_file) if inside else None
+
+            def get_source_stamp(self):
+                return ("hiform-kernel-sources", kernel_sources_digest())
+
+        Locator.__name__ = f"Hiform{base.__name__}"
+        return Locator
+
+    impl._locator_classes[:0] = [keyed(b) for b in bases]
+
+
+_key_cache_by_sources()
 
 # Numba's "internal pedantic check" (a variable of an inlined overload "is not in scope"), drawn
 # when the sampled-data loop compiles: a note for Numba's developers, not for hiform's users.
@@ -98,8 +171,9 @@ def _type_only_build(template) -> None:
     inlined and that machine code is never called: for SMC-PD that is the whole law and its
     thrust gradient, compiled once more beside the kernels that inline them (about 2.4 s of a
     first ``hiform run``). An always-inlined implementation only needs its typing, which
-    ``generic`` does anyway, so here it is wrapped in its dispatcher and cached as Numba would,
-    and compiled only if a caller does call it. Templates laid out otherwise are left as they are.
+    ``generic`` does anyway, so here it is wrapped in its dispatcher, cached as Numba would, and
+    barred from compiling (``_can_compile = False``): only its typing is ever taken from it.
+    Templates laid out otherwise are left as they are.
     """
     from types import FunctionType
 
