@@ -10,7 +10,7 @@ from hiform.cli import main
 
 
 def test_run_json_has_the_documented_fields(capsys):
-    assert main(["run", "--controller", "lqr-i", "--reference", "step", "--duration", "3", "--json"]) == 3  # a short run ends unsettled: exit status 3
+    assert main(["run", "--controller", "lqr-i", "--reference", "step", "--duration", "3", "--json"]) == 3  # unsettled
     out = json.loads(capsys.readouterr().out)
     for key in ("controller", "reference", "duration_s", "names", "status", "hiform_version",
                 "KE_max_J", "t_PE_s", "d_min_m", "final_position_m", "min_separation_m"):
@@ -20,7 +20,7 @@ def test_run_json_has_the_documented_fields(capsys):
 
 
 def test_run_writes_result_and_figure(tmp_path, capsys):
-    assert main(["run", "--controller", "smc-pd", "--duration", "2", "--out", str(tmp_path)]) == 3  # a short run ends unsettled: exit status 3
+    assert main(["run", "--controller", "smc-pd", "--duration", "2", "--out", str(tmp_path)]) == 3  # unsettled
     assert "smc-pd" in capsys.readouterr().out
     for name in ("result.npz", "summary.json", "trajectory_3d.png"):
         assert (tmp_path / name).stat().st_size > 0
@@ -88,7 +88,7 @@ def test_cost_errors_say_how_much_and_what_to_change():
 def test_absurd_thread_counts_are_capped_with_a_warning(capsys):
     import os
 
-    assert main(["run", "--duration", "1", "--threads", "1000", "--json"]) == 3  # a short run ends unsettled: exit status 3
+    assert main(["run", "--duration", "1", "--threads", "1000", "--json"]) == 3  # unsettled
     err = capsys.readouterr().err
     assert f"threads = 1000 is more than this machine's {os.cpu_count()} CPUs" in err
 
@@ -149,10 +149,10 @@ def test_controllers_by_reference(tmp_path, capsys):
         "    raise RuntimeError('no gains')\n"
         "def wrong():\n"
         "    return object()\n")
-    assert main(["run", "--controller", f"{law_file}:make", "--duration", "0.2", "--json"]) == 3  # a short run ends unsettled: exit status 3
+    assert main(["run", "--controller", f"{law_file}:make", "--duration", "0.2", "--json"]) == 3  # unsettled
     assert json.loads(capsys.readouterr().out)["status"] == "success"
     assert main(["run", "--controller", "hiform.examples.custom_pd:make_controller", "--duration",
-                 "0.2", "--json"]) == 3  # a short run ends unsettled: exit status 3
+                 "0.2", "--json"]) == 3  # unsettled
     capsys.readouterr()
     for ref, words in ((f"{law_file}:broken", "the factory raised RuntimeError: no gains"),
                        (f"{law_file}:wrong", "does not follow hiform's controller protocol"),
@@ -173,7 +173,7 @@ def test_threads_do_not_change_the_cli_figures(tmp_path, capsys):
     save_formation(tree_formation(111, branching=10), path)
     outs = []
     for threads in ("1", "2"):
-        assert main(["run", "--formation", path, "--duration", "2", "--threads", threads, "--json"]) == 3  # a short run ends unsettled: exit status 3
+        assert main(["run", "--formation", path, "--duration", "2", "--threads", threads, "--json"]) == 3  # unsettled
         out = json.loads(capsys.readouterr().out)
         out.pop("wall_time_s")
         outs.append(out)

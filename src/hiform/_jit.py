@@ -15,7 +15,8 @@ any of them compiles every kernel again (:func:`kernel_sources_digest`).
 
 **Numba internals used** (hence the upper bound on numba in ``pyproject.toml``): the cache
 locators ``numba.core.caching.CacheImpl._locator_classes``, ``UserProvidedCacheLocator``
-(``NUMBA_CACHE_DIR``), ``InTreeCacheLocator``, ``UserWideCacheLocator`` (the digest above); the overload templates' ``generic`` and
+(``NUMBA_CACHE_DIR``), ``InTreeCacheLocator``, ``UserWideCacheLocator`` (the digest
+above); the overload templates' ``generic`` and
 ``_build_impl`` (:func:`_type_once`). Each is used only if this Numba has it laid out so.
 """
 

@@ -413,7 +413,8 @@ def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0
         "dt_s": float(dt_s), "method": "sampled", "control_rate_hz": float(run.control_rate_hz),
         "plant_step_s": float(run.timing.h), "record_every": int(record_every),
         "network": run.network.as_dict(), "faults": [f.text() for f in run.faults],
-        "ground": False if run.ground is None else run.ground.as_dict(), "seed": run.seed, "clock_phase": run.clock_phase,
+        "ground": False if run.ground is None else run.ground.as_dict(), "seed": run.seed,
+        "clock_phase": run.clock_phase,
         "discrete_design": run.discrete_design, "hiform_version": hiform.__version__,
         "wall_time_s": time.perf_counter() - wall0, "compiled": prob.kernel != "python",
     }

@@ -10,6 +10,9 @@
   run compiles only what it uses.
 * :mod:`~hiform.engine.dispatch` -- the dispatcher (:func:`integrate`); :mod:`~hiform.engine.threads` -- the
   session-compiled variants (threads, user laws without a cache key, plain Python).
+* :mod:`~hiform.engine.sampled` -- the sampled-data loop (laws at their sample instants, inputs
+  held, links, faults, the ground); :mod:`~hiform.engine.sampling` -- its time grid, bundles and
+  entry point (:func:`~hiform.engine.sampling.integrate_sampled`).
 """
 
 from __future__ import annotations

@@ -16,7 +16,8 @@ case that is 22 of 2,500 steps. Laws without a stiff gradient run ROS34PW2 expli
 
 On one thread each drone's four stages are done at once, leaders first (:func:`rosw_step`;
 paper step 50 -> 44 ms); split over threads the step goes stage by stage
-(:func:`rosw_step_staged`), with the same arithmetic, bit for bit.
+(``_rosw_staged_step`` of :mod:`hiform.engine.loop`, run by :func:`~hiform.engine.loop.run_staged`),
+with the same arithmetic, bit for bit.
 """
 
 from __future__ import annotations
@@ -252,7 +253,8 @@ def rosw_step(law, gs, h, rec, z, drones, refs, modes, ev, rw, out, s):
     """Step ``gs`` (from ``t = gs h``) of all drones on one thread, each drone's four stages at
     once, leaders first; records the step's start as sample ``rec`` of ``out`` when ``rec >= 0``.
 
-    The same arithmetic as :func:`rosw_step_staged` (bit for bit), in one pass over the drones:
+    The same arithmetic as the staged step of :func:`hiform.engine.loop.run_staged` (bit for
+    bit), in one pass over the drones:
     a drone's stages need only its leader's stage states (its positions and velocities, kept in
     ``rw.LSR``) and stage solutions ``rw.K``. Writes the new states to ``rw.D`` (``z`` is left
     as it was, for a redo), the evaluation at the step's start to ``ev`` and the mode-change
