@@ -382,12 +382,10 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
     from hiform.engine.problem import get_controller
     from hiform.engine.sampling import STATUS_NAMES, fault_arrays, integrate_sampled, sampled_timing
     from hiform.network import Network
-    from hiform.simulation import _checked_faults, _checked_seed, event_list, network_statistics
+    from hiform.simulation import (check_sampled_options, checked_faults, checked_seed, event_list,
+                                   network_statistics)
 
-    for name, value in (("method", method), ("substeps", substeps), ("threads", threads)):
-        if value is not None and not (name == "threads" and value == 1):
-            raise ConfigError(f"{name} is for the continuous loop; the sampled-data loop integrates "
-                              f"the held plant by RK4 (control_rate_hz = {control_rate_hz:g})")
+    check_sampled_options(method, substeps, threads, control_rate_hz)
     timing = sampled_timing(control_rate_hz, float(dt_s), bool(clock_phase))
     ctrls = [get_controller(c) for c in ctrls]
     if discrete_design:
@@ -397,9 +395,9 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
         prob.controller, _run_duration_s(duration_s, probs[0], cases[0]), dt_s, "rk4", 1, record_every)
     default_net = getattr(formation, "network", None) or Network()
     nets = _per_sample(default_net if network is None else network, b, "network")
-    seeds = [_checked_seed(s) for s in _per_sample(list(seed) if isinstance(seed, np.ndarray) else seed,
+    seeds = [checked_seed(s) for s in _per_sample(list(seed) if isinstance(seed, np.ndarray) else seed,
                                                    b, "seed")]
-    per_faults = [_checked_faults(f) for f in faults]
+    per_faults = [checked_faults(f) for f in faults]
     f_time, f_kind = fault_arrays(prob, per_faults, n)
     status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
         prob, timing, n_out, int(record_every), nets, f_time, f_kind, as_ground(ground),

@@ -27,7 +27,8 @@ from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.references import Reference
 from hiform.result import ExitStatus, SimResult
 
-__all__ = ["simulate", "CONTROLLERS", "get_controller", "METHODS", "DEFAULT_INTEGRATION",
+__all__ = ["simulate", "prepare", "run", "check_sampled_options", "checked_seed", "checked_faults",
+           "sampled_setup", "sampled_result", "CONTROLLERS", "get_controller", "METHODS", "DEFAULT_INTEGRATION",
            "closed_loop_problem", "ClosedLoopProblem", "resolve_timing", "default_duration_s",
            "SECONDS_PER_EXTRA_LEVEL", "COARSE_DT_S"]
 
@@ -155,7 +156,8 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
              method: str | None = None, record_every: int = 1, model: QuadParams = PAPER_PARAMS,
              plant_mass_kg: np.ndarray | None = None, threads: int | None = None,
              control_rate_hz: float | None = None, network=None, faults=None, ground: bool | Ground = False,
-             seed: int = 0, clock_phase: bool = False, discrete_design: bool = True) -> SimResult:
+             seed: int = 0, clock_phase: bool = False, discrete_design: bool = True,
+             controller_settings: dict | None = None) -> SimResult:
     """Fly a formation: the continuous-time closed loop of every drone, sampled every ``dt_s``.
 
     A follower's setpoint is its leader's current position plus its offset, and its setpoint
@@ -221,6 +223,13 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         With a control rate, run the controller's design for that period
         (:meth:`~hiform.control.base.Controller.sampled`; LQR-I: ``control.dlqr``); False holds
         the continuous design (the paper's LQR-I gains diverge when held, even at 2 kHz).
+    controller_settings : dict, optional
+        A built-in controller's settings table (a gains file's ``[lqr-i]`` or ``[smc-pd]``
+        table, :mod:`hiform.control.settings`), the controller given by name.
+
+    :func:`simulate` builds the run's :class:`~hiform.runspec.RunSpec`
+    (:meth:`~hiform.runspec.RunSpec.from_kwargs`, every keyword but ``threads``) and flies it
+    (:func:`run`).
 
     Returns
     -------
@@ -237,47 +246,103 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
     ((101, 10, 12), 'success', 'unsettled')
     """
     wall0 = time.perf_counter()
-    case_obj = get_case(case)
-    if control_rate_hz is not None or network is not None or faults or ground or clock_phase:
-        return _simulate_sampled(formation, controller, reference, duration_s, dt_s=dt_s,
-                                 case=case_obj, substeps=substeps, method=method,
-                                 record_every=record_every, model=model,
-                                 plant_mass_kg=plant_mass_kg, threads=threads,
-                                 control_rate_hz=control_rate_hz, network=network, faults=faults,
-                                 ground=ground, seed=seed, clock_phase=clock_phase,
-                                 discrete_design=discrete_design, wall0=wall0)
-    if getattr(formation, "network", None) is not None:
-        warnings.warn("the formation's [network] table applies to sampled-data control only: give "
-                      "control_rate_hz (--rate-hz) to fly it; this run is the continuous loop",
-                      HiformWarning, stacklevel=2)
-    prob = closed_loop_problem(formation, controller, reference, case=case_obj, model=model,
-                               plant_mass_kg=plant_mass_kg)
+    from hiform.runspec import RunSpec
+
+    spec = RunSpec.from_kwargs(
+        formation, controller, reference, duration_s, dt_s=dt_s, case=case, substeps=substeps,
+        method=method, record_every=record_every, model=model, plant_mass_kg=plant_mass_kg,
+        control_rate_hz=control_rate_hz, network=network, faults=faults, ground=ground, seed=seed,
+        clock_phase=clock_phase, discrete_design=discrete_design,
+        controller_settings=controller_settings)
+    return run(spec, threads=threads, _wall0=wall0)
+
+
+def prepare(spec):
+    """Resolve a :class:`~hiform.runspec.RunSpec` once into what its loop flies, a namespace:
+    ``spec``, ``sampled``, ``prob`` (the :class:`ClosedLoopProblem`: arrays and design), ``ctrl``,
+    ``case``, ``duration_s``, ``n_out``, and for the continuous loop ``method``, ``substeps``,
+    ``h`` (:func:`resolve_timing`), for the sampled-data loop those of :func:`sampled_setup`."""
+    from types import SimpleNamespace
+
+    ctrl = spec.controller_object()
+    case_obj = get_case(spec.case)
+    if spec.sampled:
+        prep = sampled_setup(spec.formation, ctrl, spec.reference, spec.duration_s, dt_s=spec.dt_s,
+                             case=case_obj, record_every=spec.record_every, model=spec.model,
+                             plant_mass_kg=spec.plant_mass_kg, control_rate_hz=spec.control_rate_hz,
+                             network=spec.network, faults=list(spec.faults),
+                             ground=False if spec.ground is None else spec.ground, seed=spec.seed,
+                             clock_phase=spec.clock_phase, discrete_design=spec.discrete_design)
+        prep.spec, prep.sampled = spec, True
+        return prep
+    prob = closed_loop_problem(spec.formation, ctrl, spec.reference, case=case_obj, model=spec.model,
+                               plant_mass_kg=spec.plant_mass_kg)
     ctrl = prob.controller
     duration_s, n_out, method, substeps, h = resolve_timing(
-        ctrl, _run_duration_s(duration_s, prob, case_obj), dt_s, method, substeps, record_every)
-    status, rec, drone, step, comp, z, outs = integrate(prob, n_out, h, substeps, method,
-                                                         int(record_every), model, threads)
-    exit_status, message = _exit_of_run(prob, n_out, dt_s, status, drone, step, comp, z)
+        ctrl, _run_duration_s(spec.duration_s, prob, case_obj), spec.dt_s, spec.method, spec.substeps,
+        spec.record_every)
+    return SimpleNamespace(spec=spec, sampled=False, prob=prob, ctrl=ctrl, case=case_obj,
+                           duration_s=duration_s, n_out=n_out, method=method, substeps=substeps, h=h,
+                           dt_s=spec.dt_s, record_every=int(spec.record_every), model=spec.model)
+
+
+def run(spec, *, threads: int | None = None, _wall0: float | None = None) -> SimResult:
+    """Fly a :class:`~hiform.runspec.RunSpec`: :func:`prepare` it, run the continuous or the
+    sampled-data loop, and return the :class:`SimResult` with its outcome; its ``settings`` name
+    the spec's :meth:`~hiform.runspec.RunSpec.digest` (``"spec_digest"``). ``threads``: as in
+    :func:`simulate` (execution only; the continuous loop)."""
+    wall0 = time.perf_counter() if _wall0 is None else _wall0
+    if spec.sampled:
+        from hiform.engine.sampling import integrate_sampled
+
+        check_sampled_options(None, None, threads, spec.control_rate_hz)
+        prep = prepare(spec)
+        n = prep.prob.z0.shape[0]
+        status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
+            prep.prob, prep.timing, prep.n_out, prep.record_every, prep.network, prep.f_time,
+            prep.f_kind, prep.ground, np.full(n, prep.seed, dtype=np.int64), prep.clock_phase)
+        return sampled_result(prep, status, rec, drone, step, comp, z, out, st, stats, wall0,
+                              spec_digest=spec.digest())
+    prep = prepare(spec)
+    prob, ctrl, dt_s, model = prep.prob, prep.ctrl, prep.dt_s, prep.model
+    status, rec, drone, step, comp, z, outs = integrate(prob, prep.n_out, prep.h, prep.substeps,
+                                                         prep.method, prep.record_every, model, threads)
+    exit_status, message = _exit_of_run(prob, prep.n_out, dt_s, status, drone, step, comp, z)
     settings = {
         "controller": ctrl.name,
         "controller_settings": ctrl.settings(),
-        "reference": prob.reference.name, "case": case_obj.name, "duration_s": float(duration_s),
-        "dt_s": float(dt_s), "substeps": int(substeps), "method": method,
-        "record_every": int(record_every), "hiform_version": hiform.__version__,
+        "reference": prob.reference.name, "case": prep.case.name, "duration_s": float(prep.duration_s),
+        "dt_s": float(dt_s), "substeps": int(prep.substeps), "method": prep.method,
+        "record_every": int(prep.record_every), "hiform_version": hiform.__version__,
+        "spec_digest": spec.digest(),
         "wall_time_s": time.perf_counter() - wall0,
         "compiled": prob.kernel != "python",
     }
-    return _sim_result(prob, ctrl, rec, dt_s * record_every, outs, model=model, status=exit_status,
+    return _sim_result(prob, ctrl, rec, dt_s * prep.record_every, outs, model=model, status=exit_status,
                        message=message, settings=settings)
 
 
-def _checked_seed(seed) -> int:
+def check_sampled_options(method, substeps, threads, control_rate_hz) -> None:
+    """Refuse the continuous loop's options (``method``, ``substeps``, ``threads`` other than 1)
+    with a control rate: the sampled-data loop integrates the held plant by RK4."""
+    if control_rate_hz is None:
+        return
+    for name, value in (("method", method), ("substeps", substeps), ("threads", threads)):
+        if value is not None and not (name == "threads" and value == 1):
+            raise ConfigError(f"{name} is for the continuous loop; the sampled-data loop integrates "
+                              f"the held plant by RK4 (control_rate_hz = {control_rate_hz:g})")
+
+
+def checked_seed(seed) -> int:
+    """``seed`` as an int in [0, 2**63), or a one-line :class:`ConfigError`."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
         raise ConfigError(f"seed must be an integer in [0, 2**63), got {shown(seed)}")
     return int(seed)
 
 
-def _checked_faults(faults) -> list:
+def checked_faults(faults) -> list:
+    """``faults`` (None, one, or a list of :class:`~hiform.network.Fault` or ``NAME@SECONDS[:KIND]``
+    strings) as a list of :class:`~hiform.network.Fault`."""
     from hiform.network import Fault, parse_fault
 
     if faults is None:
@@ -327,27 +392,6 @@ def event_list(prob, stats) -> list[dict]:
              "new_leader": name(e[3])} for e in stats.events[:k]]
 
 
-def _simulate_sampled(formation, controller, reference, duration_s, *, dt_s, case, substeps,
-                      method, record_every, model, plant_mass_kg, threads, control_rate_hz,
-                      network, faults, ground, seed, clock_phase, discrete_design, wall0):
-    """:func:`simulate` in the sampled-data mode (its parameters)."""
-    from hiform.engine.sampling import integrate_sampled
-
-    for name, value in (("method", method), ("substeps", substeps), ("threads", threads)):
-        if value is not None and not (name == "threads" and value == 1) and control_rate_hz is not None:
-            raise ConfigError(f"{name} is for the continuous loop; the sampled-data loop integrates "
-                              f"the held plant by RK4 (control_rate_hz = {control_rate_hz:g})")
-    run = sampled_setup(formation, controller, reference, duration_s, dt_s=dt_s, case=case,
-                        record_every=record_every, model=model, plant_mass_kg=plant_mass_kg,
-                        control_rate_hz=control_rate_hz, network=network, faults=faults, ground=ground,
-                        seed=seed, clock_phase=clock_phase, discrete_design=discrete_design)
-    n = run.prob.z0.shape[0]
-    status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
-        run.prob, run.timing, run.n_out, int(record_every), run.network, run.f_time, run.f_kind,
-        run.ground, np.full(n, run.seed, dtype=np.int64), bool(clock_phase))
-    return sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0)
-
-
 def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, case="nominal",
                   record_every=1, model=PAPER_PARAMS, plant_mass_kg=None, control_rate_hz=None,
                   network=None, faults=None, ground=False, seed=0, clock_phase=False,
@@ -366,7 +410,7 @@ def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, ca
         raise ConfigError("network, faults, ground and clock_phase need sampled-data control: "
                           "give control_rate_hz (e.g. 100)")
     case = get_case(case)
-    seed = _checked_seed(seed)
+    seed = checked_seed(seed)
     if not (isinstance(dt_s, (int, float, np.floating)) and np.isfinite(dt_s) and dt_s > 0):
         raise ConfigError(f"dt_s must be a positive number of seconds, got {shown(dt_s)}")
     timing = sampled_timing(control_rate_hz, float(dt_s), bool(clock_phase))
@@ -386,7 +430,7 @@ def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, ca
     ctrl = prob.controller
     duration_s, n_out, _, _, _ = resolve_timing(
         ctrl, _run_duration_s(duration_s, prob, case), dt_s, "rk4", 1, record_every)
-    faults = _checked_faults(faults)
+    faults = checked_faults(faults)
     f_time, f_kind = fault_arrays(prob, faults)
     return SimpleNamespace(prob=prob, ctrl=ctrl, timing=timing, n_out=n_out, network=network, faults=faults,
                            f_time=f_time, f_kind=f_kind, seed=seed, case=case, duration_s=duration_s,
@@ -396,7 +440,7 @@ def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, ca
 
 
 def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0, *,
-                   exit_status=None, message=None, drone_status=None) -> SimResult:
+                   exit_status=None, message=None, drone_status=None, spec_digest=None) -> SimResult:
     """The :class:`SimResult` of a sampled-data run from its :func:`sampled_setup` ``run`` and the
     loop's outputs (those of :func:`hiform.engine.sampling.integrate_sampled`); ``exit_status``,
     ``message`` and ``drone_status`` override what the loop's status says (the runtime's
@@ -416,6 +460,7 @@ def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0
         "ground": False if run.ground is None else run.ground.as_dict(), "seed": run.seed,
         "clock_phase": run.clock_phase,
         "discrete_design": run.discrete_design, "hiform_version": hiform.__version__,
+        **({} if spec_digest is None else {"spec_digest": spec_digest}),
         "wall_time_s": time.perf_counter() - wall0, "compiled": prob.kernel != "python",
     }
     return _sim_result(

@@ -19,7 +19,7 @@ from hiform.studies.spec import DRAWS_PER_DRONE, Study
 
 __all__ = ["formation_of", "controller_of", "case_of", "masses_of", "duration_of", "batch_key",
            "groups_of", "Chunk", "plan_chunks", "default_chunk", "run_bytes", "BatchArgs",
-           "batch_args", "drawn_values"]
+           "batch_args", "drawn_values", "scenario_settings"]
 
 _FORMATIONS: dict = {}
 _CONTROLLERS: dict = {}
@@ -319,6 +319,28 @@ class BatchArgs:
                               _buffers=buffers, **self.sim_kwargs)
 
 
+def _run_scenario(study: Study, i: int):
+    """Run ``i``'s values, its scenario (drawn values applied), formation and draws."""
+    values = study.run_values(i)
+    s = scenario(values)
+    formation = formation_of(s)
+    drawn = drawn_values(study, i, formation)
+    for k, v in drawn.items():
+        if k.startswith("plant.mass_kg.drone."):
+            s.mass_drone[k[len("plant.mass_kg.drone."):]] = v
+        else:
+            p, arg = parse_key(k, k)
+            p.apply(s, v, arg)
+    return values, s, formation, drawn
+
+
+def scenario_settings(study: Study, index: int) -> tuple[str, dict]:
+    """Run ``index``'s controller name and settings table, as :func:`controller_of` designs it
+    (:meth:`hiform.runspec.RunSpec.from_sweep_row`)."""
+    _, s, _, _ = _run_scenario(study, int(index))
+    return s.controller, _table(s, s.controller)
+
+
 def batch_args(study: Study, indices) -> BatchArgs:
     """The batch of runs ``indices`` (which must share a batch key)."""
     cols, ctrls, refs, cases, masses = [], [], [], [], []
@@ -326,16 +348,7 @@ def batch_args(study: Study, indices) -> BatchArgs:
     formation = None
     s = None
     for i in indices:
-        values = study.run_values(int(i))
-        s = scenario(values)
-        formation = formation_of(s)
-        drawn = drawn_values(study, int(i), formation)
-        for k, v in drawn.items():
-            if k.startswith("plant.mass_kg.drone."):
-                s.mass_drone[k[len("plant.mass_kg.drone."):]] = v
-            else:
-                p, arg = parse_key(k, k)
-                p.apply(s, v, arg)
+        values, s, formation, drawn = _run_scenario(study, int(i))
         k_ = batch_key(s, formation)
         if key is not None and k_ != key:
             raise ConfigError("runs of one chunk need one batch key")  # pragma: no cover
