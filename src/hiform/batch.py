@@ -9,6 +9,7 @@ check. Large batches use Numba's threads (see :func:`hiform.simulation.simulate`
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
@@ -23,7 +24,8 @@ from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.result import ExitStatus, SimResult
 from hiform.engine import STATUS_OK, ClosedLoopProblem, closed_loop_problem, integrate
 from hiform.engine.dispatch import check_memory, checked_threads
-from hiform.simulation import _exit_of_run, _run_duration_s, resolve_timing
+from hiform.runspec import RunSpec
+from hiform.simulation import _exit_of_run, _run_duration_s, default_duration_s, resolve_timing
 
 __all__ = ["BatchResult", "simulate_batch", "monte_carlo"]
 
@@ -102,7 +104,7 @@ class BatchResult:
                          names=self.names, leader=self.leader, level=self.level,
                          offset_m=self.offset_m, mass_kg=self.mass_kg[b], g=self.g,
                          status=self.status, message=self.message,
-                         settings=dict(self.settings, sample=b),
+                         settings=_sample_settings(self.settings, b),
                          aux={k: v[b] for k, v in self.aux.items()},
                          events=tuple(self.events[b]) if self.events else (),
                          drone_status=None if self.drone_status is None else tuple(self.drone_status[b]),
@@ -110,6 +112,14 @@ class BatchResult:
                          network=self.network[b] if self.network else {},
                          crashed_at_s=None if self.crashed_at_s is None else self.crashed_at_s[b],
                          impact_mps=None if self.impact_mps is None else self.impact_mps[b]))
+
+
+def _sample_settings(settings: dict, b: int) -> dict:
+    """Sample ``b``'s settings: the batch's, with its own ``spec_digest`` (a batch of specs)."""
+    out = dict(settings, sample=b)
+    if isinstance(out.get("spec_digest"), list):
+        out["spec_digest"] = out["spec_digest"][b]
+    return out
 
 
 def _per_sample(value, n: int, label: str) -> list:
@@ -267,8 +277,14 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
                    model: QuadParams = PAPER_PARAMS, threads: int | None = None,
                    control_rate_hz: float | None = None, network=None, faults=None,
                    ground=False, seed=0, clock_phase: bool = False,
-                   discrete_design: bool = True, _buffers: dict | None = None) -> BatchResult:
+                   discrete_design: bool = True, controller_settings=None,
+                   _buffers: dict | None = None) -> BatchResult:
     """Fly B independent samples of a formation in one compiled call.
+
+    ``simulate_batch([spec, spec2, ...])`` flies a list of :class:`~hiform.runspec.RunSpec`
+    (sample b is ``specs[b]``; they must share what a batch shares: formation, timing, model and
+    the sampled-data settings but the network, faults and seed); ``threads`` applies, the other
+    keywords must be left at their defaults.
 
     Parameters
     ----------
@@ -296,6 +312,9 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     seed : int or list of int
         Seed of the keyed draws, shared or one per sample: ``simulate_batch(...).result(b)``
         equals :func:`hiform.simulate` with sample b's settings.
+    controller_settings : dict or list of dict, optional
+        Settings tables of built-in controllers given by name (as in :func:`hiform.simulate`),
+        shared or one per sample.
 
     Returns
     -------
@@ -311,6 +330,18 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     (3, 101, 10, 12)
     """
     wall0 = time.perf_counter()
+    if isinstance(formation, (list, tuple)) and formation and all(isinstance(f, RunSpec) for f in formation):
+        return _batch_of_specs(list(formation), threads=threads, buffers=_buffers, wall0=wall0,
+                               given={k: v for k, v in locals().items() if k in _SPEC_KEYWORDS})
+    if controller_settings is not None:
+        from hiform.control.settings import controller_from_settings
+
+        names = controller if isinstance(controller, (list, tuple)) else None
+        tables = controller_settings if isinstance(controller_settings, (list, tuple)) else None
+        b_ = len(names or tables or [0])
+        controller = [controller_from_settings(
+            (names or [controller] * b_)[j], dict((tables or [controller_settings] * b_)[j]),
+            where="controller_settings") for j in range(b_)]
     sampled = control_rate_hz is not None
     if not sampled and (network is not None or faults or ground or clock_phase):
         raise ConfigError("network, faults, ground and clock_phase need sampled-data control: "
@@ -431,6 +462,73 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
         failed_at_s=fail, network=tuple(net_stats),
         crashed_at_s=np.asarray(st.down_t, dtype=float).reshape(b, n).copy() if as_ground(ground) else None,
         impact_mps=np.asarray(st.impact, dtype=float).reshape(b, n).copy() if as_ground(ground) else None)
+
+
+BATCH_EXECUTION_ONLY = ("threads", "n_samples", "_buffers")
+"""Keywords of :func:`simulate_batch` that are not fields of :class:`~hiform.runspec.RunSpec`:
+how a batch is executed (``n_samples``: how many copies of one spec)."""
+
+_SPEC_KEYWORDS = ("controller", "reference", "duration_s", "n_samples", "case", "plant_mass_kg", "dt_s",
+                  "substeps", "method", "record_every", "model", "control_rate_hz", "network", "faults",
+                  "ground", "seed", "clock_phase", "discrete_design", "controller_settings")
+
+_SHARED_FIELDS = ("formation", "dt_s", "record_every", "method", "substeps", "model", "control_rate_hz",
+                  "ground", "clock_phase", "discrete_design")
+"""What the samples of a batch of specs must share (besides the resolved duration)."""
+
+
+def _batch_of_specs(specs: list, *, threads, buffers, wall0, given) -> BatchResult:
+    """:func:`simulate_batch` of a list of :class:`~hiform.runspec.RunSpec`: one batch whose
+    sample b is ``specs[b]`` (the keywords of the batch built from the specs' fields)."""
+    import inspect
+
+    from hiform.cases import get_case
+    from hiform.formation import paper_formation
+    from hiform.references import get_reference
+
+    defaults = inspect.signature(simulate_batch).parameters
+    for k, v in given.items():
+        default = defaults[k].default
+        if not (v is default or (not isinstance(v, (np.ndarray, list, tuple)) and v == default)):
+            raise ConfigError(f"simulate_batch of RunSpecs takes its settings from the specs, not {k}=")
+    first = specs[0]
+    for j, s in enumerate(specs[1:], 1):
+        for name in _SHARED_FIELDS:
+            if name == "formation":
+                same = s.formation is first.formation or (
+                    s.formation is not None and first.formation is not None
+                    and s.formation.to_dict() == first.formation.to_dict())
+            else:
+                same = getattr(s, name) == getattr(first, name)
+            if not same:
+                raise ConfigError(f"batch of specs: spec {j}'s {name} differs from spec 0's (a batch shares "
+                                  f"formation, timing, model and sampled-data settings)")
+    formation = first.formation if first.formation is not None else paper_formation()
+    durations = {s.duration_s if s.duration_s is not None else
+                 default_duration_s(get_reference(s.reference), get_case(s.case), formation.depth)
+                 for s in specs}
+    if len(durations) != 1:
+        raise ConfigError(f"batch of specs: the runs' durations differ ({sorted(durations)} s)")
+    masses = []
+    for s in specs:
+        m = s.plant_mass_kg
+        if m is None:
+            m = get_case(s.case).plant(formation, s.model).mass_kg
+        masses.append(np.broadcast_to(np.asarray(m, dtype=float), (formation.n_drones,)))
+    sampled = first.control_rate_hz is not None
+    kw = dict(case=[s.case for s in specs], plant_mass_kg=np.array(masses), dt_s=first.dt_s,
+              substeps=first.substeps, method=first.method, record_every=first.record_every,
+              model=first.model, threads=threads, _buffers=buffers)
+    if sampled:
+        kw.update(control_rate_hz=first.control_rate_hz, network=[s.network for s in specs],
+                  faults=[list(s.faults) for s in specs], ground=first.ground or False,
+                  seed=[s.seed for s in specs], clock_phase=first.clock_phase,
+                  discrete_design=first.discrete_design)
+    batch = simulate_batch(formation, [s.controller_object() for s in specs], [s.reference for s in specs],
+                           durations.pop(), **kw)
+    settings = dict(batch.settings, spec_digest=[s.digest() for s in specs],
+                    wall_time_s=time.perf_counter() - wall0)
+    return dataclasses.replace(batch, settings=settings)
 
 
 def monte_carlo(formation=None, controller="lqr-i", reference="step", n_samples: int = 1000, *,

@@ -197,54 +197,33 @@ def _ordinal(k: int) -> str:
 
 
 def _cmd_run(args) -> int:
-    from hiform.cases import get_case
-    from hiform.formation import load_formation, paper_formation
+    from hiform.formation import paper_formation
     from hiform.metrics import level_error_stats, to_json_metrics
     from hiform.outcome import outcome_json
-    from hiform.references import get_reference
     from hiform.result import Outcome
-    from hiform.errors import ConfigError
-    from hiform.simulation import MAX_OUTPUT_STEPS, default_duration_s, get_controller, simulate
+    from hiform.runspec import RunSpec, run
 
     if args.animate is not None:
         from hiform.report.animate import check_out_path
 
         check_out_path(args.animate)  # before the run: a bad name is a one-line error at once
-    formation = load_formation(args.formation) if args.formation else paper_formation()
+    spec = RunSpec.from_cli(args)
+    formation = spec.formation if spec.formation is not None else paper_formation()
     overridden = sum(1 for g in formation.gains if g)
     if overridden and args.controller != "smc-pd":
         print(f"hiform: warning: {args.formation}: the gain overrides of {overridden} drone"
               f"{'s' if overridden != 1 else ''} apply to smc-pd only; {args.controller} flies "
               f"with its gains shared by all drones", file=sys.stderr)
-    duration_s = args.duration
-    if duration_s is None:
-        duration_s = default_duration_s(get_reference(args.reference), get_case(args.case),
-                                        formation.depth)
-    ratio = duration_s / args.dt  # simulate() refuses a run of too many steps, in one line
-    n_out = int(round(ratio)) if ratio < MAX_OUTPUT_STEPS else 1
-    if args.gains is not None:
-        from hiform.control.settings import controller_from_settings, load_gains
+    record_every = spec.record_every
+    doubles = record_doubles(spec.controller_object())
+    from hiform.network.cli_args import network_summary_lines
 
-        gains = load_gains(args.gains)
-        if args.controller not in gains:
-            raise ConfigError(f"{args.gains}: no [{args.controller}] table for --controller "
-                              f"{args.controller} (tables: {', '.join(gains) or 'none'})")
-        controller = controller_from_settings(args.controller, gains[args.controller],
-                                              where=str(args.gains))
-    else:
-        controller = get_controller(args.controller)  # a name, or a factory run once here
-    doubles = record_doubles(controller)
-    record_every = args.record_every
-    if record_every is None:
-        record_every = auto_record_every(formation.n_drones, n_out, doubles)
-    from hiform.network.cli_args import network_kwargs, network_summary_lines
-
-    net = network_kwargs(args, formation)
-    result = simulate(formation, controller, args.reference, args.duration, dt_s=args.dt,
-                      case=args.case, substeps=args.substeps, method=args.method,
-                      record_every=record_every, threads=args.threads, **net)
+    net = spec.sampled
+    result = run(spec, threads=args.threads)
+    n_out = int(round(result.settings["duration_s"] / spec.dt_s))
     out = {
-        "controller": args.controller, "reference": args.reference, "case": args.case,
+        "controller": result.settings["controller"], "gains_file": spec.gains_file,
+        "reference": args.reference, "case": args.case,
         "duration_s": result.settings["duration_s"], "formation": str(args.formation or "paper"),
         "n_drones": formation.n_drones, "names": list(result.names),
         "status": result.status.value, "message": result.message,
@@ -262,13 +241,17 @@ def _cmd_run(args) -> int:
         out["network_stats"] = result.network
         out["events"] = list(result.events)
         out["drone_status"] = dict(zip(result.names, result.drone_status))
+    out["spec"] = spec.to_dict()
+    out["spec_digest"] = result.settings["spec_digest"]
     out["wall_time_s"] = result.settings["wall_time_s"]
     if args.out is not None:
+        from hiform.files import write_text_atomic
         from hiform.report.figures import plot_trajectories_3d, save, use_agg
 
         args.out.mkdir(parents=True, exist_ok=True)
         result.save(args.out / "result.npz")
-        (args.out / "summary.json").write_text(json.dumps(out, indent=1) + "\n")
+        write_text_atomic(args.out / "summary.json", json.dumps(out, indent=1) + "\n")
+        write_text_atomic(args.out / "spec.toml", spec.to_toml())
         use_agg()
         ax = plot_trajectories_3d(result)
         save(ax.figure, args.out / "trajectory_3d.png")
@@ -314,7 +297,8 @@ def _summary(out: dict, n: int, *, automatic: bool = True) -> str:
     from hiform.metrics.distances import SAFETY_DISTANCE_M
 
     lines = [
-        f"hiform {out['hiform_version']}: {out['controller']} on {out['reference']} "
+        f"hiform {out['hiform_version']}: {out['controller']}"
+        + (f" (gains {out['gains_file']})" if out.get("gains_file") else "") + f" on {out['reference']} "
         f"({out['case']}), {n} drones, {out['duration_s']:g} s: {out['outcome'].upper()} "
         f"({out['outcome_reason']})",
         f"  peak kinetic energy KE_max = {_fmt(out.get('KE_max_J'))} J",
@@ -351,7 +335,8 @@ def _summary(out: dict, n: int, *, automatic: bool = True) -> str:
                else "as asked")
         lines.append(f"  recorded every {_ordinal(k)} output sample ({out['record_dt_s']:g} s, "
                      f"{out['record_mib']:.0f} MiB) {why}; the metrics use the recorded samples")
-    lines.append(f"  wall time {out['wall_time_s']:.2f} s  (--json for every figure)")
+    digest = f", spec {out['spec_digest'][:12]}" if out.get("spec_digest") else ""
+    lines.append(f"  wall time {out['wall_time_s']:.2f} s{digest}  (--json for every figure)")
     return "\n".join(lines)
 
 

@@ -79,7 +79,9 @@ def _plain(value, where: str):
     if isinstance(value, (int, np.integer)):
         return int(value)
     if isinstance(value, (float, np.floating)):
-        return float(value)
+        if math.isnan(value):
+            raise ConfigError(f"{where}: expected a number, got nan")
+        return _finite_or_inf(float(value)) if value > 0 else ("-inf" if value == -math.inf else float(value))
     if value is None or isinstance(value, str):
         return value
     raise ConfigError(f"{where}: expected numbers, strings, lists or tables, got {shown(value)}")
@@ -98,7 +100,9 @@ def _finite_or_inf(x):
 
 
 def _inf_or_number(x):
-    return math.inf if isinstance(x, str) and x.strip().lower() == "inf" else x
+    if isinstance(x, str) and x.strip().lower() in ("inf", "-inf"):
+        return math.inf if x.strip()[0] != "-" else -math.inf
+    return x
 
 
 def _link_dict(s) -> dict:
@@ -399,7 +403,8 @@ class RunSpec:
             name = self.reference.name if isinstance(self.reference, Reference) else \
                 getattr(self.reference, "__name__", "callable")
             d["reference"] = {"name": name, "object": _named(self.reference)}
-        d["case"] = self.case if isinstance(self.case, str) else _plain(dataclasses.asdict(self.case), "case")
+        d["case"] = self.case if isinstance(self.case, str) else _plain(
+            {k: v for k, v in dataclasses.asdict(self.case).items() if v is not None}, "case")
         for name in ("duration_s", "dt_s", "record_every", "method", "substeps", "control_rate_hz",
                      "discrete_design", "clock_phase", "seed"):
             value = getattr(self, name)
@@ -442,6 +447,9 @@ class RunSpec:
             for k in ("mass_by_level_kg", "thrust_gain_by_level", "disturbance_onset_by_level_s"):
                 if c.get(k) is not None:
                     c[k] = tuple(_inf_or_number(v) for v in c[k])
+            for k in ("disturbance_N", "default_duration_s"):
+                if k in c:
+                    c[k] = _inf_or_number(c[k])
             kw["case"] = Case(**c)
         if "network" in kw:
             kw["network"] = _network_from(kw["network"])
@@ -558,8 +566,7 @@ class RunSpec:
                                                 shown_formation.depth)
             ratio = duration_s / args.dt
             n_out = int(round(ratio)) if ratio < MAX_OUTPUT_STEPS else 1
-            probe = cls(**base, record_every=1) if n_out >= 1 else None
-            ctrl = probe.controller_object() if probe is not None else None
+            ctrl = cls(**base, record_every=1).controller_object()  # refuses what the run would
             record_every = auto_record_every(shown_formation.n_drones, n_out, record_doubles(ctrl))
             return cls(**base, record_every=record_every, _designed=ctrl)
         return cls(**base, record_every=record_every)
