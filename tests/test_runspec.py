@@ -317,3 +317,15 @@ def test_a_spec_is_frozen_and_a_controller_object_is_described_not_held():
     assert d["controller"]["name"] == "lqr-i" and "LqrIntegral" in d["controller"]["object"]
     with pytest.raises(ConfigError, match="was an object"):
         RunSpec.from_dict(d)
+
+
+def test_the_docs_run_file_reads_as_documented():
+    import re
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "runspec.md").read_text()
+    block = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
+    spec = RunSpec.from_toml(block)
+    assert spec.formation.names == ("d0", "d1") and spec.controller == "smc-pd"
+    assert spec.network.link.latency_s == 0.02 and spec.faults == (Fault("d1", 12.0, "motor-off"),)
+    assert spec.controller_settings == {"k_factors": [40.0, 3.0, 3.0, 3.0]} and spec.ground == Ground()
+    assert RunSpec.from_toml(spec.to_toml()) == spec
