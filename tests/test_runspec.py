@@ -64,6 +64,8 @@ def test_same_spec_same_result_through_simulate_run_and_batch(kw):
     row = batch.result(1)
     assert same_arrays(row, by_run)
     assert row.settings["spec_digest"] == spec.digest()
+    for b in (0, 2):   # every row is its own spec's run
+        assert same_arrays(batch.result(b), run(others[b]))
     assert not np.array_equal(batch.x[0], batch.x[1])   # the rows are the specs, not copies
     if spec.sampled:
         assert by_run.drone_status == row.drone_status
@@ -172,7 +174,7 @@ def test_cli_names_the_controller_and_the_gains_file(tmp_path, capsys):
     assert out["spec"]["controller"] == f"{factory}:make_controller"
     main(["run", "--duration", "1", "--gains", str(gains), "--out", str(tmp_path / "o")])
     text = capsys.readouterr().out
-    assert text.startswith(f"hiform ") and f"lqr-i (gains {gains}) on step" in text.splitlines()[0]
+    assert text.startswith("hiform ") and f"lqr-i (gains {gains}) on step" in text.splitlines()[0]
     back = RunSpec.from_toml(tmp_path / "o" / "spec.toml")
     assert back.controller_settings == {"prefilter_tau_s": 0.3}
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["spec_digest"] == back.digest()
@@ -329,3 +331,13 @@ def test_the_docs_run_file_reads_as_documented():
     assert spec.network.link.latency_s == 0.02 and spec.faults == (Fault("d1", 12.0, "motor-off"),)
     assert spec.controller_settings == {"k_factors": [40.0, 3.0, 3.0, 3.0]} and spec.ground == Ground()
     assert RunSpec.from_toml(spec.to_toml()) == spec
+
+
+def test_controller_settings_by_keyword_in_simulate_and_simulate_batch():
+    tables = [{"prefilter_tau_s": 0.3}, {"r_diag": [1, 1, 2, 2]}]
+    batch = simulate_batch(controller="lqr-i", controller_settings=tables, duration_s=1.0)
+    for b, table in enumerate(tables):
+        one = simulate(controller="lqr-i", controller_settings=table, duration_s=1.0)
+        assert same_arrays(batch.result(b), one)
+        assert same_arrays(one, run(RunSpec(controller_settings=table, duration_s=1.0)))
+    assert not np.array_equal(batch.x[0], batch.x[1])

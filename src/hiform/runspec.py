@@ -275,6 +275,7 @@ class RunSpec:
         :class:`~hiform.errors.ConfigError` in one line."""
         from hiform.cases import get_case
         from hiform.engine.problem import plant_masses
+        from hiform.formation import paper_formation
         from hiform.references import get_reference
         from hiform.simulation import (checked_seed, check_sampled_options, default_duration_s,
                                        resolve_timing)
@@ -289,9 +290,8 @@ class RunSpec:
             raise ConfigError("network, faults, ground and clock_phase need sampled-data control: "
                               "give control_rate_hz (e.g. 100)")
         checked_seed(self.seed)
-        depth = 4 if self.formation is None else self.formation.depth
-        n = 10 if self.formation is None else self.formation.n_drones
-        duration = self.duration_s if self.duration_s is not None else default_duration_s(ref, case, depth)
+        flown = self.formation if self.formation is not None else paper_formation()
+        duration = self.duration_s if self.duration_s is not None else default_duration_s(ref, case, flown.depth)
         with warnings.catch_warnings():  # the run itself warns (prepare), once
             warnings.simplefilter("ignore", HiformWarning)
             if sampled:
@@ -310,12 +310,12 @@ class RunSpec:
 
                 from hiform.engine.sampling import fault_arrays
 
-                names = paper_names() if self.formation is None else self.formation.names
-                fault_arrays(SimpleNamespace(names=names, z0=np.empty((len(names), 0))), list(self.faults))
+                fault_arrays(SimpleNamespace(names=flown.names, z0=np.empty((flown.n_drones, 0))),
+                             list(self.faults))
             else:
                 resolve_timing(ctrl, duration, self.dt_s, self.method, self.substeps, self.record_every)
             if self.plant_mass_kg is not None:
-                plant_masses(self.plant_mass_kg, n)
+                plant_masses(self.plant_mass_kg, flown.n_drones)
 
     def controller_object(self):
         """The controller this spec flies, designed once (a name's design is shared by the
@@ -486,7 +486,8 @@ class RunSpec:
 
     @classmethod
     def from_toml(cls, path_or_text) -> "RunSpec":
-        """The spec of a run file (a path, or TOML text): a formation file's content (``drone``
+        """The spec of a run file (a :class:`~pathlib.Path` or a ``str`` ending in ``.toml``, else
+        TOML text): a formation file's content (``drone``
         tables, ``[levels.N]``, ``[network]``; none: the paper's formation) and a ``[run]`` table
         of the other fields (the keys of :meth:`to_dict`). A formation file with no ``[run]`` is
         the default run of that formation."""
@@ -543,7 +544,7 @@ class RunSpec:
         from hiform.simulation import MAX_OUTPUT_STEPS, default_duration_s
 
         formation = load_formation(args.formation) if args.formation else None
-        shown_formation = formation if formation is not None else paper_formation()
+        flown = formation if formation is not None else paper_formation()
         settings, gains_file = None, None
         if args.gains is not None:
             from hiform.control.settings import load_gains
@@ -553,7 +554,7 @@ class RunSpec:
                 raise ConfigError(f"{args.gains}: no [{args.controller}] table for --controller "
                                   f"{args.controller} (tables: {', '.join(gains) or 'none'})")
             settings, gains_file = gains[args.controller], str(args.gains)
-        net = network_kwargs(args, shown_formation)
+        net = network_kwargs(args, flown)
         base = dict(formation=formation, controller=args.controller, controller_settings=settings,
                     gains_file=gains_file, reference=args.reference, case=args.case,
                     duration_s=args.duration, dt_s=args.dt, substeps=args.substeps,
@@ -563,11 +564,11 @@ class RunSpec:
             duration_s = args.duration
             if duration_s is None:
                 duration_s = default_duration_s(get_reference(args.reference), get_case(args.case),
-                                                shown_formation.depth)
+                                                flown.depth)
             ratio = duration_s / args.dt
             n_out = int(round(ratio)) if ratio < MAX_OUTPUT_STEPS else 1
             ctrl = cls(**base, record_every=1).controller_object()  # refuses what the run would
-            record_every = auto_record_every(shown_formation.n_drones, n_out, record_doubles(ctrl))
+            record_every = auto_record_every(flown.n_drones, n_out, record_doubles(ctrl))
             return cls(**base, record_every=record_every, _designed=ctrl)
         return cls(**base, record_every=record_every)
 
@@ -593,12 +594,6 @@ class RunSpec:
                    dt_s=args.dt_s, record_every=args.record_every,
                    plant_mass_kg=tuple(float(v) for v in args.masses[0]), _designed=args.controllers[0],
                    **kw)
-
-
-def paper_names() -> tuple:
-    from hiform.formation import paper_formation
-
-    return paper_formation().names
 
 
 def prepare(spec: RunSpec):
