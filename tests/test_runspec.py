@@ -215,12 +215,12 @@ EVERYTHING = dict(
     controller="smc-pd", controller_settings={"k_factors": [40, 3, 3, 3], "levels": {2: {"z_P": 12.0}}},
     gains_file="gains.toml", reference="eight", duration_s=3.0, dt_s=0.005, record_every=2,
     control_rate_hz=200.0, discrete_design=False, clock_phase=True,
-    network=Network(link=LinkSettings(rate_hz=100.0, latency_s=0.013, jitter_s=0.0071, loss=0.1,
+    network=Network(link=LinkSettings(rate_hz=100.0, latency_s=0.03033685109329176, jitter_s=0.0071, loss=0.1,
                                       burst=GilbertElliott(p_good_to_bad=0.0123456789, p_bad_to_good=0.7),
                                       policy="extrapolate"),
                     links={"f4": LinkSettings(latency_s=0.1 / 3)}, timeout_s=math.inf),
     faults=("f4@1.1", "f7@0.3333333333:motor-off"), ground=Ground(crash_speed_mps=2.5),
-    plant_mass_kg=tuple(0.8 + 0.01 * np.arange(10) / 3), seed=2**40 + 1,
+    plant_mass_kg=tuple(0.8 + 0.01 * np.arange(10) / 3), seed=2**40 + 1,   # latency_s: not exact in ms
     case=Case(name="custom", thrust_gain_by_level=(1.0, 0.9), disturbance_N=-1.5,
               disturbance_onset_by_level_s=(math.inf, 0.5)))
 
