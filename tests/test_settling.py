@@ -56,14 +56,14 @@ def test_a_deep_vee_flies_longer_by_default_and_settles():
 
 
 def test_json_and_summary_say_unsettled(capsys):
-    assert main(["run", "--duration", "0.5", "--json"]) == 0
+    assert main(["run", "--duration", "0.5", "--json"]) == 3  # unsettled
     captured = capsys.readouterr()
     out = json.loads(captured.out)
     assert out["t_PE_s"] is None and out["settled"] is False and "band" in out["unsettled_reason"]
-    assert "ended unsettled" in captured.err
-    assert main(["run", "--duration", "0.5"]) == 0
+    assert "hiform: unsettled: the potential energy" in captured.err
+    assert main(["run", "--duration", "0.5"]) == 3  # unsettled
     summary = capsys.readouterr().out
-    assert "t_PE = n/a (the potential energy had not settled)" in summary and "ENDED UNSETTLED" in summary
+    assert "t_PE = n/a (the potential energy left its 2 % band" in summary and "ENDED UNSETTLED" in summary
     assert main(["run", "--duration", "25", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["settled"] is True and out["unsettled_reason"] is None
@@ -76,7 +76,7 @@ def test_a_coarse_output_step_is_warned_about(capsys):
     with warnings.catch_warnings():
         warnings.simplefilter("error", HiformWarning)
         simulate(controller="lqr-i", duration_s=1.0, dt_s=0.01)
-    assert main(["run", "--dt", "10", "--json"]) == 0
+    assert main(["run", "--dt", "10", "--json"]) == 3  # unsettled
     err = capsys.readouterr().err
     assert "hiform: warning: dt_s = 10 s is coarse" in err
 
@@ -93,9 +93,20 @@ def test_summary_marks_a_settled_energy_in_an_unsettled_run_and_close_pairs(tmp_
 
     path = tmp_path / "vee.toml"
     save_formation(generate_formation("vee", 30), path)
-    assert main(["run", "--formation", str(path), "--duration", "25"]) == 0
+    assert main(["run", "--formation", str(path), "--duration", "25"]) == 3  # unsettled
     out = capsys.readouterr().out
     assert "(the energy settled; the run did not, see below)" in out and "ENDED UNSETTLED" in out
     assert main(["run", "--reference", "spiral", "--duration", "200"]) == 0
     out = capsys.readouterr().out
     assert "BELOW the paper's 0.5 m safety distance" in out
+
+
+def test_a_formation_that_stops_short_of_its_altitude_has_not_settled():
+    """Criterion 3: constant energy and an unchanging error, yet 10 m short of the setpoint (rotors
+    too weak to lift the drones off the ground) is not settled."""
+    from hiform.conditions import Rotors
+    from hiform.metrics import settling
+
+    r = simulate(None, "lqr-i", "step", 10.0, control_rate_hz=100, ground=True, rotors=Rotors(thrust_to_weight=0.9))
+    v = settling(r)
+    assert v.pe_settled and not v.settled and "below its altitude setpoint" in v.reason

@@ -28,7 +28,7 @@ from hiform._laws import call_law
 from hiform.dynamics import P_G, P_MASS, PHI, THETA, X, Z, derivatives_into, world_velocity_into
 from hiform.engine.bundles import Eval
 from hiform.engine.rhs import STATUS_OK, check_live, record
-from hiform.network.keyed import BURST, JITTER, LOSS, keyed_uniform
+from hiform.network.keyed import BURST, JITTER, LOSS, ROTOR, keyed_uniform
 
 __all__ = ["Sampling", "Links", "Faults", "NetState", "Stats", "run_sampled", "run_window", "net_state", "new_stats",
            "ALIVE", "SILENT", "MOTOR_OFF", "CRASHED", "AGE_BINS"]
@@ -65,13 +65,18 @@ and its seed, for the keyed draws, and its sample (in a batch); formation coordi
 level, name), ``succ_lo`` (N,) where each root's block starts; ``ref_of`` (N,) each drone's
 tree's reference row; ``cap`` the ring size of messages."""
 
-Faults = namedtuple("Faults", ["time", "kind", "ground", "limits"])
-"""Fault ``time`` (N,) [s] (inf: never) and ``kind`` (N,) (SILENT, MOTOR_OFF); ``ground``: a
-ground plane at z = 0 (:mod:`hiform.ground`), ``limits`` (2,) its crash speed [m/s] and tilt [rad]."""
+Faults = namedtuple("Faults", ["time", "kind", "ground", "limits", "rotors", "mix", "inv", "tmax", "tau",
+                               "noise"])
+"""The plant's events and conditions: fault ``time`` (N,) [s] (inf: never) and ``kind`` (N,)
+(SILENT, MOTOR_OFF); ``ground``: a ground plane at z = 0 (:mod:`hiform.ground`), ``limits`` (2,)
+its crash speed [m/s] and tilt [rad]; ``rotors``: the actuator model of
+:mod:`hiform.conditions.rotors`, with each drone's mixer ``mix`` (N, 4, 4) and its inverse ``inv``,
+rotor thrust limit ``tmax`` (N,) [N], time constant ``tau`` (N,) [s] and relative noise ``noise``
+(N,)."""
 
 NetState = namedtuple("NetState", ["pub_t", "pub_k", "pub_d", "npub", "qi", "qf", "held_d", "if_j",
                                    "if_a", "cur", "status", "fail_t", "frozen", "sp", "spd", "u",
-                                   "aux", "cdot", "xs", "ts", "ks", "down_t", "impact"])
+                                   "aux", "cdot", "xs", "ts", "ks", "down_t", "impact", "rot", "fcmd"])
 """The loop's state (:func:`net_state`): each drone's publications (rings of ``cap``: time,
 sample index, position and world velocity; count); each follower's two links (0: to its own
 leader, 1: to the one it re-attached to): integer state ``qi`` (``Q_*``), float state ``qf``
@@ -79,7 +84,8 @@ leader, 1: to the one it re-attached to): integer state ``qi`` (``Q_*``), float 
 current leader ``cur`` (-1: following the reference), status, failure time, frozen flag; held
 setpoint, input, diagnostics, memory derivative; the state and time of its last sample (RK4
 memory) and its sample count ``ks``; when it crashed into the ground ``down_t`` (inf: never) and
-how fast ``impact`` [m/s]."""
+how fast ``impact`` [m/s]; with rotors, each drone's rotor thrusts ``rot`` (N, 4) [N] and their
+held commands ``fcmd`` (N, 4)."""
 
 Stats = namedtuple("Stats", ["counts", "age", "hist", "events", "n_events"])
 """Per follower ``counts`` (N, 4; ``N_*``: messages sent to it, lost, delivered, samples used)
@@ -103,7 +109,7 @@ def net_state(n: int, nc: int, na: int, cap: int, leader: np.ndarray, cfg: np.nd
         np.array(leader, dtype=np.int64), np.zeros(n, dtype=np.int64), np.full(n, np.inf),
         np.zeros(n, dtype=np.bool_), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 4)),
         np.zeros((n, max(na, 1))), np.zeros((n, nc)), np.zeros((n, 12)), np.zeros(n),
-        np.zeros(n, dtype=np.int64), np.full(n, np.inf), np.zeros(n))
+        np.zeros(n, dtype=np.int64), np.full(n, np.inf), np.zeros(n), np.zeros((n, 4)), np.zeros((n, 4)))
 
 
 def new_stats(n: int, samples: int = 1) -> Stats:
@@ -293,9 +299,71 @@ def _plant_step(z, i, u, p, gain, amp, onset, t, h, x, k1, k2, k3, k4, ub):
 
 
 @njit(inline="always")
+def _rotor_commands(i, u, inv, tmax, noise, seed, key, k, fcmd):
+    """Drone ``i``'s rotor commands from its held input (:mod:`hiform.conditions.rotors`): the
+    mixer's inverse, the keyed thrust noise of sample ``k``, clipped to ``[0, tmax]``."""
+    for r in range(4):
+        acc = 0.0
+        for c in range(4):
+            acc += inv[i, r, c] * u[i, c]
+        if noise[i] > 0.0:  # Box-Muller on two keyed uniforms
+            u1 = keyed_uniform(seed, ROTOR, key, r, 2 * k)
+            u2 = keyed_uniform(seed, ROTOR, key, r, 2 * k + 1)
+            acc *= 1.0 + noise[i] * math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
+        fcmd[i, r] = min(max(acc, 0.0), tmax[i])
+
+
+@njit(inline="always")
+def _delivered(i, rot, fcmd, mix, e, gain, amp, onset, t, fb, ub):
+    """The input drone ``i``'s plant receives from its rotors ``e = exp(-s / tau)`` into the step
+    (``rot``: their thrusts at the step's start): ``M f``, then the thrust gain and disturbance."""
+    for r in range(4):
+        fb[r] = fcmd[i, r] + (rot[i, r] - fcmd[i, r]) * e
+    for r in range(4):
+        acc = 0.0
+        for c in range(4):
+            acc += mix[i, r, c] * fb[c]
+        ub[r] = acc
+    ub[0] *= gain[i]
+    if t >= onset[i] - 1e-9:
+        ub[0] += amp[i]
+
+
+@njit
+def _plant_step_rotors(z, i, rot, fcmd, mix, tau, p, gain, amp, onset, t, h, x, k1, k2, k3, k4, ub, fb):
+    """One RK4 step of drone ``i``'s plant with its rotors following their held commands (exact
+    first-order lag within the step); the rotor thrusts advance to the step's end."""
+    pi = p[i]
+    if tau[i] > 0.0:
+        e_half, e_full = math.exp(-0.5 * h / tau[i]), math.exp(-h / tau[i])
+        e0 = 1.0
+    else:
+        e0, e_half, e_full = 0.0, 0.0, 0.0
+    for k in range(12):
+        x[k] = z[i, k]
+    _delivered(i, rot, fcmd, mix, e0, gain, amp, onset, t, fb, ub)
+    derivatives_into(x, ub, pi, k1)
+    for k in range(12):
+        x[k] = z[i, k] + 0.5 * h * k1[k]
+    _delivered(i, rot, fcmd, mix, e_half, gain, amp, onset, t + 0.5 * h, fb, ub)
+    derivatives_into(x, ub, pi, k2)
+    for k in range(12):
+        x[k] = z[i, k] + 0.5 * h * k2[k]
+    derivatives_into(x, ub, pi, k3)
+    for k in range(12):
+        x[k] = z[i, k] + h * k3[k]
+    _delivered(i, rot, fcmd, mix, e_full, gain, amp, onset, t + h, fb, ub)
+    derivatives_into(x, ub, pi, k4)
+    for k in range(12):
+        z[i, k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+    for r in range(4):
+        rot[i, r] = fcmd[i, r] + (rot[i, r] - fcmd[i, r]) * e_full
+
+
+@njit(inline="always")
 def _pressed_down(z, i, u, p, gain, amp, onset, t):
     """Whether drone ``i``'s net vertical force points down (or is zero): its thrust's vertical
-    component at most its weight (:mod:`hiform.ground`)."""
+    component at most its weight (:mod:`hiform.ground`); ``u[i, 0]`` its thrust before the gain."""
     thrust = u[i, 0] * gain[i]
     if t >= onset[i] - 1e-9:
         thrust += amp[i]
@@ -338,10 +406,10 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
     amp, onset = drones.dist
     ref_r, ref_rd = refs
     cfg, keys, pc, root_of, succ, succ_lo, ref_of, cap = lk
-    f_time, f_kind, ground, limits = flt
+    f_time, f_kind, ground, limits, rotors, mix, inv, tmax, tau, noise = flt
     crash_speed, crash_tilt = limits[0], limits[1]
     pub_t, pub_k, pub_d, npub, qi, qf, held_d, if_j, if_a = st[:9]
-    cur, status, fail_t, frozen, sp, spd, u, aux, cdot, xs, ts, ks, down_t, impact = st[9:]
+    cur, status, fail_t, frozen, sp, spd, u, aux, cdot, xs, ts, ks, down_t, impact, rot, fcmd = st[9:]
     counts, age_acc, hist, events, n_events = stats
     na = out.aux.shape[2]
     xb, cb, fc, spb, spdb, x0b, ub, ab = s.x, s.c, s.fc, s.sp, s.spd, s.x0, s.u, s.aux
@@ -350,6 +418,8 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
     scr = np.zeros((6, max(nc, 1)))
     px, k1, k2, k3, k4 = np.zeros(12), np.zeros(12), np.zeros(12), np.zeros(12), np.zeros(12)
     wv = np.zeros(3)
+    fb = np.zeros(4)
+    thrust_now = np.zeros((n, 4))  # with rotors: the thrust they deliver, for the ground contact
     never = np.full(n, np.inf)  # a motor-off drone's thrust disturbance: its motors are off
     worst = np.zeros(n)
     for i in range(n):
@@ -368,6 +438,7 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
                 if f_kind[i] == MOTOR_OFF:  # it falls from here on, its input zero
                     for k in range(4):
                         u[i, k] = 0.0
+                        fcmd[i, k] = 0.0  # its rotors spin down
             if status[i] >= MOTOR_OFF:
                 continue
             ph = phase[i]
@@ -452,6 +523,8 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
                 cdot[i, r] = fc[r]
             for r in range(na):
                 aux[i, r] = ab[r]
+            if rotors:
+                _rotor_commands(i, u, inv, tmax, noise, keys[i, 1], keys[i, 0], kk, fcmd)
             if not exact:
                 for r in range(12):
                     xs[i, r] = xb[r]
@@ -481,10 +554,21 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
             if frozen[i] or (only >= 0 and i != only):
                 continue
             on = onset if status[i] != MOTOR_OFF else never
-            if ground and z[i, Z] <= 0.0 and _pressed_down(z, i, u, params, gain, amp, on, t):
+            if rotors:
+                thrust_now[i, 0] = rot[i, 0] + rot[i, 1] + rot[i, 2] + rot[i, 3]
+                if ground and z[i, Z] <= 0.0 and _pressed_down(z, i, thrust_now, params, gain, amp, on, t):
+                    _rest(z, i)  # resting on the ground; its rotors still follow their commands
+                    for r in range(4):
+                        e = math.exp(-h / tau[i]) if tau[i] > 0.0 else 0.0
+                        rot[i, r] = fcmd[i, r] + (rot[i, r] - fcmd[i, r]) * e
+                    continue
+                _plant_step_rotors(z, i, rot, fcmd, mix, tau, params, gain, amp, on, t, h, px, k1, k2, k3,
+                                   k4, ubuf, fb)
+            elif ground and z[i, Z] <= 0.0 and _pressed_down(z, i, u, params, gain, amp, on, t):
                 _rest(z, i)  # resting on the ground (hiform.ground)
                 continue
-            _plant_step(z, i, u, params, gain, amp, on, t, h, px, k1, k2, k3, k4, ubuf)
+            else:
+                _plant_step(z, i, u, params, gain, amp, on, t, h, px, k1, k2, k3, k4, ubuf)
             if ground and z[i, Z] < 0.0:  # touching down: resting, or crashed
                 world_velocity_into(z[i], wv)
                 speed = -wv[2]

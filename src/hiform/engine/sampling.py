@@ -25,7 +25,7 @@ from hiform.network.keyed import PHASE, keyed_uniform
 from hiform.network.settings import Fault, Network
 
 __all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "link_rows", "fault_arrays", "sampled_bundles",
-           "MAX_PLANT_STEP_S", "PHASE_TICKS", "STATUS_NAMES", "memory_update"]
+           "MAX_PLANT_STEP_S", "PHASE_TICKS", "STATUS_NAMES", "memory_update", "rotor_arrays"]
 
 MAX_PLANT_STEP_S = 0.01
 """Longest RK4 step of a plant with its input held [s]: the held plant is not stiff; on the paper's
@@ -187,8 +187,9 @@ def fault_arrays(prob: ClosedLoopProblem, faults, n_local: int | None = None):
 
 
 def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
-                      network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground: bool,
-                      seeds: np.ndarray, clock_phase: bool, n_local: int | None = None):
+                      network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground,
+                      seeds: np.ndarray, clock_phase: bool, n_local: int | None = None, *, rotors=None,
+                      model=None):
     """Run the sampled-data loop on ``prob``; returns ``(status, n_recorded, drone, step,
     component)``, the final state, the :data:`~hiform.engine.bundles.Record`, the final
     :data:`~hiform.engine.sampled.NetState` and the :data:`~hiform.engine.sampled.Stats`.
@@ -199,20 +200,48 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
     from hiform.engine.threads import kernel_variant
 
     b = sampled_bundles(prob, timing, n_out, record_every, network, fault_time, fault_kind, ground, seeds,
-                        clock_phase, n_local)
+                        clock_phase, n_local, rotors=rotors, model=model)
     kernel = kernel_variant(prob.kernel)
     result = kernel.sampled.run_sampled(b.law, b.smp, b.z, b.drones, b.refs, b.links, b.flt, b.st, b.stats,
                                         b.out, b.s)
     return (*result, b.z, b.out, b.st, b.stats)
 
 
+def rotor_arrays(rotors, model, n: int) -> tuple:
+    """``(on, mix, inv, tmax, tau, noise)`` of :data:`~hiform.engine.sampled.Faults` for ``n``
+    drones: the actuator model of :mod:`hiform.conditions.rotors` (one for all, or one per drone
+    for a batch), or off."""
+    from hiform.conditions import as_rotors
+    from hiform.dynamics import mixer_matrix
+    from hiform.params import PAPER_PARAMS
+
+    per = rotors if isinstance(rotors, (list, tuple)) else [rotors] * n
+    if len(per) != n:
+        raise ConfigError(f"rotors: {len(per)} settings for {n} drones")
+    per = [as_rotors(r) for r in per]
+    mix, inv = np.zeros((n, 4, 4)), np.zeros((n, 4, 4))
+    tmax, tau, noise = np.full(n, np.inf), np.zeros(n), np.zeros(n)
+    on = any(r is not None for r in per)
+    if on:
+        model = PAPER_PARAMS if model is None else model
+        for i, r in enumerate(per):
+            m = mixer_matrix(model, "plus" if r is None else r.mixer)
+            mix[i], inv[i] = m, np.linalg.inv(m)
+            if r is not None:
+                tmax[i] = r.thrust_to_weight * model.mass * model.g / 4.0
+                tau[i], noise[i] = r.tau_s, r.noise
+    return on, mix, inv, tmax, tau, noise
+
+
 def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
                     network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground,
                     seeds: np.ndarray, clock_phase: bool, n_local: int | None = None,
-                    record: bool = True) -> SimpleNamespace:
+                    record: bool = True, *, rotors=None, model=None) -> SimpleNamespace:
     """The arguments of :func:`~hiform.engine.sampled.run_sampled` for ``prob`` (those of
     :func:`integrate_sampled`), as a namespace ``law, smp, z, drones, refs, links, flt, st, stats,
-    out, s``; ``record=False`` leaves ``out`` None (the distributed runtime records per drone)."""
+    out, s``; ``record=False`` leaves ``out`` None (the distributed runtime records per drone);
+    ``rotors`` (:class:`hiform.conditions.Rotors`, with the nominal drone ``model`` for its mixer
+    and thrust limit) puts the actuator model in the loop."""
     from hiform.engine.sampled import C_JIT, C_LAT, Faults, Links, Sampling, net_state, new_stats
 
     n, ns = prob.z0.shape
@@ -255,8 +284,9 @@ def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, 
     smp = Sampling(float(timing.h), int(timing.ticks), phase, P, bool(exact), int(timing.tpo),
                    int(n_ticks), int(record_every))
     plane = as_ground(ground)
+    act = rotor_arrays(rotors, model, n)
     flt = Faults(np.ascontiguousarray(fault_time, dtype=float), np.ascontiguousarray(fault_kind, dtype=np.int64),
-                 plane is not None, (plane or Ground()).limits())
+                 plane is not None, (plane or Ground()).limits(), *act)
     st = net_state(n, nc, max(aux_size(ctrl), 1), cap, prob.leader, cfg)
     stats = new_stats(n, n // n_local)
     out = Record(np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),

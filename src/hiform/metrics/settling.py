@@ -12,6 +12,12 @@ as the final value) exists for any run, even one cut off mid-climb: a 0.5 s flig
    checked when the roots' setpoints are at rest in that window (the step); on a moving
    reference (the 8 curve, the spiral) followers lag by an amount that changes with the curve,
    and only the first criterion applies.
+3. **Every drone has arrived at its altitude** (checked when criterion 2 is): its final altitude
+   is within ``ALTITUDE_BAND`` = 2 % (the band of criterion 1) of the climb its setpoint asked
+   for, :math:`|z(T) - z_{sp}(T)| \le 0.02\,|z_{sp}(T) - z(0)|` (at least 1 cm). A formation
+   that cannot leave the ground (rotors too weak), or a controller that stops short of its
+   altitude, keeps a constant potential energy and an unchanging error: criteria 1 and 2 hold, yet
+   it has not settled where it was told to.
 
 On the paper's 16 runs (both controllers, three references, three robustness cases) the
 largest change over the final window is 0.028 m (LQR-I, f8, step); a 30-drone vee (16 levels)
@@ -30,10 +36,13 @@ from hiform.metrics.stepinfo import final_window_s, stepinfo
 from hiform.metrics.tracking import tracking_error
 from hiform.result import SimResult
 
-__all__ = ["Settling", "settling", "SETTLED_TOL_M"]
+__all__ = ["Settling", "settling", "SETTLED_TOL_M", "ALTITUDE_BAND"]
 
 SETTLED_TOL_M = 0.05
 """Largest change of a drone's tracking error over the final window of a settled run [m]."""
+
+ALTITUDE_BAND = 0.02
+"""Largest final altitude error of a settled run, as a fraction of the climb asked for."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -94,6 +103,7 @@ def settling(result: SimResult, *, tol_m: float = SETTLED_TOL_M) -> Settling:
     sp = np.asarray(result.setpoint)[final][:, roots]
     at_rest = bool(np.ptp(sp, axis=0).max() < 1e-3) if sp.size else False
     change, worst = float("nan"), None
+    short = None  # (drone, final altitude error, allowed) of criterion 3
     if at_rest:
         err = tracking_error(result)[final]  # NaN where a drone had failed: left out
         live = ~np.any(np.isnan(err), axis=0)
@@ -102,6 +112,13 @@ def settling(result: SimResult, *, tol_m: float = SETTLED_TOL_M) -> Settling:
             change_by_drone[live] = err[:, live].max(axis=0) - err[:, live].min(axis=0)
         k = int(np.argmax(change_by_drone))
         change, worst = float(change_by_drone[k]), str(result.names[k])
+        z, zsp = np.asarray(result.pos_w)[..., 2], np.asarray(result.setpoint)[..., 2]
+        gap = np.abs(z[-1] - zsp[-1])
+        allowed = np.maximum(ALTITUDE_BAND * np.abs(zsp[-1] - z[0]), 0.01)
+        over = np.where(live, gap - allowed, -np.inf)
+        j = int(np.argmax(over))
+        if over[j] > 0:
+            short = (j, float(z[-1, j] - zsp[-1, j]), float(allowed[j]))
     reason = None
     if not pe_ok:
         reason = (f"the potential energy left its 2 % band {inside_s:.3g} s before the end "
@@ -112,6 +129,11 @@ def settling(result: SimResult, *, tol_m: float = SETTLED_TOL_M) -> Settling:
         reason = (f"drone {worst!r} (level {level}) is still moving: its distance from its "
                   f"setpoint changed by {change:.3f} m over the last {window:.2f} s "
                   f"(settled: < {tol_m:g} m)")
+    elif short is not None:
+        j, err, allowed = short
+        reason = (f"drone {result.names[j]!r} (level {int(np.asarray(result.level)[j])}) ended "
+                  f"{abs(err):.3g} m {'below' if err < 0 else 'above'} its altitude setpoint "
+                  f"(settled: within {allowed:.3g} m, {ALTITUDE_BAND:.0%} of its climb)")
     return Settling(settled=reason is None, reason=reason, pe_settled=pe_ok, t_pe_s=float(t_s),
                     window_s=window, tracking_checked=at_rest, max_error_change_m=change,
                     worst_drone=worst)

@@ -10,19 +10,22 @@ cryptographic one. The arithmetic masks every product to 32 bits, so the compile
 plain Python one (``NUMBA_DISABLE_JIT=1``, or the runtime without Numba) agree bit for bit.
 
 Streams: :data:`LOSS`, :data:`JITTER`, :data:`BURST` (the Gilbert-Elliott move) per message, and
-:data:`PHASE` per drone (sender = receiver = the drone, index 0).
+:data:`PHASE` per drone (sender = receiver = the drone, index 0), :data:`ROTOR` per drone, rotor
+and control sample (the thrust noise of :mod:`hiform.conditions.rotors`: sender = the drone,
+receiver = the rotor, index = 2 k and 2 k + 1 for sample k).
 """
 
 from __future__ import annotations
 
 from hiform._jit import njit
 
-__all__ = ["keyed_uniform", "LOSS", "JITTER", "BURST", "PHASE"]
+__all__ = ["keyed_uniform", "LOSS", "JITTER", "BURST", "PHASE", "ROTOR"]
 
 LOSS = 1
 JITTER = 2
 BURST = 3
 PHASE = 4
+ROTOR = 5
 
 _M32 = 0xFFFFFFFF
 
