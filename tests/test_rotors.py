@@ -80,7 +80,6 @@ def test_the_mixer_round_trip_is_the_ideal_plant_to_round_off():
     # the commanded input to round-off; the runs agree to far below a millimetre
     ideal = simulate(None, "lqr-i", "step", 5.0, control_rate_hz=100)
     mixed = simulate(None, "lqr-i", "step", 5.0, control_rate_hz=100, rotors=Rotors(thrust_to_weight=1e6))
-    assert not np.array_equal(ideal.x, mixed.x) or True  # the path differs; the physics does not
     np.testing.assert_allclose(mixed.x, ideal.x, rtol=0, atol=1e-9)
 
 
