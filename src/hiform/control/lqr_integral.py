@@ -27,7 +27,7 @@ from hiform._jit import njit
 from hiform.control.base import Controller
 from hiform.control.filters import prefilter
 from hiform.dynamics import N_INPUTS, N_STATES, X, Y, Z, linearize
-from hiform.errors import ConfigError
+from hiform.errors import ConfigError, shown
 from hiform.params import QuadParams, PAPER_PARAMS
 
 __all__ = ["APPENDIX_B_Q_DIAG", "APPENDIX_B_R_DIAG", "PREFILTER_TAU_S", "LqrGains",
@@ -51,6 +51,11 @@ _KI = _KP + N_INPUTS * N_STATES
 _PF_ON = _KI + N_INPUTS * _N_INT
 _PF = _PF_ON + 1
 N_PARAMS = _PF + 4
+
+
+def _listed(values: np.ndarray) -> str:
+    """A vector for a one-line error message (``[-3, 4.5, ...]``, cut short)."""
+    return shown([float(v) for v in np.ravel(values)], 120)
 
 
 @dataclass(frozen=True)
@@ -261,11 +266,13 @@ class LqrIntegral(Controller):
         q = np.asarray(self.q_diag, dtype=float)
         r = np.asarray(self.r_diag, dtype=float)
         if q.shape != (15,) or np.any(q < 0) or not np.all(np.isfinite(q)):
-            raise ConfigError(f"LQR-I q_diag must be 15 finite non-negative numbers, got {q!r}")
+            raise ConfigError(f"LQR-I q_diag must be 15 finite non-negative numbers, got {_listed(q)}")
         if r.shape != (4,) or np.any(r <= 0) or not np.all(np.isfinite(r)):
-            raise ConfigError(f"LQR-I r_diag must be 4 finite positive numbers, got {r!r}")
-        if self.prefilter_tau_s is not None and not self.prefilter_tau_s > 0:
-            raise ConfigError(f"prefilter_tau_s must be positive or None, got {self.prefilter_tau_s!r}")
+            raise ConfigError(f"LQR-I r_diag must be 4 finite positive numbers, got {_listed(r)}")
+        tau = self.prefilter_tau_s
+        if tau is not None and (isinstance(tau, bool) or not isinstance(tau, (int, float, np.integer, np.floating))
+                                or not (np.isfinite(tau) and tau > 0)):
+            raise ConfigError(f"LQR-I prefilter_tau_s must be a positive number of seconds or None, got {shown(tau)}")
         object.__setattr__(self, "q_diag", q)
         object.__setattr__(self, "r_diag", r)
         A, B = linearize(self.model)
@@ -274,8 +281,17 @@ class LqrIntegral(Controller):
         h = self.sample_period_s
         if h is not None and not (isinstance(h, (int, float)) and np.isfinite(h) and h > 0):
             raise ConfigError(f"LQR-I sample_period_s must be a positive number of seconds or None, got {h!r}")
-        object.__setattr__(self, "_gains", _design_cached(A, B, C, np.diag(q), np.diag(r)) if h is None
-                           else _design_discrete_cached(A, B, C, np.diag(q), np.diag(r), float(h)))
+        try:
+            gains = (_design_cached(A, B, C, np.diag(q), np.diag(r)) if h is None
+                     else _design_discrete_cached(A, B, C, np.diag(q), np.diag(r), float(h)))
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # e.g. R numerically singular
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError(f"LQR-I cannot be designed with q_diag = {_listed(q)}, r_diag = {_listed(r)}: "
+                              f"{' '.join(str(exc).split())}") from None
+        if not (np.all(np.isfinite(gains.Kp)) and np.all(np.isfinite(gains.Ki))):
+            raise ConfigError(f"LQR-I with q_diag = {_listed(q)}, r_diag = {_listed(r)} gives non-finite gains")
+        object.__setattr__(self, "_gains", gains)
         object.__setattr__(self, "_prefilter", None if self.prefilter_tau_s is None
                            else prefilter(self.prefilter_tau_s))
 

@@ -41,6 +41,9 @@ SETTINGS_KEYS = {
 }
 """The keys of each controller's table in a gains file."""
 
+_NUMBER_KEYS = ("prefilter_tau_s", "lead_zero", "lead_pole")
+"""Keys whose value is one number (the others are vectors, tables or strings)."""
+
 
 def load_gains(path: str | Path) -> dict[str, dict[str, Any]]:
     """Read and check a gains file: ``{controller name: settings table}``.
@@ -81,8 +84,6 @@ def controller_from_settings(name: str, table: dict[str, Any], *, where: str = "
     >>> ctrl.k_factors, ctrl.gains_for_level(2)["z_P"]
     ((40.0, 3.0, 3.0, 3.0), 12.0)
     """
-    import numpy as np
-
     if name not in SETTINGS_KEYS:
         raise ConfigError(f"{where}: no settings for controller {shown(name)} (valid: "
                           f"{', '.join(SETTINGS_KEYS)})")
@@ -99,10 +100,26 @@ def controller_from_settings(name: str, table: dict[str, Any], *, where: str = "
             kw[key] = _numbers(value, f"{where}: {name}.{key}")
         elif key in ("c", "beta", "k_factors"):
             kw[key] = tuple(float(v) for v in _numbers(value, f"{where}: {name}.{key}"))
+        elif key in _NUMBER_KEYS:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):  # "0.57" is text
+                raise ConfigError(f"{where}: {name}.{key}: expected a number, got {shown(value)}")
+            kw[key] = float(_numbers([value], f"{where}: {name}.{key}")[0])
         elif isinstance(value, str):
             kw[key] = value
         else:
-            kw[key] = float(_numbers([value], f"{where}: {name}.{key}")[0])
+            raise ConfigError(f"{where}: {name}.{key}: expected a string (one of the readings of "
+                              f"hiform.control.smc_pd.SMC_OPTIONS), got {shown(value)}")
+    try:
+        return _designed(name, table, kw, where)
+    except ConfigError as exc:  # the controller's own checks, named by the file and table
+        text = str(exc)
+        raise ConfigError(text if text.startswith(where) else f"{where}: {text}") from None
+
+
+def _designed(name: str, table: dict[str, Any], kw: dict[str, Any], where: str):
+    """The controller ``name`` of the checked keywords ``kw`` (and ``table``'s levels)."""
+    import numpy as np
+
     if name == "lqr-i":
         from hiform.control.lqr_integral import LqrIntegral
 
@@ -110,7 +127,10 @@ def controller_from_settings(name: str, table: dict[str, Any], *, where: str = "
     from hiform.control.smc_pd import TABLE9_GAINS, SmcPd, validate_gains
 
     levels = {k: dict(v) for k, v in TABLE9_GAINS.items()}
-    for level, gains in (table.get("levels") or {}).items():
+    given = table.get("levels") or {}
+    if not isinstance(given, dict):
+        raise ConfigError(f"{where}: {name}.levels: expected tables [{name}.levels.N] of gains, got {shown(given)}")
+    for level, gains in given.items():
         try:
             lv = int(level)
         except (TypeError, ValueError):

@@ -14,7 +14,7 @@ from hiform.engine.rosw import ROSW_C2, ROSW_C3, tree_ids
 from hiform.engine.threads import kernel_variant
 from hiform.params import QuadParams
 
-__all__ = ["integrate", "thread_chunks", "check_memory", "ROSW_RK4_STABILITY", "MEMORY_FRACTION"]
+__all__ = ["integrate", "thread_chunks", "check_memory", "check_budget", "record_bytes", "ROSW_RK4_STABILITY", "MEMORY_FRACTION"]
 
 MEMORY_FRACTION = 0.8
 """A run may use at most this fraction of the machine's memory (:func:`check_memory`)."""
@@ -33,27 +33,45 @@ def _machine_memory_bytes() -> float:
         return float("inf")
 
 
-def check_memory(n_rec: int, n: int, ns: int, na: int, n_steps: int, n_refs: int,
-                 per_step: int) -> None:
-    """Refuse, with one line that says how much and what to change, a run whose record and
-    reference grids would not fit in :data:`MEMORY_FRACTION` of the machine's memory.
+def check_budget(parts, *, what: str = "this run") -> None:
+    """Refuse, in one line, what would not fit in :data:`MEMORY_FRACTION` of the machine's memory.
 
-    ``n_rec`` recorded samples of ``n`` drones of ``ns`` states and ``na`` diagnostics;
-    ``n_steps`` integration steps, ``n_refs`` distinct references sampled ``per_step`` times a
-    step (setpoints and their derivatives).
+    ``parts`` lists ``(label, bytes, advice)`` for every array the run will allocate; the message
+    gives the total, each part, the machine's memory and the advice of the largest part.
     """
     from hiform.errors import ConfigError
 
-    record = float(n_rec) * n * (ns + 4 + 3 + na) * 8
-    grids = float(n_refs) * (float(per_step) * n_steps + per_step + 1) * 3 * 8 * 2
-    need, have = record + grids, _machine_memory_bytes()
+    parts = [(label, float(size), advice) for label, size, advice in parts]
+    need, have = sum(size for _, size, _ in parts), _machine_memory_bytes()
     if need > MEMORY_FRACTION * have:
         gib = 2.0 ** 30
-        raise ConfigError(
-            f"this run needs {need / gib:.3g} GiB ({n_rec} recorded samples of {n} drones: "
-            f"{record / gib:.3g} GiB; {n_steps} integration steps of reference: {grids / gib:.3g} "
-            f"GiB), the machine has {have / gib:.3g} GiB: record fewer samples (--record-every) "
-            f"or take a coarser step (--dt, --substeps)")
+        listed = "; ".join(f"{label}: {size / gib:.3g} GiB" for label, size, _ in parts if size > 0)
+        advice = max(parts, key=lambda part: part[1])[2]
+        raise ConfigError(f"{what} needs {need / gib:.3g} GiB ({listed}), the machine has "
+                          f"{have / gib:.3g} GiB: {advice}")
+
+
+def record_bytes(n_rec: int, n: int, ns: int, na: int) -> float:
+    """Bytes of the record of ``n_rec`` samples of ``n`` drones of ``ns`` states and ``na``
+    diagnostics: state, input (4), setpoint (3) and diagnostics, in doubles."""
+    return float(n_rec) * n * (ns + 4 + 3 + na) * 8
+
+
+def check_memory(n_rec: int, n: int, ns: int, na: int, n_steps: int, n_refs: int,
+                 per_step: int) -> None:
+    """Refuse, with one line that says how much and what to change, a run of the continuous loop
+    whose record and reference grids would not fit in :data:`MEMORY_FRACTION` of the machine's
+    memory (:func:`check_budget`).
+
+    ``n_rec`` recorded samples of ``n`` drones of ``ns`` states and ``na`` diagnostics;
+    ``n_steps`` integration steps, ``n_refs`` distinct references sampled ``per_step`` times a
+    step (setpoints and their derivatives, and the grid of their times).
+    """
+    fine = float(per_step) * n_steps + per_step + 1
+    grids = fine * 8 + float(n_refs) * fine * 3 * 8 * 2
+    advice = "record fewer samples (--record-every) or take a coarser step (--dt, --substeps)"
+    check_budget([(f"{n_rec} recorded samples of {n} drones", record_bytes(n_rec, n, ns, na), advice),
+                  (f"{n_steps} integration steps of reference", grids, advice)])
 
 
 def thread_chunks(n: int, threads: int | None) -> np.ndarray:

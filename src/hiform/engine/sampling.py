@@ -17,14 +17,14 @@ import numpy as np
 from hiform._laws import law_argument
 from hiform.control.base import aux_size
 from hiform.engine.bundles import Record, make_scratch
-from hiform.engine.dispatch import check_memory
+from hiform.engine.dispatch import check_budget, record_bytes
 from hiform.engine.problem import ClosedLoopProblem, row_classes
 from hiform.errors import ConfigError, shown
 from hiform.network.keyed import PHASE, keyed_uniform
 from hiform.network.settings import Fault, Network
 
 __all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "link_rows", "fault_arrays", "sampled_bundles",
-           "MAX_PLANT_STEP_S", "PHASE_TICKS", "STATUS_NAMES", "memory_update"]
+           "MAX_PLANT_STEP_S", "PHASE_TICKS", "STATUS_NAMES", "memory_update", "MAX_TICKS", "check_sampled_cost"]
 
 MAX_PLANT_STEP_S = 0.01
 """Longest RK4 step of a plant with its input held [s]: the held plant is not stiff; on the paper's
@@ -34,6 +34,10 @@ against Radau)."""
 PHASE_TICKS = 8
 """With clock phases, a control period has at least this many ticks: the phases are drawn
 uniformly from the period's ticks."""
+
+MAX_TICKS = 1e10
+"""Ticks of the sampled-data loop beyond this are refused before anything is allocated, as the
+continuous loop refuses more than :data:`hiform.simulation.MAX_OUTPUT_STEPS` output steps."""
 
 STATUS_NAMES = ("ok", "silent", "motor-off", "crashed")
 """Per-drone status names, by the codes of :mod:`hiform.engine.sampled`."""
@@ -185,6 +189,31 @@ def fault_arrays(prob: ClosedLoopProblem, faults, n_local: int | None = None):
     return time, kind
 
 
+def check_sampled_cost(n: int, ns: int, na: int, n_out: int, record_every: int, timing: SampledTiming,
+                       n_refs: int, cap: int, record: bool = True) -> None:
+    """Refuse, in one line, a sampled-data run whose arrays would not fit in memory
+    (:func:`~hiform.engine.dispatch.check_budget`) or whose ticks are more than :data:`MAX_TICKS`:
+    the record (``n_out // record_every + 1`` samples, when ``record``), the tick grid (its times
+    and each of the ``n_refs`` distinct references' setpoints and derivatives at every tick, as
+    evaluated and as stacked) and the links' message buffers (``cap`` messages in flight per
+    drone)."""
+    n_ticks = float(n_out) * timing.tpo
+    rate = 1.0 / timing.period_s
+    if not n_ticks <= MAX_TICKS:
+        raise ConfigError(f"this run is {n_ticks:.3g} ticks of the sampled loop ({n_out} output steps of "
+                          f"{timing.tpo} ticks at {rate:g} Hz), more than hiform takes ({MAX_TICKS:.0e}): "
+                          f"lower the control rate (--rate-hz) or shorten the run (--duration)")
+    n_rec = n_out // record_every + 1
+    ticks = (n_ticks + 1) * (8 + float(n_refs) * 2 * 3 * 8 * 2)
+    parts = [(f"{n_rec} recorded samples of {n} drones", record_bytes(n_rec, n, ns, na) if record else 0.0,
+              "record fewer samples (--record-every)"),
+             (f"a grid of {n_ticks:.3g} ticks at {rate:g} Hz", ticks,
+              "lower the control rate (--rate-hz) or shorten the run (--duration)"),
+             (f"message buffers of {cap} messages in flight per drone", float(n) * cap * 96,
+              "shorten the latency or jitter")]
+    check_budget(parts)
+
+
 def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
                       network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground: bool,
                       seeds: np.ndarray, clock_phase: bool, n_local: int | None = None):
@@ -222,8 +251,6 @@ def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, 
     law = law_argument(ctrl.law)
     n_ticks = n_out * timing.tpo
     n_rec = n_out // record_every + 1
-    if record:
-        check_memory(n_rec, n, ns, na, 0, 1, 0)
     keys = np.ascontiguousarray(np.arange(n, dtype=np.int64) % n_local)
     samples = np.arange(n, dtype=np.int64) // n_local
     seeds = np.ascontiguousarray(np.asarray(seeds, dtype=np.int64))
@@ -233,13 +260,7 @@ def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, 
         [link_rows(prob.names[b * n_local:(b + 1) * n_local], net, rate) for b, net in enumerate(nets)]))
     worst = float(np.max(cfg[:, C_LAT] + cfg[:, C_JIT])) if n else 0.0
     cap = int(math.ceil(worst / timing.period_s + 1e-9)) + 3
-    ring_bytes = n * cap * (8 + 8 + 48 + 2 * (8 + 8))
-    from hiform.engine.dispatch import _machine_memory_bytes
-
-    if ring_bytes > 0.5 * _machine_memory_bytes():
-        raise ConfigError(f"the links' message buffers would take {ring_bytes / 2**30:.1f} GiB ({cap} messages "
-                          f"in flight per drone at {1 / timing.period_s:g} Hz for a worst delay of "
-                          f"{worst:g} s): shorten the latency or jitter")
+    check_sampled_cost(n, ns, na, n_out, record_every, timing, len(prob.distinct_references()[0]), cap, record)
     t = np.arange(n_ticks + 1) * timing.h
     ref_r, ref_rd, ref_id = prob.reference_rows(t)
     pc, root_of, succ, succ_lo, ref_of = _tree_arrays(prob, ref_id)

@@ -37,6 +37,7 @@ documents every key with its unit.
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 from collections.abc import Mapping
@@ -46,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from hiform.errors import FormationError, finite_float, shown
-from hiform.formation.tree import Formation, _check_gains
+from hiform.formation.tree import MAX_DRONES, Formation, _check_gains, check_n_drones
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -54,6 +55,11 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 __all__ = ["formation_toml", "load_formation", "save_formation"]
+
+MAX_FILE_BYTES = MAX_DRONES * 2048
+"""Largest formation file read [bytes]: 2 KiB a drone for :data:`~hiform.formation.tree.MAX_DRONES`
+drones (a drone with a name, two vectors, gains and a link takes a few hundred bytes), so that a
+file too large to hold a formation hiform takes is refused before it is parsed."""
 
 _TOP_KEYS = ("description", "drone", "levels", "network")
 _DRONE_KEYS = ("name", "leader", "offset_m", "initial_position_m", "gains", "link")
@@ -134,6 +140,7 @@ def _from_dict(cls: type[Formation], d: Mapping[str, Any]) -> Formation:
         raise FormationError("no [[drone]] entries")
     if not isinstance(drones, (list, tuple)) or not drones:
         raise FormationError(f"drone: expected a non-empty array of tables [[drone]], got {shown(drones)}")
+    check_n_drones(len(drones), "drone")
 
     names: list[str] = []
     leader_names: list[str | None] = []
@@ -265,6 +272,10 @@ def load_formation(path: str | Path) -> Formation:
     p = Path(path)
     try:
         with p.open("rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            if size > MAX_FILE_BYTES:
+                raise FormationError(f"{p}: {size / 2**20:.0f} MiB is more than a formation file of at most "
+                                     f"{MAX_DRONES:,} drones takes ({MAX_FILE_BYTES / 2**20:.0f} MiB)")
             data = tomllib.load(fh)
     except FileNotFoundError:
         raise FormationError(f"{p}: formation file not found") from None

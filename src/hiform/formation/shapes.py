@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from hiform.errors import FormationError, shown
-from hiform.formation.tree import Formation
+from hiform.formation.tree import Formation, check_n_drones
 
 __all__ = [
     "FORMATION_SHAPES",
@@ -76,6 +76,7 @@ def paper_formation() -> Formation:
 def _check_shape_args(n_drones: Any, spacing_m: Any) -> None:
     if isinstance(n_drones, bool) or not isinstance(n_drones, (int, np.integer)) or n_drones < 1:
         raise FormationError(f"n_drones: expected an integer >= 1, got {shown(n_drones)}")
+    check_n_drones(int(n_drones), "n_drones")
     if (
         isinstance(spacing_m, bool)
         or not isinstance(spacing_m, (int, float, np.number))

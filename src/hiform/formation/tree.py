@@ -24,7 +24,17 @@ import numpy as np
 
 from hiform.errors import FormationError, shown
 
-__all__ = ["Formation", "neighbour_pairs"]
+__all__ = ["Formation", "neighbour_pairs", "MAX_DRONES"]
+
+MAX_DRONES = 100_000
+"""Largest formation hiform takes (drones): generators, formation files and studies refuse more
+in one line before building anything (the largest flown in the tests)."""
+
+
+def check_n_drones(n: int, where: str = "formation") -> None:
+    """Refuse more than :data:`MAX_DRONES` drones, in one line naming ``where``."""
+    if n > MAX_DRONES:
+        raise FormationError(f"{where}: {n:,} drones is more than hiform takes ({MAX_DRONES:,})")
 
 PLAUSIBLE_OFFSET_M = 100.0
 """Offsets longer than this draw a :class:`~hiform.errors.HiformWarning` (millimetres given
@@ -117,6 +127,7 @@ class Formation:
         n = len(names)
         if n == 0:
             raise FormationError("formation has no drones")
+        check_n_drones(n)
         for i, name in enumerate(names):
             if not isinstance(name, str) or not name.strip():
                 raise FormationError(f"drone #{i + 1}: name: expected a non-empty string, got {shown(name)}")

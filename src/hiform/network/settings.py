@@ -40,6 +40,7 @@ Failures and re-attachment
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -62,7 +63,7 @@ DEFAULT_TIMEOUT_S = 0.5
 
 def _number(value: Any, where: str, *, low: float = 0.0, high: float = math.inf,
             low_open: bool = False) -> float:
-    if isinstance(value, bool):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):  # "20" is text, not a number
         raise ConfigError(f"{where} must be a number, got {shown(value)}")
     f = finite_float(value)
     if f is None or f < low or (low_open and f == low) or f > high:
@@ -225,7 +226,8 @@ class Network:
             if not isinstance(s, LinkSettings):
                 raise ConfigError(f"network links[{name!r}] must be a LinkSettings, got {shown(s)}")
         t = self.timeout_s
-        if not (t == math.inf or (finite_float(t) is not None and t > 0)) or isinstance(t, bool):
+        if isinstance(t, bool) or not isinstance(t, numbers.Real) or not (t == math.inf or (
+                finite_float(t) is not None and t > 0)):
             raise ConfigError(f"network timeout_s must be a positive number of seconds or inf, got {shown(t)}")
 
     def for_drone(self, name: str) -> LinkSettings:
