@@ -41,14 +41,18 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
-def _positive_float(text: str) -> float:
+def _positive_float(text: str, unit: str = "seconds") -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{shown(text)} is not a number") from None
     if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {shown(text)}")
+        raise argparse.ArgumentTypeError(f"must be a positive number of {unit}, got {shown(text)}")
     return value
+
+
+def _positive_metres(text: str) -> float:
+    return _positive_float(text, "metres")
 
 
 def _integer_at_least(text: str, minimum: int, show=shown) -> int:
@@ -137,7 +141,7 @@ def _build_parser() -> argparse.ArgumentParser:
     new.add_argument("--shape", required=True, choices=list(FORMATION_SHAPES))
     new.add_argument("--drones", type=_positive_int, required=True)
     new.add_argument("--branching", type=_positive_int, default=3)
-    new.add_argument("--spacing", type=_positive_float, default=1.0, help="spacing [m]")
+    new.add_argument("--spacing", type=_positive_metres, default=1.0, help="spacing [m]")
     new.add_argument("-o", "--output", type=Path, default=None, help="file (default: stdout)")
     show = fsub.add_parser("show", help="print a formation's tree (and draw its top view)")
     show.add_argument("file", type=Path)

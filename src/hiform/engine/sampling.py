@@ -111,8 +111,11 @@ def memory_update(ctrl, cp: np.ndarray, period_s: float) -> tuple[np.ndarray, bo
     return np.ascontiguousarray(mats[cls]), True
 
 
-def link_rows(names, network: Network, control_rate_hz: float) -> np.ndarray:
-    """Each follower's incoming link settings as the rows of ``Links.cfg`` (N, 10)."""
+def link_rows(names, network: Network, control_rate_hz: float, leader=None) -> np.ndarray:
+    """Each follower's incoming link settings as the rows of ``Links.cfg`` (N, 10); ``leader``
+    (N,), when given, marks the roots (-1), which have no incoming link: a link rate that does not
+    divide the control rate is reported for the first follower, and a root's row reads every
+    message."""
     from hiform.engine import sampled as S
 
     n = len(names)
@@ -127,7 +130,9 @@ def link_rows(names, network: Network, control_rate_hz: float) -> np.ndarray:
         every = 1
         if s.rate_hz is not None:
             every = _whole(control_rate_hz / s.rate_hz)
-            if every is None:
+            if every is None and leader is not None and leader[i] < 0:
+                every = 1  # a root reads no link
+            elif every is None:
                 raise ConfigError(f"link of {shown(name)}: rate_hz = {s.rate_hz:g} must divide the control "
                                   f"rate {control_rate_hz:g} Hz a whole number of times")
         row = cfg[i]
@@ -257,10 +262,17 @@ def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, 
     rate = 1.0 / timing.period_s
     nets = network if isinstance(network, (list, tuple)) else [network] * (n // n_local)
     cfg = np.ascontiguousarray(np.concatenate(
-        [link_rows(prob.names[b * n_local:(b + 1) * n_local], net, rate) for b, net in enumerate(nets)]))
+        [link_rows(prob.names[b * n_local:(b + 1) * n_local], net, rate, prob.leader[b * n_local:(b + 1) * n_local])
+         for b, net in enumerate(nets)]))
     worst = float(np.max(cfg[:, C_LAT] + cfg[:, C_JIT])) if n else 0.0
     cap = int(math.ceil(worst / timing.period_s + 1e-9)) + 3
     check_sampled_cost(n, ns, na, n_out, record_every, timing, len(prob.distinct_references()[0]), cap, record)
+    end_s = n_ticks * timing.h
+    late = np.flatnonzero(np.isfinite(fault_time) & (np.asarray(fault_time) >= end_s))
+    if late.size:
+        i = int(late[0])
+        raise ConfigError(f"fault of {shown(prob.names[i])} at {fault_time[i]:g} s: the run ends at {end_s:g} s "
+                          f"(a fault at or after the end never acts): time it earlier or fly longer (--duration)")
     t = np.arange(n_ticks + 1) * timing.h
     ref_r, ref_rd, ref_id = prob.reference_rows(t)
     pc, root_of, succ, succ_lo, ref_of = _tree_arrays(prob, ref_id)

@@ -175,11 +175,40 @@ def load_result(source):
     if not path.is_file():
         raise AnimationError(f"{source}: no such result file (give a result.npz or the folder "
                              f"`hiform run --out` wrote)")
+    import zipfile
+    import zlib
+
     try:
-        return SimResult.load(path)
-    except (OSError, ValueError, KeyError) as exc:
+        result = SimResult.load(path)
+    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        # A truncated or damaged file (BadZipFile, EOFError) is not a result either.
         raise AnimationError(f"{path}: not a hiform result ({type(exc).__name__}: "
-                             f"{shown(str(exc), 80)})") from None
+                             f"{shown(' '.join(str(exc).split()), 80)})") from None
+    problem = _inconsistency(result)
+    if problem:
+        raise AnimationError(f"{path}: not a consistent hiform result: {problem}")
+    return result
+
+
+def _inconsistency(result) -> str | None:
+    """What in a loaded result does not fit together (names, drones, samples), or None."""
+    x = np.asarray(result.x)
+    if x.ndim != 3 or x.shape[2] != 12:
+        return f"its states x have shape {x.shape}, not (samples, drones, 12)"
+    n_t, n = x.shape[:2]
+    if n_t < 1 or n < 1:
+        return f"it holds {n_t} samples of {n} drones"
+    if np.shape(result.t) != (n_t,):
+        return f"its times t have shape {np.shape(result.t)} for {n_t} samples"
+    if len(result.names) != n:
+        return f"{len(result.names)} names for {n} drones"
+    for name, shape in (("leader", (n,)), ("level", (n,)), ("offset_m", (n, 3))):
+        if np.shape(getattr(result, name)) != shape:
+            return f"its {name} has shape {np.shape(getattr(result, name))}, not {shape}"
+    leader = np.asarray(result.leader)
+    if leader.dtype.kind not in "iu" or np.any(leader >= n) or np.any(leader < -1):
+        return "its leader indices are not those of its drones"
+    return None
 
 
 # ================================================================ events and status
