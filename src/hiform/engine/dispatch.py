@@ -14,7 +14,8 @@ from hiform.engine.rosw import ROSW_C2, ROSW_C3, tree_ids
 from hiform.engine.threads import kernel_variant
 from hiform.params import QuadParams
 
-__all__ = ["integrate", "thread_chunks", "check_memory", "check_budget", "record_bytes", "ROSW_RK4_STABILITY", "MEMORY_FRACTION"]
+__all__ = ["integrate", "thread_chunks", "check_memory", "check_budget", "record_bytes", "ROSW_RK4_STABILITY",
+           "MEMORY_FRACTION"]
 
 MEMORY_FRACTION = 0.8
 """A run may use at most this fraction of the machine's memory (:func:`check_memory`)."""

@@ -18,8 +18,8 @@ from hiform.studies.parameters import PARAMETERS, Scenario, parse_key, scenario
 from hiform.studies.spec import DRAWS_PER_DRONE, Study
 
 __all__ = ["formation_of", "controller_of", "case_of", "masses_of", "duration_of", "batch_key",
-           "groups_of", "Chunk", "plan_chunks", "default_chunk", "run_bytes", "BatchArgs",
-           "batch_args", "drawn_values"]
+           "groups_of", "group_runs", "check_setup", "SETUP_KEYS", "Chunk", "plan_chunks", "default_chunk",
+           "run_bytes", "BatchArgs", "batch_args", "drawn_values"]
 
 _FORMATIONS: dict = {}
 _CONTROLLERS: dict = {}
@@ -182,15 +182,64 @@ def _key_axes(study: Study) -> list[int]:
 
 def groups_of(study: Study) -> list[dict]:
     """The value dicts of one run per combination of the batch-splitting axes' values."""
+    return [values for _, values in group_runs(study)]
+
+
+def group_runs(study: Study) -> list[tuple[int, dict]]:
+    """``(index, values)`` of the first run of every combination of the batch-splitting axes'
+    values (the other axes at their first value): :func:`groups_of` with the runs' indices."""
     keyed = _key_axes(study)
     out = []
     for combo in np.ndindex(*[len(study.axes[k]) for k in keyed]):
         values = dict(study.base)
+        pos = [0] * (len(study.axes) + 1)
         for k, j in zip(keyed, combo):
+            pos[k] = j
             for key, vals in zip(study.axes[k].keys, study.axes[k].values):
                 values[key] = vals[j]
-        out.append(values)
+        out.append((int(np.ravel_multi_index(pos, study.shape)), values))
     return out
+
+
+SETUP_KEYS = ("network.", "dt_s", "duration_s", "record_every", "formation", "controller", "reference", "case")
+"""Prefixes of the keys whose values :func:`check_setup` checks (a refusal names those the run has)."""
+
+
+def check_setup(s: Scenario, formation, source: str = "study") -> None:
+    """The checks ``hiform run`` makes before it flies, for a batch of scenario ``s`` on
+    ``formation``: its timing; with a control rate, the rate against the output step, the links
+    (the ``[network]`` table, each link's rate against the control rate), the sampled design and
+    the seed; the memory of one run (record, reference or tick grid, link buffers). Raises the
+    one-line :class:`ConfigError` that the run would."""
+    from hiform.engine.dispatch import check_memory
+    from hiform.simulation import resolve_timing
+
+    ctrl = controller_of(s, source)
+    duration = duration_of(s, formation)
+    kw = s.sim_kwargs
+    n, ns, na = formation.n_drones, 12 + int(ctrl.n_ctrl_states), len(ctrl.aux_names)
+    rate = kw.get("control_rate_hz")
+    if rate is None:
+        if "network" in kw or "seed" in kw:
+            raise ConfigError("network.* keys need network.control_rate_hz (sampled-data control)")
+        _, n_out, _, substeps, _ = resolve_timing(ctrl, duration, s.dt_s, None, None, s.record_every)
+        check_memory(n_out // s.record_every + 1, n, ns, na, n_out * substeps, 1, 2)
+        return
+    from hiform.engine.sampling import check_sampled_cost, link_rows, sampled_timing
+    from hiform.network import Network, network_from_table
+    from hiform.simulation import _checked_seed
+
+    timing = sampled_timing(rate, float(s.dt_s))
+    net = (network_from_table(kw["network"], {}, where="network") if "network" in kw
+           else getattr(formation, "network", None) or Network())
+    link_rows(formation.names, net, 1.0 / timing.period_s, formation.leader)
+    _checked_seed(kw.get("seed", 0))
+    if hasattr(ctrl, "sampled"):
+        ctrl = ctrl.sampled(timing.period_s)  # the discrete design the batch flies
+    _, n_out, _, _, _ = resolve_timing(ctrl, duration, s.dt_s, "rk4", 1, s.record_every)
+    worst = max(net.for_drone(name).latency_s + net.for_drone(name).jitter_s for name in formation.names)
+    cap = int(math.ceil(worst / timing.period_s + 1e-9)) + 3
+    check_sampled_cost(n, ns, na, n_out, s.record_every, timing, 1, cap)
 
 
 @dataclass(frozen=True)

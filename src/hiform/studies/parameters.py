@@ -193,6 +193,7 @@ def _registry() -> dict[str, Parameter]:
     from hiform.cases import CASES
     from hiform.control.smc_pd import SMC_OPTIONS
     from hiform.formation import FORMATION_SHAPES
+    from hiform.formation.tree import MAX_DRONES
     from hiform.references import REFERENCES
 
     P = Parameter
@@ -213,7 +214,7 @@ def _registry() -> dict[str, Parameter]:
         P("formation.shape", "str", "", "generate the formation (hiform formation new)",
           _set("shape"), choices=tuple(FORMATION_SHAPES), batch=True),
         P("formation.n_drones", "int", "", "drones of the generated formation", _set("n_drones"),
-          lo=1, hi=100_000, batch=True),
+          lo=1, hi=MAX_DRONES, batch=True),
         P("formation.branching", "int", "", "followers per leader (shape tree)", _set("branching"),
           lo=1, batch=True),
         P("formation.spacing_m", "float", "m", "spacing of the generated formation",

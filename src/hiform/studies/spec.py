@@ -53,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from hiform.errors import ConfigError, shown
+from hiform.errors import ConfigError, HiformError, shown
 from hiform.studies.parameters import PARAMETERS, Parameter, Scenario, check_value, parse_key, scenario
 
 __all__ = ["Parameter", "PARAMETERS", "Scenario", "Axis", "Study", "load_study", "study_from_dict",
@@ -432,11 +432,14 @@ def _check_consistency(study: Study, source: str) -> None:
             raise ConfigError(f"{source}: {key} is swept, but the study also flies "
                               f"{', '.join(sorted(controllers - {p.controller}))}: sweep a "
                               f"controller's settings in a study of that controller")
-    from hiform.studies.build import controller_of, formation_of, groups_of
+    from hiform.studies.build import check_setup, controller_of, formation_of, group_runs
 
-    for values in groups_of(study):
+    for index, values in group_runs(study):
         scn = scenario(values)
-        formation = formation_of(scn, source)
+        try:
+            formation = formation_of(scn, source)
+        except HiformError as exc:
+            raise _at_run(study, index, values, exc, source, ("formation",)) from None
         depth, names = formation.depth, set(formation.names)
         for key in sorted(set(study.base) | set(study.swept_keys)) + list(study.draws):
             p, arg = (PARAMETERS["plant.mass_kg.drone.<drone>"], None) if key in DRAWS_PER_DRONE \
@@ -447,20 +450,33 @@ def _check_consistency(study: Study, source: str) -> None:
                 raise ConfigError(f"{source}: {key}: no drone {shown(arg)} in the formation")
             if p.key.startswith("smc-pd.levels.") and int(arg.split(".")[0]) > depth:
                 raise ConfigError(f"{source}: {key}: the formation has {depth} levels")
-        from hiform.simulation import resolve_timing
-        from hiform.studies.build import duration_of
-
-        try:
-            resolve_timing(controller_of(scn, source), duration_of(scn, formation), scn.dt_s, None,
-                           None, scn.record_every)
-        except ConfigError as exc:
-            raise ConfigError(f"{source}: {exc}") from None
+        try:  # what hiform run checks before it flies: timing, links, sampled design, memory
+            check_setup(scn, formation, source)
+        except HiformError as exc:
+            raise _at_run(study, index, values, exc, source) from None
         if "plant.mass_kg.drone" in study.draws and any(k.startswith("formation.") for k in study.swept_keys):
             raise ConfigError(f"{source}: draw.plant.mass_kg.drone needs one formation for the whole "
                               f"study (its columns are the drones' names)")
     # Every controller configuration of the study is designed once, here: a bad gain fails now.
     for combo in _setting_combos(study):
         controller_of(scenario(combo), source)
+
+
+def _at_run(study: Study, index: int, values: dict, exc: Exception, source: str,
+            prefixes: tuple[str, ...] | None = None) -> ConfigError:
+    """``exc`` as a one-line :class:`ConfigError` naming the run ``index`` and the keys of its
+    setup (those swept first; ``prefixes``: which keys, default
+    :data:`~hiform.studies.build.SETUP_KEYS`)."""
+    from hiform.studies.build import SETUP_KEYS
+
+    prefixes = SETUP_KEYS if prefixes is None else prefixes
+    swept = set(study.swept_keys)
+    keys = sorted((k for k in values if k.startswith(prefixes)), key=lambda k: (k not in swept, k))
+    named = ", ".join(f"{k} = {shown(values[k], 40)}" for k in keys[:4]) + (", ..." if len(keys) > 4 else "")
+    text = str(exc)
+    if text.startswith(f"{source}: "):
+        text = text[len(source) + 2:]
+    return ConfigError(f"{source}: run {index}" + (f" ({named})" if named else "") + f": {text}")
 
 
 def _setting_combos(study: Study):
