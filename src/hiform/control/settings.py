@@ -26,6 +26,7 @@ gains still apply on top of the controller's (SMC-PD).
 
 from __future__ import annotations
 
+import numbers
 import sys
 from pathlib import Path
 from typing import Any
@@ -101,7 +102,7 @@ def controller_from_settings(name: str, table: dict[str, Any], *, where: str = "
         elif key in ("c", "beta", "k_factors"):
             kw[key] = tuple(float(v) for v in _numbers(value, f"{where}: {name}.{key}"))
         elif key in _NUMBER_KEYS:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):  # "0.57" is text
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):  # "0.57" is text
                 raise ConfigError(f"{where}: {name}.{key}: expected a number, got {shown(value)}")
             kw[key] = float(_numbers([value], f"{where}: {name}.{key}")[0])
         elif isinstance(value, str):
@@ -154,7 +155,7 @@ def _numbers(value, where: str) -> list[float]:
         raise ConfigError(f"{where}: expected a list of numbers, got {shown(value)}")
     out = []
     for v in value:
-        f = None if isinstance(v, bool) else finite_float(v)
+        f = None if isinstance(v, bool) or not isinstance(v, numbers.Real) else finite_float(v)  # "1" is text
         if f is None:
             raise ConfigError(f"{where}: expected finite numbers, got {shown(value)}")
         out.append(f)
