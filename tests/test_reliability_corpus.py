@@ -422,3 +422,16 @@ def test_oversized_requests_are_refused_within_a_second(args, expect):
     wall = time.perf_counter() - t0
     _one_line_error(proc.returncode, proc.stderr, expect)
     assert float(proc.stdout) < 1.0, (proc.stdout, wall)  # the refusal itself, imports aside
+
+
+def test_the_automatic_record_step_of_a_huge_run_is_found_at_once():
+    # hiform run picks --record-every before the run is costed; it stepped k = 1, 2, ... (3e8 steps
+    # here: minutes before the one-line refusal).
+    from hiform.cli import RECORD_BUDGET_BYTES, auto_record_every
+
+    n, n_out, doubles = 100_000, 9_000_000_000, 24
+    t0 = time.perf_counter()
+    k = auto_record_every(n, n_out, doubles)
+    assert time.perf_counter() - t0 < 1.0
+    size = lambda k: (n_out // k + 1) * n * doubles * 8  # noqa: E731
+    assert size(k) <= RECORD_BUDGET_BYTES < size(k - 1)

@@ -188,7 +188,8 @@ def auto_record_every(n_drones: int, n_out: int, doubles: int, budget_bytes: int
     def size(k: int) -> int:
         return (n_out // k + 1) * n_drones * doubles * 8
 
-    k = 1
+    whole = budget // max(n_drones * doubles * 8, 1)  # samples that fit: start just below the answer
+    k = max(1, min(n_out, n_out // whole)) if whole else n_out
     while k < n_out and size(k) > budget:
         k += 1
     return k
