@@ -15,10 +15,14 @@ from hiform.engine.threads import kernel_variant
 from hiform.params import QuadParams
 
 __all__ = ["integrate", "thread_chunks", "check_memory", "check_budget", "record_bytes", "ROSW_RK4_STABILITY",
-           "MEMORY_FRACTION"]
+           "MEMORY_FRACTION", "MAX_REDO_SUBSTEPS"]
 
 MEMORY_FRACTION = 0.8
 """A run may use at most this fraction of the machine's memory (:func:`check_memory`)."""
+
+MAX_REDO_SUBSTEPS = 2 ** 20
+"""Most RK4 substeps a ROS34PW2 redo takes per step; a loop stiffer than that is refused in one line
+(its reference grid would not fit in memory anyway: the memory check refuses most runs far earlier)."""
 
 ROSW_RK4_STABILITY = 2.4
 """h * rate kept by the RK4 substeps that redo a ROS34PW2 step at a mode change (RK4 is stable
@@ -115,6 +119,13 @@ def _rosw_redo(prob: ClosedLoopProblem, kernel, law, h: float) -> Redo:
     tree_rate = np.zeros(n)
     np.maximum.at(tree_rate, tree, rates)
     need = np.maximum(1.0, h * tree_rate / ROSW_RK4_STABILITY)
+    if not np.all(np.isfinite(need)) or need.max() > MAX_REDO_SUBSTEPS:
+        from hiform.errors import ConfigError
+
+        raise ConfigError(f"the stiffest thrust loop of this controller ({np.max(rates):.3g} 1/s) needs "
+                          f"{np.max(need):.3g} RK4 substeps to redo a ROS34PW2 step of {h:g} s, more than hiform "
+                          f"takes ({MAX_REDO_SUBSTEPS:,}): lower the switching gains or take a finer step (--dt, "
+                          f"--substeps)")
     mtree = (2 ** np.ceil(np.log2(need) - 1e-12)).astype(np.int64)[tree]
     return _redo(mtree)
 
