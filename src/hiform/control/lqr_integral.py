@@ -281,9 +281,10 @@ class LqrIntegral(Controller):
         h = self.sample_period_s
         if h is not None and not (isinstance(h, (int, float)) and np.isfinite(h) and h > 0):
             raise ConfigError(f"LQR-I sample_period_s must be a positive number of seconds or None, got {h!r}")
-        try:
-            gains = (_design_cached(A, B, C, np.diag(q), np.diag(r)) if h is None
-                     else _design_discrete_cached(A, B, C, np.diag(q), np.diag(r), float(h)))
+        try:  # numpy's overflow warnings of a failing design are left out: it fails in one line
+            with np.errstate(all="ignore"):
+                gains = (_design_cached(A, B, C, np.diag(q), np.diag(r)) if h is None
+                         else _design_discrete_cached(A, B, C, np.diag(q), np.diag(r), float(h)))
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # e.g. R numerically singular
             if isinstance(exc, ConfigError):
                 raise

@@ -84,6 +84,9 @@ def _check_shape_args(n_drones: Any, spacing_m: Any) -> None:
         or spacing_m <= 0
     ):
         raise FormationError(f"spacing_m: expected a finite number > 0, got {shown(spacing_m)}")
+    if not math.isfinite(float(spacing_m) * 2.0 * float(n_drones)):
+        raise FormationError(f"spacing_m: {float(spacing_m):g} m for {n_drones} drones puts them beyond the numbers "
+                             f"a position can hold")
 
 
 def _from_offsets(leader: Sequence[int], offsets: np.ndarray, description: str) -> Formation:

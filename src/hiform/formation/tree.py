@@ -204,7 +204,8 @@ class Formation:
                 f"drone {shown(names[root])}: offset_m: the root has no leader, its offset must be zero, "
                 f"got {self.offset_m[root].tolist()}"
             )
-        far = np.flatnonzero(np.linalg.norm(self.offset_m, axis=1) > PLAUSIBLE_OFFSET_M)
+        with np.errstate(over="ignore"):  # an offset of 1e300 m is far (inf), without a numpy warning
+            far = np.flatnonzero(np.linalg.norm(self.offset_m, axis=1) > PLAUSIBLE_OFFSET_M)
         if far.size:
             import warnings
 

@@ -55,8 +55,9 @@ def formation_of(s: Scenario, source: str = "study"):
         f = load_formation(s.formation)
     if s.offset_scale != 1.0:
         p0 = f.initial_position_m[f.root]
-        f = Formation(names=f.names, leader=f.leader, offset_m=f.offset_m * s.offset_scale,
-                      initial_position_m=p0 + (f.initial_position_m - p0) * s.offset_scale,
+        with np.errstate(over="ignore"):  # a scale that overflows gives inf, which Formation refuses
+            offsets, start = f.offset_m * s.offset_scale, p0 + (f.initial_position_m - p0) * s.offset_scale
+        f = Formation(names=f.names, leader=f.leader, offset_m=offsets, initial_position_m=start,
                       gains=f.gains, description=f.description)
     return _remember(_FORMATIONS, key, f, _MEMO_SIZE["formations"])
 
