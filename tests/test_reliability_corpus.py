@@ -79,6 +79,7 @@ FORMATIONS = {  # name -> TOML text (formation files)
 
 GAINS = {  # name -> TOML text (gains files)
     "lqr_ok": "[lqr-i]\nr_diag = [1.0, 1.0, 1.0, 2.0]\n",
+    "q_vz_huge": "[lqr-i]\nq_diag = [3, 4.5, 1e20, 1080, 1080, 1080, 180, 180, 180, 0.5, 0.75, 1000, 15, 22.5, 3e4]\n",
     "levels_int": "[smc-pd]\nlevels = 5\n",
     "levels_level_int": "[smc-pd]\nlevels = { 2 = 5 }\n",
     "levels_name": "[smc-pd.levels.x]\nz_P = 1.0\n",
@@ -128,6 +129,8 @@ SWEEPS = {  # name -> TOML text (sweep specs; each flies 1 s runs, none is flown
     "duration_str": '[base]\nduration_s = "5"\n',
     "timeout_str": '[base]\n"network.control_rate_hz" = 100.0\n"network.timeout_s" = "5"\n',
     "r_huge": '[base]\nduration_s = 1.0\n[[axis]]\nparam = "lqr-i.r_diag.0"\nvalues = [1.0, 1e300]\n',
+    "sampled_design": ('[base]\nduration_s = 1.0\n"network.control_rate_hz" = 100.0\n'
+                       '[[axis]]\nparam = "lqr-i.q_diag.2"\nvalues = [6000.0, 1e20]\n'),
     "unknown_top": 'speed = 3\n',
     "bad_toml": '[base\n',
 }
@@ -305,6 +308,7 @@ BAD = [  # (arguments with {d} for the files' folder, text the one line must hol
     (f"{RUN} --gains {{d}}/g_q_negative.toml", "q_diag must be 15 finite non-negative numbers, got [-3.0"),
     (f"{RUN} --gains {{d}}/g_q_short.toml", "q_diag must be 15"),
     (f"{RUN} --gains {{d}}/g_q_inf.toml", "q_diag"),
+    (f"{SAMPLED} --gains {{d}}/g_q_vz_huge.toml", "LQR-I cannot be designed"),
     (f"{RUN} --gains {{d}}/g_tau_bool.toml", "prefilter_tau_s: expected a number, got True"),
     (f"{RUN} --gains {{d}}/g_tau_negative.toml", "prefilter_tau_s must be a positive number"),
     (f"{RUN} --gains {{d}}/g_tau_str.toml", "prefilter_tau_s: expected a number, got '0.57'"),
@@ -336,6 +340,7 @@ BAD = [  # (arguments with {d} for the files' folder, text the one line must hol
     ("sweep run {d}/s_duration_str.toml --out {d}/o --dry-run", "expected a number, got '5'"),
     ("sweep run {d}/s_timeout_str.toml --out {d}/o --dry-run", "expected a number, got '5'"),
     ("sweep run {d}/s_r_huge.toml --out {d}/o --dry-run", "cannot be designed"),
+    ("sweep run {d}/s_sampled_design.toml --out {d}/o --dry-run", "at network.control_rate_hz = 100: LQR-I cannot"),
     ("sweep run {d}/s_unknown_top.toml --out {d}/o --dry-run", "unknown key 'speed'"),
     ("sweep run {d}/s_bad_toml.toml --out {d}/o --dry-run", "not a valid TOML file"),
     ("sweep run {d}/missing.toml --out {d}/o --dry-run", "cannot read"),

@@ -457,9 +457,17 @@ def _check_consistency(study: Study, source: str) -> None:
         if "plant.mass_kg.drone" in study.draws and any(k.startswith("formation.") for k in study.swept_keys):
             raise ConfigError(f"{source}: draw.plant.mass_kg.drone needs one formation for the whole "
                               f"study (its columns are the drones' names)")
-    # Every controller configuration of the study is designed once, here: a bad gain fails now.
+    # Every controller configuration of the study is designed once, here: a bad gain fails now,
+    # and so does one whose sampled design (at each control rate of the study) has no solution.
+    rates = sorted({r for _, values in group_runs(study)
+                    if (r := scenario(values).sim_kwargs.get("control_rate_hz")) is not None})
     for combo in _setting_combos(study):
-        controller_of(scenario(combo), source)
+        ctrl = controller_of(scenario(combo), source)
+        for rate in rates if hasattr(ctrl, "sampled") else ():
+            try:
+                ctrl.sampled(1.0 / rate)
+            except HiformError as exc:
+                raise ConfigError(f"{source}: at network.control_rate_hz = {rate:g}: {exc}") from None
 
 
 def _at_run(study: Study, index: int, values: dict, exc: Exception, source: str,
