@@ -442,3 +442,25 @@ def test_the_automatic_record_step_of_a_huge_run_is_found_at_once():
     assert time.perf_counter() - t0 < 1.0
     size = lambda k: (n_out // k + 1) * n * doubles * 8  # noqa: E731
     assert size(k) <= RECORD_BUDGET_BYTES < size(k - 1)
+
+
+@pytest.mark.parametrize("memory_mib, kwargs, expect", [
+    # 1e7 ticks of reference (1 s at 10 MHz): about 1 GB of times and setpoints.
+    (1024, {"control_rate_hz": 1e7}, r"a grid of 1e\+07 ticks at 1e\+07 Hz: 0\.9\d+ GiB.*: lower the control rate"),
+    # 30 s of latency at 10 kHz: 300,000 messages in flight per drone, about 0.27 GiB.
+    (256, {"control_rate_hz": 1e4, "latency_s": 30.0},
+     r"message buffers of 30000\d messages in flight per drone: 0\.2\d+ GiB.*: shorten the latency"),
+])
+def test_the_sampled_loop_costs_its_tick_grid_and_link_buffers(monkeypatch, memory_mib, kwargs, expect):
+    # On a machine of a few hundred MiB (a stand-in, so that a regression allocates little): each
+    # part alone is over the budget and is named, with what to change.
+    import hiform.engine.dispatch as dispatch
+    from hiform.errors import ConfigError
+    from hiform.network import LinkSettings, Network
+    from hiform.simulation import simulate
+
+    monkeypatch.setattr(dispatch, "_machine_memory_bytes", lambda: memory_mib * 2.0**20)
+    kwargs = dict(kwargs)
+    latency = kwargs.pop("latency_s", 0.0)
+    with pytest.raises(ConfigError, match=expect):
+        simulate(duration_s=1.0, network=Network(link=LinkSettings(latency_s=latency)), **kwargs)
