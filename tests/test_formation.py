@@ -521,3 +521,52 @@ def test_offsets_of_a_kilometre_are_warned_about_not_refused():
         f = Formation(names=("L", "a"), leader=[-1, 0], offset_m=[[0, 0, 0], [-1000, 0, 0]],
                       initial_position_m=[[0, 0, 0], [-1000, 0, 0]])
     assert f.n_drones == 2
+
+
+@pytest.mark.parametrize("make, n", [(tree_formation, 100_000_000), (chain_formation, 10**12),
+                                     (grid_formation, 100_001), (vee_formation, 200_000), (line_formation, 10**6)])
+def test_generators_refuse_more_than_the_cap_before_building(make, n):
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(FormationError, match=r"drones is more than hiform takes \(100,000\)"):
+        make(n)
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_a_formation_object_over_the_cap_is_refused(monkeypatch):
+    import hiform.formation.tree as tree
+
+    monkeypatch.setattr(tree, "MAX_DRONES", 3)
+    with pytest.raises(FormationError, match=r"formation: 4 drones is more than hiform takes \(3\)"):
+        Formation(names=("a", "b", "c", "d"), leader=[-1, 0, 0, 0], offset_m=np.zeros((4, 3)) + [1, 0, 0],
+                  initial_position_m=np.arange(12.0).reshape(4, 3))
+
+
+@pytest.mark.parametrize("table, words", [
+    ({"timeout_s": "5"}, "timeout_s"),
+    ({"latency_ms": "20"}, "latency_ms must be a number, got '20'"),
+    ({"jitter_ms": "1"}, "jitter_ms must be a number"),
+    ({"loss": "0.1"}, "loss must be a number"),
+    ({"rate_hz": "100"}, "rate_hz must be a number"),
+])
+def test_numbers_in_a_network_table_are_numbers(table, words):
+    from hiform.errors import ConfigError
+    from hiform.network import network_from_table
+
+    with pytest.raises(ConfigError, match=words):
+        network_from_table(table, {})
+
+
+def test_network_objects_take_numbers_only():
+    from hiform.errors import ConfigError
+    from hiform.network import Fault, LinkSettings, Network
+
+    with pytest.raises(ConfigError, match="timeout_s"):
+        Network(timeout_s="5")
+    with pytest.raises(ConfigError, match="latency_s must be a number"):
+        LinkSettings(latency_s="0.02")
+    with pytest.raises(ConfigError, match="time_s must be a number"):
+        Fault("f4", "8")
+    assert Network(timeout_s=np.float64(2.0)).timeout_s == 2.0  # NumPy numbers are numbers
+    assert LinkSettings(latency_s=np.float32(0.5)).latency_s == np.float32(0.5)

@@ -69,3 +69,27 @@ def test_bad_gains_files_are_one_line_errors(tmp_path, text, words):
         gains = load_gains(path)
         for name, table in gains.items():
             controller_from_settings(name, table, where=str(path))
+
+
+@pytest.mark.parametrize("name, table, words", [
+    ("smc-pd", {"levels": 5}, "smc-pd.levels: expected tables"),
+    ("smc-pd", {"levels": {2: 5}}, "smc-pd.levels.2"),
+    ("smc-pd", {"thrust_mode": 3}, "thrust_mode: expected a string"),
+    ("smc-pd", {"lead_zero": "3"}, "lead_zero: expected a number, got '3'"),
+    ("lqr-i", {"r_diag": ["1", "1", "1", "1"]}, "expected finite numbers"),
+    ("lqr-i", {"r_diag": [1e300, 1.0, 1.0, 1.0]}, "LQR-I cannot be designed with .* Matrix r is numerically singular"),
+    ("lqr-i", {"prefilter_tau_s": "0.57"}, "prefilter_tau_s: expected a number, got '0.57'"),
+    ("lqr-i", {"prefilter_tau_s": -1.0}, "f.toml: LQR-I prefilter_tau_s must be a positive number"),
+])
+def test_bad_settings_are_one_line_config_errors(name, table, words):
+    with pytest.raises(ConfigError, match=words) as info:
+        controller_from_settings(name, table, where="f.toml")
+    assert "\n" not in str(info.value)
+
+
+def test_the_negative_q_error_is_one_line():
+    q = np.ones(15)
+    q[0] = -3.0
+    with pytest.raises(ConfigError, match=r"q_diag must be 15 finite non-negative numbers, got \[-3\.0, 1\.0") as info:
+        LqrIntegral(q_diag=q)
+    assert "\n" not in str(info.value)
