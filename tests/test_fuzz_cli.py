@@ -103,3 +103,40 @@ def test_random_command_lines_run_or_fail_in_one_line(capsys, args):
     err = "\n".join(line for line in captured.err.splitlines() if "warning" not in line)
     _one_line_or_ok(code, err)
     assert time.perf_counter() - t0 < 60, args
+
+
+SAMPLED_ARGS = {  # the sampled-data mode's options (hiform.network.cli_args)
+    "--rate-hz": ["100", "50", "1000", "3", "0", "-1", "nan", "inf", "1e9", "1e300", "x"],
+    "--link-rate-hz": ["50", "30", "0", "-5", "nan", "x"],
+    "--latency-ms": ["0", "20", "-1", "nan", "inf", "3.7e6", "x"],
+    "--jitter-ms": ["0", "5", "-1", "nan", "x"],
+    "--loss": ["0", "0.2", "1", "1.5", "-0.1", "nan", "x"],
+    "--burst": ["0.1:0.5", "0.1:", ":", "2:0.5", "0.1:0.5:0.9", "0.1:0.5:0.9:1", "x"],
+    "--timeout-s": ["0.5", "inf", "0", "-1", "nan", "x"],
+    "--fault": ["f4@0.1", "f4@0.1:motor-off", "f4@5", "f4@-1", "zz@0.1", "f4", "f4@x", "f4@0.1:boom", "L@0.1"],
+    "--seed": ["0", "7", "-1", "x"],
+}
+
+
+@st.composite
+def sampled_command_lines(draw):
+    args = ["run", "--duration", "0.3", "--rate-hz", "100"]
+    for flag in draw(st.lists(st.sampled_from(sorted(SAMPLED_ARGS)), unique=True, max_size=4)):
+        args += [flag, draw(st.sampled_from(SAMPLED_ARGS[flag]))]
+    return args + ["--json"]
+
+
+@pytest.mark.filterwarnings("ignore::hiform.errors.HiformWarning")
+@settings(max_examples=MAX_EXAMPLES // 2, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(sampled_command_lines())
+def test_random_sampled_command_lines_run_or_fail_in_one_line(capsys, args):
+    t0 = time.perf_counter()
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse
+        code = exc.code
+    captured = capsys.readouterr()
+    err = "\n".join(line for line in captured.err.splitlines() if "warning" not in line)
+    _one_line_or_ok(code, err)
+    assert time.perf_counter() - t0 < 60, args

@@ -288,7 +288,8 @@ class LqrIntegral(Controller):
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # e.g. R numerically singular
             if isinstance(exc, ConfigError):
                 raise
-            raise ConfigError(f"LQR-I cannot be designed with q_diag = {_listed(q)}, r_diag = {_listed(r)}: "
+            how = "" if h is None else f" sampled every {float(h):g} s"
+            raise ConfigError(f"LQR-I{how} cannot be designed with q_diag = {_listed(q)}, r_diag = {_listed(r)}: "
                               f"{' '.join(str(exc).split())}") from None
         if not (np.all(np.isfinite(gains.Kp)) and np.all(np.isfinite(gains.Ki))):
             raise ConfigError(f"LQR-I with q_diag = {_listed(q)}, r_diag = {_listed(r)} gives non-finite gains")
