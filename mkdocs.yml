@@ -57,7 +57,9 @@ nav:
       - The paper reproduction: guide/reproduction.md
       - Running flights: guide/running.md
       - Formations: guide/formations.md
-      - Networked control: networked-control.md
+      - Networked control:
+          - Running it: guide/networked.md
+          - The model: networked-control.md
       - Outcomes: outcome.md
       - "Studies: sweeps and tuning": guide/studies.md
       - "The distributed runtime (hiform fly)": guide/runtime.md
