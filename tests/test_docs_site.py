@@ -96,6 +96,10 @@ def test_mkdocs_build_strict(tmp_path):
     metrics = (site / "api" / "metrics" / "index.html").read_text(encoding="utf-8")
     assert "<code>kinetic_energy</code>" in metrics
     assert ":func:" not in metrics
+    # Nothing the pages load (styles, scripts, fonts, images) comes from the network.
+    external = re.compile(r'<(?:link|script|img)\b[^>]*\b(?:href|src)="(?:https?:)?//', re.I)
+    fetched = [str(f.relative_to(site)) for f in site.rglob("*.html") if external.search(f.read_text(encoding="utf-8"))]
+    assert fetched == [], fetched
 
 
 def test_build_is_offline():
