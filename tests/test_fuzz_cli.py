@@ -43,13 +43,15 @@ def mutated_files(draw):
 
 
 def _one_line_or_ok(code, err):
-    # 1: a run that diverged (not bad input), which says so in one line too.
-    assert code in (0, 2) or (code == 1 and "diverged" in err), (code, err)
+    # 0 settled, 2 bad input; a run that ended otherwise (hiform.result.EXIT_STATUS: 1 diverged,
+    # 3 unsettled, 4 crashed) is not bad input and says its outcome in one line too.
+    outcomes = {1: "diverged", 3: "unsettled", 4: "crashed"}
+    assert code in (0, 2) or (code in outcomes and f"hiform: {outcomes[code]}:" in err), (code, err)
     assert "Traceback" not in err
-    if code in (1, 2):
+    if code in (1, 2, 4):
         lines = err.strip().splitlines()
         assert len(lines) == 1 and len(lines[0]) < 500, err
-        assert "error" in lines[0] or "diverged" in lines[0], err
+        assert "error" in lines[0] or outcomes.get(code, "?") in lines[0], err
 
 
 @settings(max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
