@@ -16,6 +16,7 @@ from hiform import simulate
 from hiform.batch import BATCH_EXECUTION_ONLY, simulate_batch
 from hiform.cases import Case
 from hiform.cli import main
+from hiform.conditions import Rotors
 from hiform.errors import ConfigError
 from hiform.ground import Ground
 from hiform.network import Fault, GilbertElliott, LinkSettings, Network
@@ -28,7 +29,8 @@ CONTINUOUS = dict(controller="lqr-i", reference="step", duration_s=1.0,
 SAMPLED = dict(controller="lqr-i", reference="step", duration_s=1.5, control_rate_hz=100.0,
                network=Network(link=LinkSettings(latency_s=0.02, loss=0.2,
                                                  burst=GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=0.5))),
-               faults=("f4@0.6:motor-off", Fault("f7", 0.9)), ground=True, seed=11, clock_phase=True)
+               faults=("f4@0.6:motor-off", Fault("f7", 0.9)), ground=True, seed=11, clock_phase=True,
+               rotors=Rotors(thrust_to_weight=2.5, tau_s=0.03, noise=0.02))
 
 
 def same_arrays(a, b) -> bool:
@@ -208,6 +210,9 @@ def test_network_options_without_a_rate_are_refused():
         RunSpec(ground=True)
     with pytest.raises(ConfigError, match="need sampled-data control"):
         RunSpec(network=Network())
+    with pytest.raises(ConfigError, match="rotors need sampled-data control"):
+        RunSpec(rotors=Rotors())
+    assert RunSpec(control_rate_hz=100.0, rotors=Rotors()).rotors is None   # ideal: the paper's plant
 
 
 # ------------------------------------------------------------------ round trips and digests
@@ -220,6 +225,7 @@ EVERYTHING = dict(
                                       policy="extrapolate"),
                     links={"f4": LinkSettings(latency_s=0.1 / 3)}, timeout_s=math.inf),
     faults=("f4@1.1", "f7@0.3333333333:motor-off"), ground=Ground(crash_speed_mps=2.5),
+    rotors=Rotors(tau_s=0.02, noise=0.01, mixer="cross"),
     plant_mass_kg=tuple(0.8 + 0.01 * np.arange(10) / 3), seed=2**40 + 1,   # latency_s: not exact in ms
     case=Case(name="custom", thrust_gain_by_level=(1.0, 0.9), disturbance_N=-1.5,
               disturbance_onset_by_level_s=(math.inf, 0.5)))
@@ -235,6 +241,7 @@ def test_round_trips_toml_and_json(kw):
     back = RunSpec.from_toml(spec.to_toml())
     assert back.digest() == spec.digest()
     assert back.network == spec.network and back.faults == spec.faults and back.case == spec.case
+    assert back.rotors == spec.rotors
 
 
 def test_a_run_file_is_a_formation_file_with_a_run_table(tmp_path):
@@ -270,7 +277,7 @@ CHANGES = dict(
 )
 SAMPLED_CHANGES = dict(control_rate_hz=50.0, discrete_design=False, clock_phase=True,
                        network=Network(link=LinkSettings(loss=0.5)), faults=("f4@1",), ground=Ground(),
-                       seed=2)
+                       rotors=Rotors(tau_s=0.05), seed=2)
 
 
 def changed(spec, name, value):

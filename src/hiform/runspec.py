@@ -47,6 +47,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hiform.cases import CASES, Case
+from hiform.conditions import Rotors, as_rotors
 from hiform.errors import ConfigError, HiformWarning, shown
 from hiform.ground import Ground, as_ground
 from hiform.params import PAPER_PARAMS, QuadParams
@@ -63,6 +64,9 @@ executed, not what is flown (its results do not depend on them)."""
 PROVENANCE_FIELDS = ("gains_file",)
 """Fields of :class:`RunSpec` no keyword of :func:`hiform.simulate` sets: where a setting came
 from (``hiform run --gains FILE``), recorded so that a result names it."""
+
+_NEEDS_RATE = ("network, faults, ground, clock_phase and rotors need sampled-data control: "
+               "give control_rate_hz (e.g. 100)")
 
 _CONTROLLER_MEMO: dict = {}
 _MEMO_SIZE = 256
@@ -200,6 +204,9 @@ class RunSpec:
         Drone failures (strings ``"NAME@SECONDS[:KIND]"`` are parsed).
     ground : hiform.ground.Ground or None
         A ground plane (True: the default limits; False: None).
+    rotors : hiform.conditions.Rotors or None
+        The actuator model (sampled-data runs; :mod:`hiform.conditions.rotors`); None (and an
+        ideal :class:`~hiform.conditions.Rotors`): the paper's ideal plant.
     model : QuadParams
         The nominal drone.
     plant_mass_kg : float, tuple of float or None
@@ -225,6 +232,7 @@ class RunSpec:
     network: Any = None
     faults: tuple = ()
     ground: Ground | None = None
+    rotors: Any = None
     model: QuadParams = PAPER_PARAMS
     plant_mass_kg: Any = None
     seed: int = 0
@@ -256,6 +264,9 @@ class RunSpec:
             put("network", Network())
         put("faults", tuple(checked_faults(self.faults)))
         put("ground", as_ground(self.ground))
+        if self.rotors is not None and self.control_rate_hz is None:
+            raise ConfigError(_NEEDS_RATE)
+        put("rotors", as_rotors(self.rotors))
         if self.controller_settings is not None:
             put("controller_settings", _plain(self.controller_settings, "controller_settings"))
         if self.plant_mass_kg is not None:
@@ -287,8 +298,7 @@ class RunSpec:
             raise ConfigError(f"model must be a hiform.params.QuadParams, got {shown(self.model)}")
         sampled = self.control_rate_hz is not None
         if not sampled and (self.network is not None or self.faults or self.ground or self.clock_phase):
-            raise ConfigError("network, faults, ground and clock_phase need sampled-data control: "
-                              "give control_rate_hz (e.g. 100)")
+            raise ConfigError(_NEEDS_RATE)
         checked_seed(self.seed)
         flown = self.formation if self.formation is not None else paper_formation()
         duration = self.duration_s if self.duration_s is not None else default_duration_s(ref, case, flown.depth)
@@ -416,6 +426,8 @@ class RunSpec:
             d["faults"] = [{"drone": f.drone, "time_s": float(f.time_s), "kind": f.kind} for f in self.faults]
         if self.ground is not None:
             d["ground"] = self.ground.as_dict()
+        if self.rotors is not None:
+            d["rotors"] = _plain(self.rotors.as_dict(), "rotors")
         d["model"] = _plain(dataclasses.asdict(self.model), "model")
         if self.plant_mass_kg is not None:
             d["plant_mass_kg"] = _plain(self.plant_mass_kg, "plant_mass_kg")
@@ -458,6 +470,8 @@ class RunSpec:
                                  if isinstance(f, Mapping) else f for f in kw["faults"])
         if isinstance(kw.get("ground"), Mapping):
             kw["ground"] = Ground(**kw["ground"])
+        if isinstance(kw.get("rotors"), Mapping):
+            kw["rotors"] = Rotors(**{k: _inf_or_number(v) for k, v in kw["rotors"].items()})
         if "model" in kw:
             kw["model"] = QuadParams(**kw["model"])
         if isinstance(kw.get("plant_mass_kg"), list):
@@ -520,7 +534,7 @@ class RunSpec:
                     dt_s=0.01, case="nominal", substeps=None, method=None, record_every=1,
                     model=PAPER_PARAMS, plant_mass_kg=None, control_rate_hz=None, network=None,
                     faults=None, ground=False, seed=0, clock_phase=False, discrete_design=True,
-                    controller_settings=None) -> "RunSpec":
+                    rotors=None, controller_settings=None) -> "RunSpec":
         """The spec of :func:`hiform.simulate`'s keywords (one to one; :data:`EXECUTION_ONLY`
         ones are not taken)."""
         return cls(formation=formation, controller=controller, controller_settings=controller_settings,
@@ -528,7 +542,7 @@ class RunSpec:
                    record_every=record_every, method=method, substeps=substeps,
                    control_rate_hz=control_rate_hz, discrete_design=discrete_design,
                    clock_phase=clock_phase, network=network, faults=() if faults is None else faults,
-                   ground=ground, model=model, plant_mass_kg=plant_mass_kg, seed=seed)
+                   ground=ground, rotors=rotors, model=model, plant_mass_kg=plant_mass_kg, seed=seed)
 
     @classmethod
     def from_cli(cls, args) -> "RunSpec":

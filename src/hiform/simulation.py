@@ -22,6 +22,7 @@ from hiform.engine import (STATUS_NONFINITE, STATUS_OK, ClosedLoopProblem, close
                            get_controller, integrate)
 from hiform.engine.loop import METHOD_CODES
 from hiform.errors import ConfigError, HiformWarning, shown
+from hiform.conditions import as_rotors
 from hiform.ground import Ground, as_ground
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.references import Reference
@@ -157,7 +158,7 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
              plant_mass_kg: np.ndarray | None = None, threads: int | None = None,
              control_rate_hz: float | None = None, network=None, faults=None, ground: bool | Ground = False,
              seed: int = 0, clock_phase: bool = False, discrete_design: bool = True,
-             controller_settings: dict | None = None) -> SimResult:
+             rotors=None, controller_settings: dict | None = None) -> SimResult:
     """Fly a formation: the continuous-time closed loop of every drone, sampled every ``dt_s``.
 
     A follower's setpoint is its leader's current position plus its offset, and its setpoint
@@ -223,6 +224,10 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         With a control rate, run the controller's design for that period
         (:meth:`~hiform.control.base.Controller.sampled`; LQR-I: ``control.dlqr``); False holds
         the continuous design (the paper's LQR-I gains diverge when held, even at 2 kHz).
+    rotors : hiform.conditions.Rotors, optional
+        The actuator model (sampled-data control; :mod:`hiform.conditions.rotors`): rotor thrusts
+        from the mixer's inverse, clipped to ``[0, T_max]``, lagging their commands, optionally
+        noisy. None (default): the paper's ideal plant.
     controller_settings : dict, optional
         A built-in controller's settings table (a gains file's ``[lqr-i]`` or ``[smc-pd]``
         table, :mod:`hiform.control.settings`), the controller given by name.
@@ -252,7 +257,7 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         formation, controller, reference, duration_s, dt_s=dt_s, case=case, substeps=substeps,
         method=method, record_every=record_every, model=model, plant_mass_kg=plant_mass_kg,
         control_rate_hz=control_rate_hz, network=network, faults=faults, ground=ground, seed=seed,
-        clock_phase=clock_phase, discrete_design=discrete_design,
+        clock_phase=clock_phase, discrete_design=discrete_design, rotors=rotors,
         controller_settings=controller_settings)
     return run(spec, threads=threads, _wall0=wall0)
 
@@ -272,7 +277,8 @@ def prepare(spec):
                              plant_mass_kg=spec.plant_mass_kg, control_rate_hz=spec.control_rate_hz,
                              network=spec.network, faults=list(spec.faults),
                              ground=False if spec.ground is None else spec.ground, seed=spec.seed,
-                             clock_phase=spec.clock_phase, discrete_design=spec.discrete_design)
+                             clock_phase=spec.clock_phase, discrete_design=spec.discrete_design,
+                             rotors=spec.rotors)
         prep.spec, prep.sampled = spec, True
         return prep
     prob = closed_loop_problem(spec.formation, ctrl, spec.reference, case=case_obj, model=spec.model,
@@ -300,7 +306,8 @@ def run(spec, *, threads: int | None = None, _wall0: float | None = None) -> Sim
         n = prep.prob.z0.shape[0]
         status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
             prep.prob, prep.timing, prep.n_out, prep.record_every, prep.network, prep.f_time,
-            prep.f_kind, prep.ground, np.full(n, prep.seed, dtype=np.int64), prep.clock_phase)
+            prep.f_kind, prep.ground, np.full(n, prep.seed, dtype=np.int64), prep.clock_phase,
+            rotors=prep.rotors, model=prep.model)
         return sampled_result(prep, status, rec, drone, step, comp, z, out, st, stats, wall0,
                               spec_digest=spec.digest())
     prep = prepare(spec)
@@ -395,7 +402,7 @@ def event_list(prob, stats) -> list[dict]:
 def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, case="nominal",
                   record_every=1, model=PAPER_PARAMS, plant_mass_kg=None, control_rate_hz=None,
                   network=None, faults=None, ground=False, seed=0, clock_phase=False,
-                  discrete_design=True):
+                  discrete_design=True, rotors=None):
     """The checked inputs of a sampled-data run (the keywords of :func:`simulate`) as a namespace:
     ``prob`` (the :class:`ClosedLoopProblem` with the sampled design), ``timing``, ``n_out``,
     ``network``, ``faults``, ``f_time``, ``f_kind``, ``seed`` and the arguments; shared by
@@ -407,7 +414,7 @@ def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, ca
     from hiform.network import Network
 
     if control_rate_hz is None:
-        raise ConfigError("network, faults, ground and clock_phase need sampled-data control: "
+        raise ConfigError("network, faults, ground, clock_phase and rotors need sampled-data control: "
                           "give control_rate_hz (e.g. 100)")
     case = get_case(case)
     seed = checked_seed(seed)
@@ -436,7 +443,8 @@ def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, ca
                            f_time=f_time, f_kind=f_kind, seed=seed, case=case, duration_s=duration_s,
                            dt_s=float(dt_s), record_every=int(record_every), model=model,
                            control_rate_hz=control_rate_hz, ground=as_ground(ground),
-                           clock_phase=bool(clock_phase), discrete_design=bool(discrete_design))
+                           clock_phase=bool(clock_phase), discrete_design=bool(discrete_design),
+                           rotors=as_rotors(rotors))
 
 
 def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0, *,
@@ -459,7 +467,8 @@ def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0
         "network": run.network.as_dict(), "faults": [f.text() for f in run.faults],
         "ground": False if run.ground is None else run.ground.as_dict(), "seed": run.seed,
         "clock_phase": run.clock_phase,
-        "discrete_design": run.discrete_design, "hiform_version": hiform.__version__,
+        "discrete_design": run.discrete_design,
+        "rotors": None if run.rotors is None else run.rotors.as_dict(), "hiform_version": hiform.__version__,
         **({} if spec_digest is None else {"spec_digest": spec_digest}),
         "wall_time_s": time.perf_counter() - wall0, "compiled": prob.kernel != "python",
     }

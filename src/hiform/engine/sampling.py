@@ -17,7 +17,7 @@ import numpy as np
 from hiform._laws import law_argument
 from hiform.control.base import aux_size
 from hiform.engine.bundles import Record, make_scratch
-from hiform.engine.dispatch import check_memory
+from hiform.engine.dispatch import check_budget, record_bytes
 from hiform.engine.problem import ClosedLoopProblem, row_classes
 from hiform.errors import ConfigError, shown
 from hiform.ground import Ground, as_ground
@@ -25,7 +25,8 @@ from hiform.network.keyed import PHASE, keyed_uniform
 from hiform.network.settings import Fault, Network
 
 __all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "link_rows", "fault_arrays", "sampled_bundles",
-           "MAX_PLANT_STEP_S", "PHASE_TICKS", "STATUS_NAMES", "memory_update"]
+           "MAX_PLANT_STEP_S", "PHASE_TICKS", "STATUS_NAMES", "memory_update", "MAX_TICKS", "check_sampled_cost",
+           "rotor_arrays"]
 
 MAX_PLANT_STEP_S = 0.01
 """Longest RK4 step of a plant with its input held [s]: the held plant is not stiff; on the paper's
@@ -35,6 +36,10 @@ against Radau)."""
 PHASE_TICKS = 8
 """With clock phases, a control period has at least this many ticks: the phases are drawn
 uniformly from the period's ticks."""
+
+MAX_TICKS = 1e10
+"""Ticks of the sampled-data loop beyond this are refused before anything is allocated, as the
+continuous loop refuses more than :data:`hiform.simulation.MAX_OUTPUT_STEPS` output steps."""
 
 STATUS_NAMES = ("ok", "silent", "motor-off", "crashed")
 """Per-drone status names, by the codes of :mod:`hiform.engine.sampled`."""
@@ -108,8 +113,11 @@ def memory_update(ctrl, cp: np.ndarray, period_s: float) -> tuple[np.ndarray, bo
     return np.ascontiguousarray(mats[cls]), True
 
 
-def link_rows(names, network: Network, control_rate_hz: float) -> np.ndarray:
-    """Each follower's incoming link settings as the rows of ``Links.cfg`` (N, 10)."""
+def link_rows(names, network: Network, control_rate_hz: float, leader=None) -> np.ndarray:
+    """Each follower's incoming link settings as the rows of ``Links.cfg`` (N, 10); ``leader``
+    (N,), when given, marks the roots (-1), which have no incoming link: a link rate that does not
+    divide the control rate is reported for the first follower, and a root's row reads every
+    message."""
     from hiform.engine import sampled as S
 
     n = len(names)
@@ -124,7 +132,9 @@ def link_rows(names, network: Network, control_rate_hz: float) -> np.ndarray:
         every = 1
         if s.rate_hz is not None:
             every = _whole(control_rate_hz / s.rate_hz)
-            if every is None:
+            if every is None and leader is not None and leader[i] < 0:
+                every = 1  # a root reads no link
+            elif every is None:
                 raise ConfigError(f"link of {shown(name)}: rate_hz = {s.rate_hz:g} must divide the control "
                                   f"rate {control_rate_hz:g} Hz a whole number of times")
         row = cfg[i]
@@ -186,9 +196,35 @@ def fault_arrays(prob: ClosedLoopProblem, faults, n_local: int | None = None):
     return time, kind
 
 
+def check_sampled_cost(n: int, ns: int, na: int, n_out: int, record_every: int, timing: SampledTiming,
+                       n_refs: int, cap: int, record: bool = True) -> None:
+    """Refuse, in one line, a sampled-data run whose arrays would not fit in memory
+    (:func:`~hiform.engine.dispatch.check_budget`) or whose ticks are more than :data:`MAX_TICKS`:
+    the record (``n_out // record_every + 1`` samples, when ``record``), the tick grid (its times
+    and each of the ``n_refs`` distinct references' setpoints and derivatives at every tick, as
+    evaluated and as stacked) and the links' message buffers (``cap`` messages in flight per
+    drone)."""
+    n_ticks = float(n_out) * timing.tpo
+    rate = 1.0 / timing.period_s
+    if not n_ticks <= MAX_TICKS:
+        raise ConfigError(f"this run is {n_ticks:.3g} ticks of the sampled loop ({n_out} output steps of "
+                          f"{timing.tpo} ticks at {rate:g} Hz), more than hiform takes ({MAX_TICKS:.0e}): "
+                          f"lower the control rate (--rate-hz) or shorten the run (--duration)")
+    n_rec = n_out // record_every + 1
+    ticks = (n_ticks + 1) * (8 + float(n_refs) * 2 * 3 * 8 * 2)
+    parts = [(f"{n_rec} recorded samples of {n} drones", record_bytes(n_rec, n, ns, na) if record else 0.0,
+              "record fewer samples (--record-every)"),
+             (f"a grid of {n_ticks:.3g} ticks at {rate:g} Hz", ticks,
+              "lower the control rate (--rate-hz) or shorten the run (--duration)"),
+             (f"message buffers of {cap} messages in flight per drone", float(n) * cap * 96,
+              "shorten the latency or jitter")]
+    check_budget(parts)
+
+
 def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
-                      network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground: bool,
-                      seeds: np.ndarray, clock_phase: bool, n_local: int | None = None):
+                      network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground,
+                      seeds: np.ndarray, clock_phase: bool, n_local: int | None = None, *, rotors=None,
+                      model=None):
     """Run the sampled-data loop on ``prob``; returns ``(status, n_recorded, drone, step,
     component)``, the final state, the :data:`~hiform.engine.bundles.Record`, the final
     :data:`~hiform.engine.sampled.NetState` and the :data:`~hiform.engine.sampled.Stats`.
@@ -199,20 +235,48 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
     from hiform.engine.threads import kernel_variant
 
     b = sampled_bundles(prob, timing, n_out, record_every, network, fault_time, fault_kind, ground, seeds,
-                        clock_phase, n_local)
+                        clock_phase, n_local, rotors=rotors, model=model)
     kernel = kernel_variant(prob.kernel)
     result = kernel.sampled.run_sampled(b.law, b.smp, b.z, b.drones, b.refs, b.links, b.flt, b.st, b.stats,
                                         b.out, b.s)
     return (*result, b.z, b.out, b.st, b.stats)
 
 
+def rotor_arrays(rotors, model, n: int) -> tuple:
+    """``(on, mix, inv, tmax, tau, noise)`` of :data:`~hiform.engine.sampled.Faults` for ``n``
+    drones: the actuator model of :mod:`hiform.conditions.rotors` (one for all, or one per drone
+    for a batch), or off."""
+    from hiform.conditions import as_rotors
+    from hiform.dynamics import mixer_matrix
+    from hiform.params import PAPER_PARAMS
+
+    per = rotors if isinstance(rotors, (list, tuple)) else [rotors] * n
+    if len(per) != n:
+        raise ConfigError(f"rotors: {len(per)} settings for {n} drones")
+    per = [as_rotors(r) for r in per]
+    mix, inv = np.zeros((n, 4, 4)), np.zeros((n, 4, 4))
+    tmax, tau, noise = np.full(n, np.inf), np.zeros(n), np.zeros(n)
+    on = any(r is not None for r in per)
+    if on:
+        model = PAPER_PARAMS if model is None else model
+        for i, r in enumerate(per):
+            m = mixer_matrix(model, "plus" if r is None else r.mixer)
+            mix[i], inv[i] = m, np.linalg.inv(m)
+            if r is not None:
+                tmax[i] = r.thrust_to_weight * model.mass * model.g / 4.0
+                tau[i], noise[i] = r.tau_s, r.noise
+    return on, mix, inv, tmax, tau, noise
+
+
 def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
                     network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground,
                     seeds: np.ndarray, clock_phase: bool, n_local: int | None = None,
-                    record: bool = True) -> SimpleNamespace:
+                    record: bool = True, *, rotors=None, model=None) -> SimpleNamespace:
     """The arguments of :func:`~hiform.engine.sampled.run_sampled` for ``prob`` (those of
     :func:`integrate_sampled`), as a namespace ``law, smp, z, drones, refs, links, flt, st, stats,
-    out, s``; ``record=False`` leaves ``out`` None (the distributed runtime records per drone)."""
+    out, s``; ``record=False`` leaves ``out`` None (the distributed runtime records per drone);
+    ``rotors`` (:class:`hiform.conditions.Rotors`, with the nominal drone ``model`` for its mixer
+    and thrust limit) puts the actuator model in the loop."""
     from hiform.engine.sampled import C_JIT, C_LAT, Faults, Links, Sampling, net_state, new_stats
 
     n, ns = prob.z0.shape
@@ -223,24 +287,23 @@ def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, 
     law = law_argument(ctrl.law)
     n_ticks = n_out * timing.tpo
     n_rec = n_out // record_every + 1
-    if record:
-        check_memory(n_rec, n, ns, na, 0, 1, 0)
     keys = np.ascontiguousarray(np.arange(n, dtype=np.int64) % n_local)
     samples = np.arange(n, dtype=np.int64) // n_local
     seeds = np.ascontiguousarray(np.asarray(seeds, dtype=np.int64))
     rate = 1.0 / timing.period_s
     nets = network if isinstance(network, (list, tuple)) else [network] * (n // n_local)
     cfg = np.ascontiguousarray(np.concatenate(
-        [link_rows(prob.names[b * n_local:(b + 1) * n_local], net, rate) for b, net in enumerate(nets)]))
+        [link_rows(prob.names[b * n_local:(b + 1) * n_local], net, rate, prob.leader[b * n_local:(b + 1) * n_local])
+         for b, net in enumerate(nets)]))
     worst = float(np.max(cfg[:, C_LAT] + cfg[:, C_JIT])) if n else 0.0
     cap = int(math.ceil(worst / timing.period_s + 1e-9)) + 3
-    ring_bytes = n * cap * (8 + 8 + 48 + 2 * (8 + 8))
-    from hiform.engine.dispatch import _machine_memory_bytes
-
-    if ring_bytes > 0.5 * _machine_memory_bytes():
-        raise ConfigError(f"the links' message buffers would take {ring_bytes / 2**30:.1f} GiB ({cap} messages "
-                          f"in flight per drone at {1 / timing.period_s:g} Hz for a worst delay of "
-                          f"{worst:g} s): shorten the latency or jitter")
+    check_sampled_cost(n, ns, na, n_out, record_every, timing, len(prob.distinct_references()[0]), cap, record)
+    end_s = n_ticks * timing.h
+    late = np.flatnonzero(np.isfinite(fault_time) & (np.asarray(fault_time) >= end_s))
+    if late.size:
+        i = int(late[0])
+        raise ConfigError(f"fault of {shown(prob.names[i])} at {fault_time[i]:g} s: the run ends at {end_s:g} s "
+                          f"(a fault at or after the end never acts): time it earlier or fly longer (--duration)")
     t = np.arange(n_ticks + 1) * timing.h
     ref_r, ref_rd, ref_id = prob.reference_rows(t)
     pc, root_of, succ, succ_lo, ref_of = _tree_arrays(prob, ref_id)
@@ -255,8 +318,9 @@ def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, 
     smp = Sampling(float(timing.h), int(timing.ticks), phase, P, bool(exact), int(timing.tpo),
                    int(n_ticks), int(record_every))
     plane = as_ground(ground)
+    act = rotor_arrays(rotors, model, n)
     flt = Faults(np.ascontiguousarray(fault_time, dtype=float), np.ascontiguousarray(fault_kind, dtype=np.int64),
-                 plane is not None, (plane or Ground()).limits())
+                 plane is not None, (plane or Ground()).limits(), *act)
     st = net_state(n, nc, max(aux_size(ctrl), 1), cap, prob.leader, cfg)
     stats = new_stats(n, n // n_local)
     out = Record(np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),
