@@ -10,8 +10,8 @@ API main had before the change: ``simulate``, ``simulate_batch``, ``run_study``)
     python scripts/runspec_ab.py time /tmp/base-spec/src $PWD/src
 
 ``save`` flies the paper's 16 runs (:data:`hiform.paper.plan.RUNS`, as ``hiform reproduce`` flies
-them), a sampled-data run with a network, faults, a ground and clock phases, a continuous and a
-sampled batch, and a small sweep, and writes every run's ``t``, ``x``, ``u``, ``setpoint`` (the
+them), a sampled-data run with a network, faults, a ground and clock phases, one with rotors
+(when the checkout has them), a continuous and a sampled batch, and a small sweep, and writes every run's ``t``, ``x``, ``u``, ``setpoint`` (the
 sweep: its metric columns). ``compare`` checks them with ``np.array_equal``. ``time`` measures,
 alternating the two checkouts in fresh processes: the first use (import and a 1 s run) with empty
 kernel caches (compiling), the same with the caches filled, and the paper's step (median of 5
@@ -71,6 +71,14 @@ def save(path: str) -> None:
                    network=net, faults=["f4@5:motor-off", "f7@8"], ground=True, seed=3, clock_phase=True)
     _keep(out, "sampled-faults", res)
     print(f"  sampled-faults: {res.drone_status}")
+    try:
+        from hiform.conditions import Rotors
+    except ImportError:  # a checkout before the rotors (issue 26)
+        Rotors = None
+    if Rotors is not None:
+        res = simulate(controller="smc-pd", duration_s=10.0, control_rate_hz=200.0, faults=["f2@4"],
+                       rotors=Rotors(thrust_to_weight=2.2, tau_s=0.03, noise=0.02), seed=5)
+        _keep(out, "sampled-rotors", res)
     masses = np.random.default_rng(1).uniform(0.7, 0.9, size=(4, 10))
     batch = simulate_batch(controller="smc-pd", reference="step", duration_s=5.0, plant_mass_kg=masses)
     for b in range(batch.n_samples):

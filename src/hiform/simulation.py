@@ -482,3 +482,6 @@ def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0
         crashed_at_s=np.asarray(st.down_t, dtype=float).copy() if run.ground is not None else None,
         impact_mps=np.asarray(st.impact, dtype=float).copy() if run.ground is not None else None,
     )
+
+
+_checked_seed = checked_seed  # the former private name, for code written against it (use checked_seed)

@@ -228,13 +228,13 @@ def check_setup(s: Scenario, formation, source: str = "study") -> None:
         return
     from hiform.engine.sampling import check_sampled_cost, link_rows, sampled_timing
     from hiform.network import Network, network_from_table
-    from hiform.simulation import _checked_seed
+    from hiform.simulation import checked_seed
 
     timing = sampled_timing(rate, float(s.dt_s))
     net = (network_from_table(kw["network"], {}, where="network") if "network" in kw
            else getattr(formation, "network", None) or Network())
     link_rows(formation.names, net, 1.0 / timing.period_s, formation.leader)
-    _checked_seed(kw.get("seed", 0))
+    checked_seed(kw.get("seed", 0))
     if hasattr(ctrl, "sampled"):
         ctrl = ctrl.sampled(timing.period_s)  # the discrete design the batch flies
     _, n_out, _, _, _ = resolve_timing(ctrl, duration, s.dt_s, "rk4", 1, s.record_every)
