@@ -11,11 +11,12 @@ API main had before the change: ``simulate``, ``simulate_batch``, ``run_study``)
 
 ``save`` flies the paper's 16 runs (:data:`hiform.paper.plan.RUNS`, as ``hiform reproduce`` flies
 them), a sampled-data run with a network, faults, a ground and clock phases, one with rotors
-(when the checkout has them), a continuous and a sampled batch, and a small sweep, and writes every run's ``t``, ``x``, ``u``, ``setpoint`` (the
-sweep: its metric columns). ``compare`` checks them with ``np.array_equal``. ``time`` measures,
-alternating the two checkouts in fresh processes: the first use (import and a 1 s run) with empty
-kernel caches (compiling), the same with the caches filled, and the paper's step (median of 5
-in-process runs, each controller).
+(when the checkout has them), a continuous and a sampled batch, and a small sweep, and writes
+every run's ``t``, ``x``, ``u``, ``setpoint`` (the sweep: its metric columns). ``compare``
+checks them with ``np.array_equal``. ``time`` measures, alternating the two checkouts in fresh
+processes: the first use (import and a 1 s run of each controller) with empty kernel caches
+(compiling), the same with the caches filled, and the paper's step (median of 5 in-process runs,
+each controller).
 """
 
 from __future__ import annotations
