@@ -56,6 +56,7 @@ nav:
       - Getting started: guide/getting-started.md
       - The paper reproduction: guide/reproduction.md
       - Running flights: guide/running.md
+      - "One run, described once: RunSpec": runspec.md
       - Formations: guide/formations.md
       - Networked control:
           - Running it: guide/networked.md

@@ -165,6 +165,10 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
     velocity the leader's current world velocity; every drone reads the states of the same
     instant. The root follows ``reference``.
 
+    :func:`simulate` builds the run's :class:`~hiform.runspec.RunSpec`
+    (:meth:`~hiform.runspec.RunSpec.from_kwargs`, every keyword but ``threads``) and flies it
+    (:func:`run`).
+
     Parameters
     ----------
     formation : Formation, path or None
@@ -231,10 +235,6 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
     controller_settings : dict, optional
         A built-in controller's settings table (a gains file's ``[lqr-i]`` or ``[smc-pd]``
         table, :mod:`hiform.control.settings`), the controller given by name.
-
-    :func:`simulate` builds the run's :class:`~hiform.runspec.RunSpec`
-    (:meth:`~hiform.runspec.RunSpec.from_kwargs`, every keyword but ``threads``) and flies it
-    (:func:`run`).
 
     Returns
     -------
