@@ -191,6 +191,8 @@ REFUSED = [
     (["--rate-hz", "100", "--fault", "f4@1", "--fault", "f4@2"],
      dict(control_rate_hz=100.0, faults=["f4@1", "f4@2"])),
     (["--controller", "nope"], dict(controller="nope")),
+    (["--rate-hz", "100", "--link-rate-hz", "30"],
+     dict(control_rate_hz=100.0, network=Network(link=LinkSettings(rate_hz=30.0)))),
     (["--rate-hz", "100", "--seed", "-1"], dict(control_rate_hz=100.0, seed=-1)),
 ]
 

@@ -288,7 +288,7 @@ class RunSpec:
         from hiform.engine.problem import plant_masses
         from hiform.formation import paper_formation
         from hiform.references import get_reference
-        from hiform.simulation import (checked_seed, check_sampled_options, default_duration_s,
+        from hiform.simulation import (check_sampled_options, checked_dt, checked_seed, default_duration_s,
                                        resolve_timing)
 
         case = get_case(self.case)
@@ -305,16 +305,12 @@ class RunSpec:
         with warnings.catch_warnings():  # the run itself warns (prepare), once
             warnings.simplefilter("ignore", HiformWarning)
             if sampled:
-                from hiform.engine.sampling import sampled_timing
-                from hiform.network import Network
+                from hiform.engine.sampling import link_rows, sampled_timing
 
                 check_sampled_options(self.method, self.substeps, None, self.control_rate_hz)
-                if not (isinstance(self.dt_s, (int, float, np.floating)) and np.isfinite(self.dt_s)
-                        and self.dt_s > 0):
-                    raise ConfigError(f"dt_s must be a positive number of seconds, got {shown(self.dt_s)}")
-                sampled_timing(self.control_rate_hz, float(self.dt_s), bool(self.clock_phase))
-                if not isinstance(self.network, Network):
-                    raise ConfigError(f"network must be a hiform.network.Network, got {shown(self.network)}")
+                timing = sampled_timing(self.control_rate_hz, float(checked_dt(self.dt_s)),
+                                        bool(self.clock_phase))
+                link_rows(flown.names, self.network, 1.0 / timing.period_s, flown.leader)
                 resolve_timing(ctrl, duration, self.dt_s, "rk4", 1, self.record_every)
                 from types import SimpleNamespace
 

@@ -29,6 +29,7 @@ from hiform.references import Reference
 from hiform.result import ExitStatus, SimResult
 
 __all__ = ["simulate", "prepare", "run", "check_sampled_options", "checked_seed", "checked_faults",
+           "checked_dt",
            "sampled_setup", "sampled_result", "CONTROLLERS", "get_controller", "METHODS", "DEFAULT_INTEGRATION",
            "closed_loop_problem", "ClosedLoopProblem", "resolve_timing", "default_duration_s",
            "SECONDS_PER_EXTRA_LEVEL", "COARSE_DT_S"]
@@ -73,11 +74,17 @@ def default_duration_s(reference, case, depth: int) -> float:
     return float(base) + SECONDS_PER_EXTRA_LEVEL * max(0, int(depth) - PAPER_DEPTH)
 
 
+def checked_dt(dt_s):
+    """``dt_s`` if it is a positive, finite number of seconds, else a one-line :class:`ConfigError`."""
+    if not (isinstance(dt_s, (int, float, np.floating)) and np.isfinite(dt_s) and dt_s > 0):
+        raise ConfigError(f"dt_s must be a positive number of seconds, got {shown(dt_s)}")
+    return dt_s
+
+
 def resolve_timing(ctrl, duration_s, dt_s, method, substeps, record_every):
     """Validate the timing arguments of :func:`simulate`; returns
     ``(duration_s, n_out, method, substeps, h)`` with the controller's integration defaults."""
-    if not (isinstance(dt_s, (int, float, np.floating)) and np.isfinite(dt_s) and dt_s > 0):
-        raise ConfigError(f"dt_s must be a positive number of seconds, got {shown(dt_s)}")
+    checked_dt(dt_s)
     if not (isinstance(record_every, (int, np.integer)) and record_every >= 1):
         raise ConfigError(f"record_every must be an integer >= 1, got {shown(record_every)}")
     if not (isinstance(duration_s, (int, float, np.floating)) and np.isfinite(duration_s)
@@ -418,8 +425,7 @@ def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, ca
                           "give control_rate_hz (e.g. 100)")
     case = get_case(case)
     seed = checked_seed(seed)
-    if not (isinstance(dt_s, (int, float, np.floating)) and np.isfinite(dt_s) and dt_s > 0):
-        raise ConfigError(f"dt_s must be a positive number of seconds, got {shown(dt_s)}")
+    checked_dt(dt_s)
     timing = sampled_timing(control_rate_hz, float(dt_s), bool(clock_phase))
     if formation is None:
         formation = paper_formation()
