@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -153,6 +154,14 @@ def _strip_network(formation):
     return Formation(names=formation.names, leader=formation.leader, offset_m=formation.offset_m,
                      initial_position_m=formation.initial_position_m, gains=formation.gains,
                      description=formation.description)
+
+
+@functools.lru_cache(maxsize=1)
+def _paper_formation():
+    """The paper's formation, made once (what a spec without a formation is checked against)."""
+    from hiform.formation import paper_formation
+
+    return paper_formation()
 
 
 def _named(obj) -> str:
@@ -286,7 +295,6 @@ class RunSpec:
         :class:`~hiform.errors.ConfigError` in one line."""
         from hiform.cases import get_case
         from hiform.engine.problem import plant_masses
-        from hiform.formation import paper_formation
         from hiform.references import get_reference
         from hiform.simulation import (check_sampled_options, checked_dt, checked_seed, default_duration_s,
                                        resolve_timing)
@@ -300,7 +308,7 @@ class RunSpec:
         if not sampled and (self.network is not None or self.faults or self.ground or self.clock_phase):
             raise ConfigError(_NEEDS_RATE)
         checked_seed(self.seed)
-        flown = self.formation if self.formation is not None else paper_formation()
+        flown = self.formation if self.formation is not None else _paper_formation()
         duration = self.duration_s if self.duration_s is not None else default_duration_s(ref, case, flown.depth)
         with warnings.catch_warnings():  # the run itself warns (prepare), once
             warnings.simplefilter("ignore", HiformWarning)
@@ -359,8 +367,12 @@ class RunSpec:
         return hash(self._canonical())
 
     def _canonical(self) -> str:
-        return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"),
-                          allow_nan=False)
+        """The canonical JSON of :meth:`to_dict` (computed once: the spec is frozen)."""
+        text = self.__dict__.get("_canonical_json")
+        if text is None:
+            text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False)
+            object.__setattr__(self, "_canonical_json", text)
+        return text
 
     def digest(self) -> str:
         """SHA-256 (hex) of the canonical JSON of :meth:`to_dict` and the hiform version: equal
