@@ -194,7 +194,7 @@ def test_bad_input_is_one_error(step, tmp_path):
 def test_cli_run_animate_and_animate_two(tmp_path, capsys):
     run_dir = tmp_path / "run"
     assert main(["run", "--duration", "1", "--out", str(run_dir), "--animate",
-                 str(tmp_path / "run.gif")]) == 0
+                 str(tmp_path / "run.gif")]) == 3  # a 1 s run ends unsettled
     assert "wrote" in capsys.readouterr().out and (tmp_path / "run.gif").stat().st_size > 0
     movie = tmp_path / "two.mp4"
     assert main(["animate", str(run_dir), str(run_dir / "result.npz"), "--out", str(movie),

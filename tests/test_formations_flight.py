@@ -201,11 +201,13 @@ def test_any_valid_formation_loads_round_trips_and_settles_at_leader_plus_offset
 # ---------------------------------------------------------------------- the command line
 def _run_json(capsys, *args, stderr: list | None = None) -> dict:
     """``hiform run ... --json`` as a dict; stderr's lines are appended to ``stderr`` if given."""
-    assert main(["run", *args, "--json"]) == 0
+    code = main(["run", *args, "--json"])
     captured = capsys.readouterr()
     if stderr is not None:
         stderr.extend(captured.err.strip().splitlines())
-    return json.loads(captured.out)
+    out = json.loads(captured.out)
+    assert code == out["exit_status"] and out["outcome"] in ("settled", "unsettled"), (code, out["outcome"])
+    return out
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
@@ -221,7 +223,7 @@ def test_run_json_has_level_errors_and_min_separation(controller, capsys):
 
 
 def test_run_summary_has_a_level_line(capsys):
-    assert main(["run", "--formation", str(EXAMPLES / "vee_7.toml"), "--duration", "3"]) == 0
+    assert main(["run", "--formation", str(EXAMPLES / "vee_7.toml"), "--duration", "3"]) == 3  # unsettled
     text = capsys.readouterr().out
     line = next(x for x in text.splitlines() if "mean error by level" in x)
     assert "1: " in line and "4: " in line and "down the hierarchy" in line
@@ -258,7 +260,7 @@ def test_record_budget_decimates_and_says_so(monkeypatch, capsys):
     monkeypatch.setattr(cli, "RECORD_BUDGET_BYTES", 10 * doubles * 8 * 40)   # 40 samples of 10 drones
     out = _run_json(capsys, "--duration", "1")                                # 101 samples
     assert out["record_every"] == 3 and out["record_dt_s"] == pytest.approx(0.03)
-    assert main(["run", "--duration", "1"]) == 0
+    assert main(["run", "--duration", "1"]) == 3  # unsettled
     assert "recorded every 3rd output sample (0.03 s" in capsys.readouterr().out
     assert _run_json(capsys, "--duration", "1", "--record-every", "1")["record_every"] == 1
 

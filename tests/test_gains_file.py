@@ -45,7 +45,7 @@ def test_a_gains_file_designs_the_controllers_it_names(tmp_path):
 def test_hiform_run_takes_the_gains_file(tmp_path, capsys):
     path = tmp_path / "g.toml"
     path.write_text(GAINS)
-    assert main(["run", "--gains", str(path), "--duration", "3", "--json"]) == 0
+    assert main(["run", "--gains", str(path), "--duration", "3", "--json"]) == 3  # unsettled
     out = json.loads(capsys.readouterr().out)
     from hiform import metrics
 

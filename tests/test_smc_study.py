@@ -42,7 +42,7 @@ def test_run_study_one_reading_gives_finite_metrics():
     assert len(rows) == 1
     row = rows[0]
     assert row["label"] == smc_study.DEFAULT_READING
-    assert row["status"] == "success"
+    assert row["status"] == "settled"  # the run's outcome (hiform.outcome)
     for key in ("KE_max_J", "t_PE_s", "d_min_worst_dev_m", "d_min_mean_dev_m", "t_PE_halved_s"):
         assert math.isfinite(row[key]), key
     assert row["d_min_mean_dev_m"] <= row["d_min_worst_dev_m"]

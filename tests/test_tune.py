@@ -141,9 +141,10 @@ def test_cli_writes_gains_that_run_accepts(tmp_path, capsys):
     step = best["scenarios"]["step"]
     assert step["control_cost"]["total"] > 0 and step["status"] == "success"
     capsys.readouterr()
-    assert main(["run", "--controller", "lqr-i", "--duration", "6", "--gains",
-                 str(out / "best_gains.toml"), "--json"]) == 0
+    code = main(["run", "--controller", "lqr-i", "--duration", "6", "--gains",
+                 str(out / "best_gains.toml"), "--json"])
     ran = json.loads(capsys.readouterr().out)
+    assert code == ran["exit_status"] and ran["outcome"] in ("settled", "unsettled")
     assert ran["KE_max_J"] == pytest.approx(step["KE_max_J"], rel=1e-12, abs=0.0)
     assert best["values"]["cost"] == pytest.approx(step["control_cost"]["total"], rel=1e-9, abs=0.0)
 
