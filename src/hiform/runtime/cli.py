@@ -6,7 +6,26 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["add_parser", "command", "command_node"]
+__all__ = ["add_parser", "command", "command_node", "FLY_RATE_HZ", "EXIT_OK", "EXIT_NOT_SUCCESS", "EXIT_INTERRUPTED"]
+
+FLY_RATE_HZ = 100.0
+"""``hiform fly``'s and ``hiform node``'s default control rate [Hz] (the runtime is sampled-data only)."""
+
+EXIT_OK = 0
+"""The run completed; every drone flew to the end or was taken out by a requested ``--fault``."""
+EXIT_NOT_SUCCESS = 1
+"""The run diverged, or it completed without a drone whose process died unasked (result written).
+(Where the outcome model of issue 24 plugs in: this becomes its exit code per outcome.)"""
+EXIT_INTERRUPTED = 130
+"""Ctrl-C or SIGTERM: the result flown so far, status interrupted."""
+
+
+def _add_runtime_network_arguments(p) -> None:
+    from hiform.network.cli_args import add_network_arguments
+    from hiform.runtime.coordinator import RUNTIME_KINDS
+
+    add_network_arguments(p, rate_hz_default=FLY_RATE_HZ, fault_kinds=("silent", "motor-off", *RUNTIME_KINDS),
+                          ground=False, clock_phase=False)
 
 
 def _add_flight_options(p, positive_float) -> None:
@@ -22,7 +41,6 @@ def _add_flight_options(p, positive_float) -> None:
 
 def add_parser(sub, positive_float, positive_int) -> None:
     """Register ``hiform fly`` and ``hiform node`` on the ``hiform`` subparsers ``sub``."""
-    from hiform.network.cli_args import add_network_arguments
     from hiform.runtime.coordinator import MODES
 
     p = sub.add_parser("fly", help="fly a formation with every drone its own process, over Zenoh")
@@ -46,7 +64,7 @@ def add_parser(sub, positive_float, positive_int) -> None:
     p.add_argument("--out", type=Path, default=None, help="directory for result.npz and summary.json, and the record "
                    "written as it comes (record_*.npy)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    add_network_arguments(p)
+    _add_runtime_network_arguments(p)
     q = sub.add_parser("node", help="one drone of a hiform fly --external swarm, on its own (one per host)")
     _add_flight_options(q, positive_float)
     q.add_argument("--swarm", required=True, help="the swarm's name, as given to hiform fly --external")
@@ -56,24 +74,16 @@ def add_parser(sub, positive_float, positive_int) -> None:
     q.add_argument("--lease-ms", type=positive_int, default=1000, help="Zenoh link lease [ms]")
     q.add_argument("--wait-s", type=positive_float, default=120.0,
                    help="longest wait for the coordinator [s] (default 120)")
-    add_network_arguments(q)
+    _add_runtime_network_arguments(q)
 
 
 def _setup(args, formation):
-    from hiform.errors import ConfigError
     from hiform.network.cli_args import network_kwargs
     from hiform.runtime.coordinator import parse_fly_fault, run_setup
 
-    if args.clock_phase:
-        raise ConfigError(f"hiform {args.command}: --clock-phase is not supported (lockstep runs the drones "
-                          f"on one clock)")
-    if args.ground:
-        raise ConfigError(f"hiform {args.command}: --ground is not supported")
     faults, args.fault = list(args.fault), []
     for f in faults:
         parse_fly_fault(f)
-    if args.rate_hz is None:
-        args.rate_hz = 100.0
     net = network_kwargs(args, formation)
     return faults, net, run_setup(formation, args.controller, args.reference, args.duration, dt_s=args.dt,
                                   control_rate_hz=net["control_rate_hz"], network=net["network"], faults=faults,
@@ -96,7 +106,9 @@ def command_node(args) -> int:
 
 
 def command(args) -> int:
-    """Run ``hiform fly``; exit status as ``hiform run``'s."""
+    """Run ``hiform fly``: :data:`EXIT_OK`, :data:`EXIT_NOT_SUCCESS` or :data:`EXIT_INTERRUPTED`
+    (bad input: 2, by :func:`hiform.cli.main`). While it flies, stderr has the drone -> pid, host
+    table, a status line a second and a line per drone lost."""
     from hiform.formation import load_formation, paper_formation
     from hiform.metrics import level_error_stats, to_json_metrics
     from hiform.network.cli_args import network_summary_lines
@@ -109,7 +121,7 @@ def command(args) -> int:
               seed=net["seed"], discrete_design=net["discrete_design"],
               drones_per_process=args.drones_per_process, swarm=args.swarm, endpoint=args.endpoint,
               listen=args.listen, lease_ms=args.lease_ms, external=args.external, record_dir=args.out,
-              progress=None if args.json else (lambda m: print(f"hiform fly: {m}", file=sys.stderr)))
+              progress=lambda m: print(f"hiform fly: {m}", file=sys.stderr, flush=True))
     result = run.result
     out = {"controller": args.controller, "reference": args.reference, "case": "nominal",
            "duration_s": result.settings["duration_s"], "formation": str(args.formation or "paper"),
@@ -127,9 +139,11 @@ def command(args) -> int:
     out["runtime"] = run.runtime
     out["wall_time_s"] = run.runtime["wall_time_s"]
     if args.out is not None:
+        from hiform.files import write_text_atomic
+
         args.out.mkdir(parents=True, exist_ok=True)
         result.save(args.out / "result.npz")
-        (args.out / "summary.json").write_text(json.dumps(out, indent=1) + "\n")
+        write_text_atomic(args.out / "summary.json", json.dumps(out, indent=1) + "\n")
     if args.json:
         print(json.dumps(out))
     else:
@@ -141,11 +155,20 @@ def command(args) -> int:
         extra = [f"  runtime: {args.mode}, {rt['processes']} processes, {rt['messages_sent']} state messages "
                  f"sent and {rt['messages_received']} received through Zenoh"
                  + (f", {rt['deadline_misses']} deadline misses" if args.mode == "realtime" else "")]
+        for e in rt["events"]:
+            extra.append(f"  t = {e['time_s']:.2f} s: {e['drone']} {e['event']} (pid {e['pid']} on {e['host']}): "
+                         f"{e['cause']}")
         print("\n".join([*head, *network_summary_lines(result), *extra, tail]))
     if result.status.value == "interrupted":
         print(f"hiform: {result.message}", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     if not result.success:
         print(f"hiform: {result.message}", file=sys.stderr)
-        return 1
-    return 0
+        return EXIT_NOT_SUCCESS
+    lost = [e for e in run.runtime["events"] if not e["requested"]]
+    if lost:
+        print(f"hiform: the run completed without {', '.join(e['drone'] for e in lost)}: "
+              + "; ".join(f"{e['drone']} {e['event']} at t = {e['time_s']:.2f} s ({e['cause']})" for e in lost),
+              file=sys.stderr)
+        return EXIT_NOT_SUCCESS
+    return EXIT_OK

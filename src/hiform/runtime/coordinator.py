@@ -15,6 +15,13 @@ liveliness token before t = 0, then
   a period after the next one began counts a deadline miss. Failures are seen through liveliness
   tokens and the link timeout.
 
+Deaths: a node process that dies while flying (killed from outside, crashed, its Zenoh token gone
+for a lease, or silent at the lockstep barrier for :data:`ANSWER_TIMEOUT_S`) is its drones
+failing when it is seen, by the path of the fault ``kill``: the others carry on and the run
+completes. The coordinator holds a liveliness token of its own, which its nodes watch: when it
+dies they end by themselves (:func:`hiform.runtime.node.coordinator_lost_bound_s`). Ctrl-C or
+SIGTERM stops the flight and keeps what was flown (status interrupted).
+
 Faults ``kill`` (SIGKILL of the drone's process) and ``freeze`` (SIGSTOP) are the coordinator's;
 ``silent`` and ``motor-off`` are the simulator's, applied by the node itself. Every wait is bounded
 and every child is killed and joined before :func:`fly` returns, whatever happened.
@@ -25,6 +32,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import threading
 import time
 from dataclasses import dataclass
 
@@ -40,6 +48,12 @@ RUNTIME_KINDS = ("kill", "freeze")
 
 READY_TIMEOUT_S = 120.0
 """Longest wait for the node processes to start (import, load the compiled loop, open Zenoh)."""
+
+ANSWER_TIMEOUT_S = 30.0
+"""Longest wait of the lockstep barrier for a node's answer; a node that does not answer is lost."""
+
+STATUS_EVERY_S = 1.0
+"""Interval of the status line while flying (drones alive, deadline misses, message age) [s]."""
 
 
 class FlyError(ConfigError):
@@ -79,7 +93,8 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         *, mode: str = "lockstep", control_rate_hz: float = 100.0, dt_s: float = 0.01, network=None,
         faults=(), seed: int = 0, discrete_design: bool = True, drones_per_process: int = 1,
         swarm: str | None = None, endpoint: str | None = None, listen: str | None = None,
-        lease_ms: int = 1000, external: bool = False, record_dir=None, progress=None) -> FlyRun:
+        lease_ms: int = 1000, external: bool = False, record_dir=None, progress=None,
+        node_hooks: dict | None = None) -> FlyRun:
     """Fly a formation with every drone its own process (module docstring).
 
     Parameters are :func:`hiform.simulate`'s sampled-data ones, plus ``mode`` ("lockstep" or
@@ -90,20 +105,32 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     link lease: how soon a frozen process's token vanishes) and ``external``: no process is
     spawned, the drones are nodes started on their own (``hiform node``, one drone each, the same
     settings and ``swarm``), coordinated over Zenoh (:mod:`hiform.runtime.control`);
-    ``record_dir``: write the samples there as they arrive (:mod:`hiform.runtime.recorder`).
+    ``record_dir``: write the samples there as they arrive (:mod:`hiform.runtime.recorder`);
+    ``progress``: called with each line to show (the drone -> pid, host table at start, then a
+    status line every :data:`STATUS_EVERY_S` and a line per lost drone); ``node_hooks``: for tests,
+    ``{drone: {"at_s": T, "sleep_s": S}}`` (its node sleeps S after its period at T: deadline
+    misses), ``"raise": "text"`` (the node crashes) or ``"exit": CODE``.
+
+    A node process that dies while flying (SIGKILL, SIGTERM, a crash, its token gone for a lease)
+    is its drones failing when that is seen: the others carry on, its followers re-attach by the
+    simulator's rule, as after the fault ``kill``; the run completes and its ``runtime["events"]``
+    say when, which drones and why. Ctrl-C or SIGTERM of the coordinator ends the flight with the
+    result so far (status interrupted); its death ends the nodes
+    (:func:`hiform.runtime.node.coordinator_lost_bound_s`).
 
     Returns
     -------
     FlyRun
         ``result``: the :class:`~hiform.result.SimResult` (status success, diverged or
-        interrupted; ``drone_status`` ``killed`` / ``frozen`` for the runtime's faults);
+        interrupted; ``drone_status`` ``killed`` for a drone whose process was killed or died,
+        ``frozen`` for the fault ``freeze``);
         ``runtime``: the statistics of :mod:`hiform.runtime.recorder`.
 
     Raises
     ------
     FlyError
         Bad input (an unknown drone in a fault, ``mode``), a node process that fails or does not
-        start, an unanswered barrier; :class:`~hiform.runtime.zsession.ZenohError` when the
+        start; :class:`~hiform.runtime.zsession.ZenohError` when the
         router cannot listen (port in use) or the endpoint cannot be reached.
 
     Examples
@@ -114,6 +141,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         run = fly(controller="lqr-i", duration_s=1.0, control_rate_hz=100)
         len(run.runtime["pids"]), run.result.status.value   # (10, 'success')
     """
+    from hiform.runtime.control import coordinator_key, proc_key
     from hiform.runtime.node import serve, settings_fingerprint
     from hiform.runtime.recorder import Recorder
     from hiform.runtime.zsession import close_session, free_port, open_session
@@ -143,13 +171,19 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
             raise FlyError(f"fault {d}@{t:g}:{k}: no drone named {shown(d)} in the formation")
         if k in RUNTIME_KINDS:
             proc_faults.setdefault(d, (t, k))
+    for d in node_hooks or {}:
+        if d not in names:
+            raise FlyError(f"node_hooks: no drone named {shown(d)} in the formation")
     if not external:
         _warm_up(run)
     swarm = swarm or f"run{os.getpid()}"
     order = [int(i) for i in prob.order]
     k_per = int(drones_per_process)
     groups = [[names[i] for i in order[g:g + k_per]] for g in range(0, n, k_per)]
+    if external:
+        groups = [[names[i]] for i in order]
     group_of = {d: gi for gi, g in enumerate(groups) for d in g}
+    say = progress or (lambda line: None)
 
     if endpoint is None:
         listen = listen or f"tcp/127.0.0.1:{free_port()}"
@@ -158,41 +192,125 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     else:
         session = open_session("client", connect=endpoint, lease_ms=lease_ms, timeout_s=3.0)
         connect = endpoint
+    # The coordinator's token: its nodes end when it vanishes (node.coordinator_lost_bound_s).
+    entities = [session.liveliness().declare_token(coordinator_key(swarm))]
+    vanished = set()  # first drones of node processes whose token vanished
+    vanished_lock = threading.Lock()
+
+    def on_proc(sample):
+        import zenoh
+
+        first = str(sample.key_expr).split("/")[-2]
+        with vanished_lock:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                vanished.add(first)
+            else:
+                vanished.discard(first)
+
+    entities.append(session.liveliness().declare_subscriber(f"hiform/{swarm}/ctl/*/proc", on_proc))
     ctx = multiprocessing.get_context("spawn")
     procs, conns = [], []
     rec = Recorder(run, names, record_dir)
     interrupted = False
-    old_term = signal.getsignal(signal.SIGTERM)
+    stop = threading.Event()
+    sig = {"raise": True}  # before the flight a signal breaks the blocking waits; then it only sets `stop`
 
-    def on_term(signum, frame):
-        raise KeyboardInterrupt
+    def on_signal(signum, frame):
+        stop.set()
+        if sig["raise"]:
+            sig["raise"] = False
+            raise KeyboardInterrupt
 
-    stopped = set()  # process groups killed or frozen
+    handled = (signal.SIGINT, signal.SIGTERM)
+    main = threading.current_thread() is threading.main_thread()
+    old_handlers = {s_: signal.getsignal(s_) for s_ in handled} if main else {}
+
+    stopped = set()  # process groups lost, killed or frozen
     finished = set()  # process groups whose final statistics are in
     frozen = []
+    status = np.zeros(n, dtype=np.int64)  # what the nodes report (lockstep: also what the barrier says)
+    live_stats = {}  # drone -> (deadline misses, message age p50 [ms], max [ms]) of its latest report
+    last_status = [0.0]
+
+    def cause_of(gi, default):
+        """Why the process of group ``gi`` is gone: its exit code when it is our child."""
+        p = procs[gi]
+        if p.pid is None:
+            return default
+        p.join(timeout=1.0)
+        code = p.exitcode
+        if code is None:
+            return default
+        if code < 0:
+            try:
+                return f"process {p.pid} ended by {signal.Signals(-code).name}"
+            except ValueError:
+                return f"process {p.pid} ended by signal {-code}"
+        return f"process {p.pid} exited with status {code}"
+
+    def gone(gi):
+        """Why group ``gi``'s process is dead (it ended, its token vanished), or None."""
+        with vanished_lock:
+            token_lost = groups[gi][0] in vanished
+        p = procs[gi]
+        if p.pid is not None and not p.is_alive():
+            return cause_of(gi, "its process ended") + (", its token vanished" if token_lost else "")
+        if token_lost:
+            return "its liveliness token vanished" + (" (its process, still there, killed)" if p.pid else "")
+        return None
+
+    def lose(gi, t, cause, how="lost", requested=False):
+        """Group ``gi``'s drones fail at ``t``: as the fault ``kill`` does (the others carry on);
+        ``how``: lost (its process died or vanished unasked), killed or frozen (a --fault)."""
+        if gi in stopped:
+            return
+        stopped.add(gi)
+        p = procs[gi]
+        if not requested and p.pid is not None and p.is_alive():  # frozen or hung: made final
+            _kill(p)
+        for dd in groups[gi]:
+            j = names.index(dd)
+            if status[j] == 0:
+                status[j] = 1
+            rec.stop_drone(j, t, "frozen" if how == "frozen" else "killed")
+            rec.event(j, t, how, cause, requested)
+        say(f"t = {t:.2f} s: {', '.join(groups[gi])} {how}: {cause}")
+
+    def status_line(t):
+        if time.monotonic() - last_status[0] < STATUS_EVERY_S:
+            return
+        last_status[0] = time.monotonic()
+        alive = sum(1 for j in range(n) if status[j] == 0 and j not in rec.stopped)
+        misses = sum(v[0] for v in live_stats.values())
+        p50 = [v[1] for v in live_stats.values() if v[1] is not None]
+        mx = [v[2] for v in live_stats.values() if v[2] is not None]
+        age = (f"message age p50 {float(np.median(p50)):.1f} ms, max {max(mx):.1f} ms" if p50
+               else "message age n/a")
+        say(f"t = {t:.1f} s: {alive}/{n} drones alive, "
+            + (f"{misses} deadline miss{'' if misses == 1 else 'es'}, " if mode == "realtime" else "") + age)
+
     try:
-        signal.signal(signal.SIGTERM, on_term)
+        for s_ in old_handlers:
+            signal.signal(s_, on_signal)
         if external:
             from hiform.runtime.control import ZenohConn, down_key, up_key
 
-            groups[:] = [[names[i]] for i in order]
-            group_of.clear()
-            group_of.update({g[0]: gi for gi, g in enumerate(groups)})
             for g in groups:
                 conns.append(ZenohConn(session, down_key(swarm, g[0]), up_key(swarm, g[0])))
                 procs.append(_Remote())
         else:
             for g in groups:
                 a, b = ctx.Pipe()
-                spec = {"setup": setup, "drones": g, "swarm": swarm, "connect": connect, "lease_ms": lease_ms}
+                spec = {"setup": setup, "drones": g, "swarm": swarm, "connect": connect, "lease_ms": lease_ms,
+                        "hooks": {d: h for d, h in (node_hooks or {}).items() if d in g}}
                 p = ctx.Process(target=serve, args=(spec, b), daemon=True, name=f"hiform-node-{g[0]}")
                 p.start()
                 b.close()
                 procs.append(p)
                 conns.append(a)
-        if progress and external:
-            progress(f"waiting for {n} nodes of swarm {swarm!r} on {connect}")
-        pids = {}
+        if external:
+            say(f"waiting for {n} nodes of swarm {swarm!r} on {connect}")
+        pids, hosts = {}, {}
         fingerprint = settings_fingerprint(setup)
         deadline = time.monotonic() + READY_TIMEOUT_S
         for gi, c in enumerate(conns):
@@ -210,14 +328,16 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
                 raise FlyError(f"the node of {', '.join(groups[gi])} was started with other settings "
                                f"(give hiform node the same options as hiform fly)")
             for d in msg[2]:
-                pids[d] = msg[1]
+                pids[d], hosts[d] = msg[1], msg[4]
             if external:
                 while c.poll(0):  # its repeated announcements
                     c.recv()
         _await_tokens(session, swarm, names, 20.0)
-        rec.pids = pids
-        if progress:
-            progress(f"{n} drones in {len(procs)} processes ready, flying ({mode})")
+        rec.pids, rec.hosts = pids, hosts
+        width = max(len(d) for d in names)
+        say(f"{n} drones in {len(procs)} processes ready, flying ({mode}); drone -> pid, host:")
+        for i in order:
+            say(f"  {names[i]:<{width}}  pid {pids[names[i]]}  host {hosts[names[i]]}")
         ticks = timing.ticks
         n_ticks = run.n_out * timing.tpo
         n_periods = n_ticks // ticks + 1
@@ -225,28 +345,36 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         t0 = time.time() + 0.5
         for c in conns:
             c.send(("start", mode, t0))
+        sig["raise"] = False
+        if stop.is_set():
+            raise KeyboardInterrupt
         rec.flight_start = time.perf_counter()
-        status = np.zeros(n, dtype=np.int64)
         npub = np.zeros(n, dtype=np.int64)
         f_time = run.f_time
         pending = dict(proc_faults)
+
+        def inject(t):
+            for d, (tf, kind) in list(pending.items()):
+                if t >= tf - 1e-9:
+                    gi = group_of[d]
+                    if gi not in stopped:
+                        os.kill(procs[gi].pid, signal.SIGKILL if kind == "kill" else signal.SIGSTOP)
+                        if kind == "freeze":
+                            frozen.append(procs[gi])
+                        sig_name = "SIGKILL" if kind == "kill" else "SIGSTOP"
+                        lose(gi, t, f"--fault {d}@{tf:g}:{kind} (process {procs[gi].pid}, {sig_name})",
+                             how="killed" if kind == "kill" else "frozen", requested=True)
+                    del pending[d]
+
         if mode == "lockstep":
             for k in range(n_periods):
+                if stop.is_set():
+                    raise KeyboardInterrupt
                 t = k * ticks * h
-                for d, (tf, kind) in list(pending.items()):
-                    if t >= tf - 1e-9:
-                        gi = group_of[d]
-                        p = procs[gi]
-                        os.kill(p.pid, signal.SIGKILL if kind == "kill" else signal.SIGSTOP)
-                        if kind == "freeze":
-                            frozen.append(p)
-                        stopped.add(gi)
-                        for dd in groups[gi]:
-                            j = names.index(dd)
-                            if status[j] == 0:
-                                status[j] = 1
-                            rec.stop_drone(j, t, "killed" if kind == "kill" else "frozen")
-                        del pending[d]
+                inject(t)
+                for gi in range(len(procs)):
+                    if gi not in stopped and (why := gone(gi)):
+                        lose(gi, t, why)
                 expected = npub.copy()
                 for j in range(n):
                     if status[j] == 0 and t < f_time[j] - 1e-9 and group_of[names[j]] not in stopped:
@@ -255,63 +383,85 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
                 for j in range(n):
                     if vec[j] == 0 and t >= f_time[j] - 1e-9:
                         vec[j] = 1
-                live = [gi for gi in range(len(procs)) if gi not in stopped]
-                for gi in live:
-                    conns[gi].send(("go", k, vec, npub.copy(), expected))
-                for gi in live:
-                    msg = _get(conns[gi], procs[gi], 30.0)
+                asked = []
+                for gi in range(len(procs)):
+                    if gi in stopped:
+                        continue
+                    try:
+                        conns[gi].send(("go", k, vec, npub.copy(), expected))
+                        asked.append(gi)
+                    except (OSError, EOFError):
+                        lose(gi, t, cause_of(gi, "its pipe closed"))
+                for gi in asked:
+                    msg = _get(conns[gi], procs[gi], ANSWER_TIMEOUT_S, lambda: gone(gi) is not None)
                     if msg is None or msg[0] != "done":
-                        raise FlyError(f"the node process of {', '.join(groups[gi])} stopped answering at "
-                                       f"t = {t:g} s" + (f": {msg[1]}" if msg and msg[0] == "error" else ""))
+                        why = (f"crashed: {msg[1]}" if msg and msg[0] == "error" else gone(gi)
+                               or (cause_of(gi, "its pipe closed") if procs[gi].pid is not None
+                                   and not procs[gi].is_alive() else
+                                   f"no answer within {ANSWER_TIMEOUT_S:g} s"))
+                        lose(gi, t, why)
+                        continue
                     for d, (rows, st_code, np_i) in msg[2].items():
                         j = names.index(d)
                         rec.add(j, rows)
                         status[j] = max(status[j], st_code)
                         npub[j] = np_i
+                    if len(msg) > 3 and msg[3]:
+                        live_stats.update(msg[3])
                 rec.checkpoint()
+                if progress:
+                    status_line(t)
         else:
             end = t0 + n_periods * timing.period_s + 10.0
             done = set()
             while len(done - stopped) < len(procs) - len(stopped) and time.time() < end:
-                now = time.time() - t0
-                for d, (tf, kind) in list(pending.items()):
-                    if now >= tf:
-                        gi = group_of[d]
-                        os.kill(procs[gi].pid, signal.SIGKILL if kind == "kill" else signal.SIGSTOP)
-                        if kind == "freeze":
-                            frozen.append(procs[gi])
-                        stopped.add(gi)
-                        for dd in groups[gi]:
-                            rec.stop_drone(names.index(dd), max(now, 0.0), "killed" if kind == "kill" else "frozen")
-                        del pending[d]
+                if stop.is_set():
+                    raise KeyboardInterrupt
+                now = max(time.time() - t0, 0.0)
+                inject(now)
                 for gi, c in enumerate(conns):
                     if gi in stopped or gi in done:
                         continue
-                    while c.poll():
-                        msg = c.recv()
-                        if msg[0] == "rows":
-                            for d, items in msg[1].items():
-                                for _k, rows, _s, _n in items:
-                                    rec.add(names.index(d), rows)
-                        elif msg[0] == "final":
-                            rec.final(msg[1])
-                            c.send(("bye",))
-                            done.add(gi)
-                            finished.add(gi)
-                            break
-                        elif msg[0] == "error":
-                            raise FlyError(f"node process of {', '.join(groups[gi])}: {msg[1]}")
+                    try:
+                        while c.poll():
+                            msg = c.recv()
+                            if msg[0] == "rows":
+                                for d, items in msg[1].items():
+                                    j = names.index(d)
+                                    for _k, rows, st_code, _n in items:
+                                        rec.add(j, rows)
+                                        status[j] = max(status[j], st_code)
+                                live_stats.update(msg[2])
+                            elif msg[0] == "final":
+                                rec.final(msg[1])
+                                c.send(("bye",))
+                                done.add(gi)
+                                finished.add(gi)
+                                break
+                            elif msg[0] == "error":
+                                lose(gi, now, f"crashed: {msg[1]}")
+                                break
+                    except (OSError, EOFError):
+                        lose(gi, now, cause_of(gi, "its pipe closed"))
+                    if gi not in stopped and gi not in done and (why := gone(gi)):
+                        lose(gi, now, why)
                 rec.checkpoint()
-                time.sleep(0.005)
+                if progress:
+                    status_line(now)
+                stop.wait(0.005)
         rec.flight_s = time.perf_counter() - rec.flight_start
     except KeyboardInterrupt:
         interrupted = True
+        if rec.flight_start is not None:
+            rec.flight_s = time.perf_counter() - rec.flight_start
     finally:
-        signal.signal(signal.SIGTERM, old_term)
+        sig["raise"] = False  # a second Ctrl-C or SIGTERM while shutting down changes nothing
         for p in frozen:  # stopped processes answer nothing: killed now, not waited for
             _kill(p)
         _shutdown(procs, conns, stopped | finished, rec, interrupted or mode == "lockstep")
-        close_session(session)
+        close_session(session, entities)
+        for s_, old in old_handlers.items():
+            signal.signal(s_, old)
         rec.wall_s = time.perf_counter() - wall0
     return rec.finish(interrupted=interrupted, mode=mode, groups=groups, wall0=wall0)
 
@@ -355,15 +505,17 @@ def _warm_up(run):
     run_window(b.law, b.smp, b.z, b.drones, b.refs, b.links, b.flt, b.st, b.stats, rec, b.s, 0, 0, 0)
 
 
-def _get(conn, proc, timeout_s):
+def _get(conn, proc, timeout_s, lost=None):
+    """The node's next message, or None after ``timeout_s``, when its pipe closed, its process
+    ended or ``lost()`` says it is gone (checked every 50 ms)."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        if conn.poll(0.05):
-            try:
+        try:
+            if conn.poll(0.05):
                 return conn.recv()
-            except (EOFError, OSError):
-                return None
-        if not proc.is_alive():
+        except (EOFError, OSError):
+            return None
+        if not proc.is_alive() or (lost is not None and lost()):
             return None
     return None
 
@@ -400,7 +552,7 @@ def _shutdown(procs, conns, stopped, rec, ask_final):
                 if msg is None:
                     break
                 if msg[0] == "rows" and not rec.closed:
-                    for d, items in msg[1].items():
+                    for d, items in msg[1].items():  # (k, rows, status, published) per period
                         for _k, rows, _s, _n in items:
                             rec.add(rec.names.index(d), rows)
                 elif msg[0] == "final":

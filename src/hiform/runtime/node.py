@@ -15,7 +15,13 @@ from the other drones' rows, a node reads from the messages it received:
   reads the new leader's messages in flight "as if subscribed all along";
 * a liveliness token ``hiform/<swarm>/<drone>/alive`` while it flies; in real time, a token that
   vanishes marks its drone failed for the re-attachment rule (in lockstep the coordinator's barrier
-  message says which drones failed, so that the run is deterministic).
+  message says which drones failed, so that the run is deterministic);
+* a liveliness token ``hiform/<swarm>/proc/<first drone>`` per process while it serves: the
+  coordinator reads a process that vanished (SIGKILL, crash, a link lost for a lease) from it, as
+  from its pipe closing;
+* it watches the coordinator's token ``hiform/<swarm>/coordinator``: when that vanishes (the
+  coordinator killed, frozen for a lease, or its router gone) or the pipe closes, the node stops
+  flying, undeclares everything and ends, within :func:`coordinator_lost_bound_s` of the loss.
 
 :func:`serve` is a process's entry (started with ``spawn``; one Zenoh session per process) hosting
 one or more nodes; the coordinator talks to it through a pipe (:mod:`hiform.runtime.coordinator`).
@@ -32,7 +38,8 @@ import numpy as np
 
 from hiform.errors import HiformError
 
-__all__ = ["serve", "run_node", "Node", "NodeError", "settings_fingerprint", "SUCCESSORS_SUBSCRIBED"]
+__all__ = ["serve", "run_node", "Node", "NodeError", "settings_fingerprint", "SUCCESSORS_SUBSCRIBED", "WAIT_S",
+           "coordinator_lost_bound_s", "CoordinatorLost"]
 
 SUCCESSORS_SUBSCRIBED = 3
 """Besides its ancestors, a node subscribes to the root and the next this many drones of its tree
@@ -40,6 +47,25 @@ by (level, name): the successor roots when the root fails (a deeper succession i
 
 WAIT_S = 5.0
 """Longest wait of a lockstep node for a message the barrier says was sent [s]."""
+
+CLOSE_S = 3.0
+"""Longest wait for a node's Zenoh session to close (:func:`hiform.runtime.zsession.close_session`) [s]."""
+
+POLL_S = 0.05
+"""Slice of a node's waits for the coordinator: how often it looks at the coordinator's token [s]."""
+
+
+def coordinator_lost_bound_s(lease_ms: int = 1000) -> float:
+    """Longest time from the coordinator's death to its nodes' end [s]: its token vanishes at once
+    when its process dies (its sockets close), within the lease when it is frozen or cut off; then
+    a lockstep node may finish a wait for messages (:data:`WAIT_S`), closes its session
+    (:data:`CLOSE_S`) and ends, with 2 s for the interpreter to exit. ``1 + 5 + 3 + 2 = 11 s`` at
+    the default lease of 1 s."""
+    return lease_ms / 1e3 + WAIT_S + CLOSE_S + 2.0
+
+
+class CoordinatorLost(Exception):
+    """The coordinator's token vanished or its pipe closed: the node stops."""
 
 
 class Node:
@@ -56,6 +82,7 @@ class Node:
         self.sent = 0
         self.received = 0
         self.lat: list[float] = []
+        self.lat_mark = 0  # latencies already summarised for the coordinator's status line
         self.misses = 0
         self.late_waits = 0
         self.pub = None
@@ -101,6 +128,16 @@ class Node:
             with self.lock:
                 self.inbox = keep + self.inbox
 
+    def live_stats(self):
+        """``(deadline misses, message age p50 [ms], max [ms])`` since the last call (ages None
+        when nothing arrived): the coordinator's status line."""
+        with self.lock:
+            recent, self.lat_mark = self.lat[self.lat_mark:], len(self.lat)
+        if not recent:
+            return self.misses, None, None
+        a = np.array(recent)
+        return self.misses, float(np.median(a) * 1e3), float(a.max() * 1e3)
+
 
 def _sources(prob, links, i):
     out = []
@@ -123,10 +160,13 @@ def _sources(prob, links, i):
 def serve(spec: dict, conn) -> None:
     """A process of drone nodes (``spec['drones']``): open one Zenoh session, declare every node's
     publisher, subscribers and liveliness token, then obey the coordinator on ``conn``. Never
-    outlives the coordinator: every wait is bounded and the pipe closing stops it."""
+    outlives the coordinator: every wait is bounded, and the pipe closing or the coordinator's
+    token vanishing stops it (:func:`coordinator_lost_bound_s`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the coordinator's to handle
     try:
         _serve(spec, conn)
+    except CoordinatorLost:
+        pass
     except Exception as exc:  # reported, then the process ends
         try:
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
@@ -135,9 +175,12 @@ def serve(spec: dict, conn) -> None:
 
 
 def _serve(spec: dict, conn) -> None:
+    import socket
+
     from hiform.engine.sampled import ALIVE, SILENT, run_window
     from hiform.engine.bundles import Record
     from hiform.engine.sampling import sampled_bundles
+    from hiform.runtime.control import coordinator_key, proc_key
     from hiform.runtime.wire import alive_key, pack_state, state_key
     from hiform.runtime.zsession import close_session, open_session
     from hiform.simulation import sampled_setup
@@ -166,8 +209,11 @@ def _serve(spec: dict, conn) -> None:
     session = open_session("client", connect=spec["connect"], lease_ms=spec.get("lease_ms", 1000))
     swarm = spec["swarm"]
     entities = []
+    tokens = []
     dead = set()
     status_lock = threading.Lock()
+    coordinator_lost = threading.Event()
+    hooks = {d: dict(h) for d, h in (spec.get("hooks") or {}).items()}
 
     def on_alive(sample):
         import zenoh
@@ -180,6 +226,12 @@ def _serve(spec: dict, conn) -> None:
                 else:
                     dead.discard(names.index(name))
 
+    def on_coordinator(sample):
+        import zenoh
+
+        if sample.kind == zenoh.SampleKind.DELETE:
+            coordinator_lost.set()
+
     import zenoh
 
     for nd in nodes:
@@ -191,64 +243,95 @@ def _serve(spec: dict, conn) -> None:
         nd.token = session.liveliness().declare_token(alive_key(swarm, nd.name))
         entities += [nd.pub, *nd.subs]
     live_sub = session.liveliness().declare_subscriber(f"hiform/{swarm}/*/alive", on_alive)
-    entities.append(live_sub)
-    ready = ("ready", os.getpid(), [nd.name for nd in nodes], settings_fingerprint(spec["setup"]))
+    coord_sub = session.liveliness().declare_subscriber(coordinator_key(swarm), on_coordinator, history=True)
+    entities += [live_sub, coord_sub]
+    tokens.append(session.liveliness().declare_token(proc_key(swarm, nodes[0].name)))
+    ready = ("ready", os.getpid(), [nd.name for nd in nodes], settings_fingerprint(spec["setup"]),
+             socket.gethostname())
     first = None
-    if conn is None:  # started on its own (hiform node): the control channel over Zenoh
-        from hiform.runtime.control import ZenohConn, down_key, up_key
 
-        conn = ZenohConn(session, up_key(swarm, nodes[0].name), down_key(swarm, nodes[0].name))
-        entities += conn.entities()
-        end = time.monotonic() + spec.get("wait_s", 120.0)
-        while first is None and time.monotonic() < end:
-            conn.send(ready)  # again until the coordinator answers: it may start later
-            m = _recv(conn, 1.0)
-            if m is not None and m[0] == "start":
-                first = m
-        if first is None:
-            raise NodeError(f"no coordinator of swarm {swarm!r} answered within {spec.get('wait_s', 120.0):g} s")
-    else:
-        conn.send(ready)
-    ticks = timing.ticks
-    n_ticks = run.n_out * timing.tpo
-    n_periods = n_ticks // ticks + 1
+    def recv(timeout_s):
+        return _recv(conn, timeout_s, coordinator_lost)
 
-    def period(nd, k, wait_for=None):
-        """Node ``nd`` over period ``k``: messages in, the loop's window, its sample out."""
-        st = nd.b.st
-        if wait_for is not None:
-            t_end = time.monotonic() + WAIT_S
-            need = [a for a in nd.sources if wait_for[a] > 0]
-            while any(nd.got[a] < wait_for[a] for a in need):
-                if time.monotonic() > t_end:
-                    nd.late_waits += 1
-                    break
-                time.sleep(2e-5)
-            nd.drain(wait_for)
-        else:
-            nd.drain()
-        before = int(st.npub[nd.i])
-        code, m, _, _, _ = run_window(nd.b.law, nd.b.smp, nd.b.z, nd.b.drones, nd.b.refs, nd.b.links,
-                                      nd.b.flt, st, nd.b.stats, rec, nd.b.s, nd.i, k * ticks, (k + 1) * ticks)
-        if st.npub[nd.i] > before:
-            q = before % nd.b.links.cap
-            nd.pub.put(pack_state(nd.i, int(st.pub_k[nd.i, q]), float(st.pub_t[nd.i, q]), st.pub_d[nd.i, q, :3],
-                                  st.pub_d[nd.i, q, 3:], time.time()))
-            nd.sent += 1
-        if st.status[nd.i] != ALIVE and nd.token is not None:
-            nd.token.undeclare()  # a failed drone is no longer alive
-            nd.token = None
-        rows = (rec.z[:m, nd.i].copy(), rec.u[:m, nd.i].copy(), rec.sp[:m, nd.i].copy(), rec.aux[:m, nd.i].copy())
-        return rows, int(st.status[nd.i]), int(st.npub[nd.i])
+    def send(msg):
+        try:
+            conn.send(msg)
+        except (OSError, EOFError):  # the pipe closed: the coordinator is gone
+            raise CoordinatorLost from None
+
+    def test_hook(nd, t):
+        """The tests' way to make a node late or crash (``spec['hooks']``, :func:`hiform.runtime.fly`'s
+        ``node_hooks``): at its first period at or after ``at_s``, sleep ``sleep_s``, raise, or exit."""
+        h = hooks.get(nd.name)
+        if h is None or h.get("done") or t < h["at_s"] - 1e-9:
+            return
+        h["done"] = True
+        if h.get("sleep_s"):
+            time.sleep(h["sleep_s"])
+        if h.get("raise"):
+            raise RuntimeError(h["raise"])
+        if h.get("exit") is not None:
+            os._exit(int(h["exit"]))
 
     try:
-        msg = first or _recv(conn, 120.0)
+        if conn is None:  # started on its own (hiform node): the control channel over Zenoh
+            from hiform.runtime.control import ZenohConn, down_key, up_key
+
+            conn = ZenohConn(session, up_key(swarm, nodes[0].name), down_key(swarm, nodes[0].name))
+            entities += conn.entities()
+            end = time.monotonic() + spec.get("wait_s", 120.0)
+            while first is None and time.monotonic() < end:
+                send(ready)  # again until the coordinator answers: it may start later
+                coordinator_lost.clear()  # an earlier coordinator of the swarm that ended
+                m = recv(1.0)
+                if m is not None and m[0] == "start":
+                    first = m
+            if first is None:
+                raise NodeError(f"no coordinator of swarm {swarm!r} answered within {spec.get('wait_s', 120.0):g} s")
+        else:
+            send(ready)
+        ticks = timing.ticks
+        n_ticks = run.n_out * timing.tpo
+        n_periods = n_ticks // ticks + 1
+
+        def period(nd, k, wait_for=None):
+            """Node ``nd`` over period ``k``: messages in, the loop's window, its sample out."""
+            st = nd.b.st
+            if wait_for is not None:
+                t_end = time.monotonic() + WAIT_S
+                need = [a for a in nd.sources if wait_for[a] > 0]
+                while any(nd.got[a] < wait_for[a] for a in need):
+                    if time.monotonic() > t_end or coordinator_lost.is_set():
+                        nd.late_waits += 1
+                        break
+                    time.sleep(2e-5)
+                nd.drain(wait_for)
+            else:
+                nd.drain()
+            before = int(st.npub[nd.i])
+            code, m, _, _, _ = run_window(nd.b.law, nd.b.smp, nd.b.z, nd.b.drones, nd.b.refs, nd.b.links,
+                                          nd.b.flt, st, nd.b.stats, rec, nd.b.s, nd.i, k * ticks, (k + 1) * ticks)
+            if st.npub[nd.i] > before:
+                q = before % nd.b.links.cap
+                nd.pub.put(pack_state(nd.i, int(st.pub_k[nd.i, q]), float(st.pub_t[nd.i, q]), st.pub_d[nd.i, q, :3],
+                                      st.pub_d[nd.i, q, 3:], time.time()))
+                nd.sent += 1
+            if st.status[nd.i] != ALIVE and nd.token is not None:
+                nd.token.undeclare()  # a failed drone is no longer alive
+                nd.token = None
+            rows = (rec.z[:m, nd.i].copy(), rec.u[:m, nd.i].copy(), rec.sp[:m, nd.i].copy(),
+                    rec.aux[:m, nd.i].copy())
+            if hooks:
+                test_hook(nd, k * timing.period_s)
+            return rows, int(st.status[nd.i]), int(st.npub[nd.i])
+
+        msg = first or recv(120.0)
         if msg is None or msg[0] != "start":
             return
         mode = msg[1]
         if mode == "lockstep":
             while True:
-                msg = _recv(conn, 120.0)
+                msg = recv(120.0)
                 if msg is None or msg[0] != "go":
                     break
                 _, k, status_vec, before, expected = msg
@@ -262,7 +345,8 @@ def _serve(spec: dict, conn) -> None:
                     # the drones visited before it, and the earlier ones of the others
                     seen = np.where(order_rank < order_rank[nd.i], expected, before)
                     out[nd.name] = period(nd, k, seen)
-                conn.send(("done", k, out))
+                live = {nd.name: nd.live_stats() for nd in nodes} if k % 10 == 0 else None
+                send(("done", k, out, live))
         else:
             t0 = msg[2]
             period_s = timing.period_s
@@ -271,11 +355,12 @@ def _serve(spec: dict, conn) -> None:
                 wake = t0 + k * period_s
                 delay = wake - time.time()
                 if delay > 0:
-                    time.sleep(delay)
-                if conn.poll():
-                    m = conn.recv()
-                    if m[0] == "stop":
-                        break
+                    coordinator_lost.wait(delay)
+                if coordinator_lost.is_set():
+                    raise CoordinatorLost
+                m = recv(0.0)
+                if m is not None and m[0] == "stop":
+                    break
                 with status_lock:
                     gone = set(dead)
                 for nd in nodes:
@@ -288,8 +373,10 @@ def _serve(spec: dict, conn) -> None:
                     for nd in nodes:
                         nd.misses += 1
                 if len(next(iter(batch.values()))) >= 10 or k == n_periods - 1:
-                    conn.send(("rows", batch))
+                    send(("rows", batch, {nd.name: nd.live_stats() for nd in nodes}))
                     batch = {}
+        if coordinator_lost.is_set():
+            raise CoordinatorLost
         final = {}
         for nd in nodes:
             st, stats = nd.b.st, nd.b.stats
@@ -298,17 +385,18 @@ def _serve(spec: dict, conn) -> None:
             final[nd.name] = {
                 "counts": stats.counts[nd.i].copy(), "age": stats.age[nd.i].copy(), "hist": stats.hist.copy(),
                 "events": stats.events[:ne].copy(), "status": int(st.status[nd.i]), "fail_t": float(st.fail_t[nd.i]),
-                "runtime": {"pid": os.getpid(), "sent": nd.sent, "received": nd.received,
+                "runtime": {"pid": os.getpid(), "host": ready[4], "sent": nd.sent, "received": nd.received,
                             "subscribed_to": [names[a] for a in nd.sources],
                             "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else None,
                             "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat.size else None,
                             "latency_max_ms": float(lat.max() * 1e3) if lat.size else None,
                             "deadline_misses": nd.misses, "late_waits": nd.late_waits},
             }
-        conn.send(("final", final))
-        _recv(conn, 10.0)  # "bye"
+        send(("final", final))
+        recv(10.0)  # "bye"
     finally:
-        close_session(session, entities + [nd.token for nd in nodes if nd.token is not None])
+        close_session(session, entities + tokens + [nd.token for nd in nodes if nd.token is not None],
+                      timeout_s=CLOSE_S)
 
 
 class NodeError(HiformError):
@@ -336,16 +424,29 @@ def settings_fingerprint(setup: dict) -> str:
 def run_node(spec: dict) -> int:
     """``hiform node``: the nodes of ``spec['drones']`` in this process, the control channel over
     Zenoh (``spec['connect']``: the coordinator's router or a shared one); returns 0 when the run
-    ended normally."""
-    _serve(spec, None)
+    ended normally, 1 when the coordinator was lost (its token vanished) and the node stopped."""
+    import sys
+
+    try:
+        _serve(spec, None)
+    except CoordinatorLost:
+        print(f"hiform node: the coordinator of swarm {spec['swarm']!r} is gone: stopped", file=sys.stderr)
+        return 1
     return 0
 
 
-def _recv(conn, timeout_s: float):
-    """The coordinator's next message, or None after ``timeout_s`` or when the pipe closed."""
+def _recv(conn, timeout_s: float, lost: threading.Event | None = None):
+    """The coordinator's next message, or None after ``timeout_s``; :class:`CoordinatorLost` when
+    the pipe closed or ``lost`` is set (checked every :data:`POLL_S`)."""
+    end = time.monotonic() + timeout_s
     try:
-        if not conn.poll(timeout_s):
-            return None
-        return conn.recv()
+        while True:
+            if lost is not None and lost.is_set():
+                raise CoordinatorLost
+            left = end - time.monotonic()
+            if conn.poll(max(min(left, POLL_S), 0.0)):
+                return conn.recv()
+            if left <= 0:
+                return None
     except (EOFError, OSError):
-        return None
+        raise CoordinatorLost from None

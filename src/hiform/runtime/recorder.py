@@ -6,7 +6,10 @@ those of ``hiform run``. A drone that was killed or frozen keeps its last record
 then on (as the simulator records a motor-off drone without ground) and leaves the metrics from
 its failure time. Runtime statistics per drone: process id, messages sent and received through
 Zenoh, end-to-end latency (receive wall time minus the sender's stamp) p50/p99/max, deadline
-misses (real time) and lockstep waits that timed out.
+misses (real time) and lockstep waits that timed out; ``events``: the runtime's failures, each
+``{"time_s", "drone", "event" (lost: its process died or vanished unasked; killed or frozen: a
+--fault), "cause", "requested" (a --fault asked for it),
+"pid", "host"}``, and ``drones_lost``: how many of them no fault asked for.
 
 With a record directory the samples are written as they arrive into ``record_z.npy``,
 ``record_u.npy``, ``record_sp.npy``, ``record_aux.npy`` (memory-mapped, axes (time, drone,
@@ -54,6 +57,8 @@ class Recorder:
         self.stopped = {}  # drone -> (time, how)
         self.finals = {}
         self.pids = {}
+        self.hosts = {}
+        self.events = []  # the runtime's failures: kills, freezes, processes that died
         self.closed = False
         self.wall_s = 0.0
         self.flight_start = None
@@ -88,6 +93,14 @@ class Recorder:
     def stop_drone(self, j, t, how):
         self.stopped.setdefault(j, (float(t), how))
 
+    def event(self, j, t, how, cause, requested):
+        """Drone ``j`` failed at ``t`` [s] by the runtime: ``how`` lost, killed or frozen, ``cause``
+        in words, ``requested`` when a ``--fault`` asked for it."""
+        name = self.names[j]
+        self.events.append({"time_s": float(t), "drone": name, "event": how, "cause": cause,
+                            "requested": bool(requested), "pid": self.pids.get(name),
+                            "host": self.hosts.get(name)})
+
     def final(self, info: dict):
         self.finals.update(info)
 
@@ -104,11 +117,11 @@ class Recorder:
         n = len(self.names)
         live = [j for j in range(n) if j not in self.stopped]
         n_rec = int(min((self.count[j] for j in live), default=self.z.shape[0]))
+        for j in range(n):  # a drone with no sample yet (interrupted at once): its initial state
+            if self.count[j] == 0:
+                self.z[0, j] = run.prob.z0[j]
         for j, (t, _) in self.stopped.items():  # its last state held
-            c = int(self.count[j])
-            if c == 0:
-                self.z[:, j] = run.prob.z0[j]
-                c = 1
+            c = max(int(self.count[j]), 1)
             self.z[c:, j] = self.z[c - 1, j]
             self.u[c:, j] = 0.0
             self.sp[c:, j] = self.sp[c - 1, j]
@@ -130,7 +143,7 @@ class Recorder:
                 events += [tuple(e) for e in f["events"]]
                 per_drone[name] = dict(f["runtime"])
             else:
-                per_drone[name] = {"pid": self.pids.get(name)}
+                per_drone[name] = {"pid": self.pids.get(name), "host": self.hosts.get(name)}
             if j in self.stopped:
                 fail_t[j] = min(fail_t[j], self.stopped[j][0])
                 drone_status.append(self.stopped[j][1])
@@ -161,5 +174,7 @@ class Recorder:
                    "messages_received": int(sum(d.get("received", 0) or 0 for d in per_drone.values())),
                    "deadline_misses": int(sum(d.get("deadline_misses", 0) or 0 for d in per_drone.values())),
                    "late_waits": int(sum(d.get("late_waits", 0) or 0 for d in per_drone.values())),
+                   "events": sorted(self.events, key=lambda e: (e["time_s"], e["drone"])),
+                   "drones_lost": sum(1 for e in self.events if not e["requested"]),
                    "per_drone": per_drone}
         return FlyRun(res, runtime)
