@@ -1,0 +1,408 @@
+"""hiform fly survives the deaths a swarm has (issue 27, item 1): a drone process killed from
+outside, a node that crashes, a coordinator killed or stopped; and its help says what it takes
+(item 5). Every wait is on a condition (a line on stderr, a process gone) with a bound."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import zenoh  # noqa: F401  (the fly extra: missing, these tests fail, never skip)
+
+from hiform import simulate
+from hiform.formation import load_formation
+from hiform.network import LinkSettings, Network
+from hiform.result import SimResult
+from hiform.runtime import fly
+from hiform.runtime.node import coordinator_lost_bound_s
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+HEAD = [sys.executable, "-c", "import sys; from hiform.cli import main; sys.exit(main())"]
+
+SMALL = """\
+description = "four drones: L, a (under L), b (under a), c (under L)"
+
+[[drone]]
+name = "L"
+initial_position_m = [0.0, 0.0, 0.0]
+
+[[drone]]
+name = "a"
+leader = "L"
+offset_m = [1.0, 0.0, 0.0]
+initial_position_m = [1.0, 0.0, 0.0]
+
+[[drone]]
+name = "b"
+leader = "a"
+offset_m = [1.0, 0.0, 0.0]
+initial_position_m = [2.0, 0.0, 0.0]
+
+[[drone]]
+name = "c"
+leader = "L"
+offset_m = [-1.0, 0.0, 0.0]
+initial_position_m = [-1.0, 0.0, 0.0]
+"""
+
+TABLE = re.compile(r"^hiform fly:\s+(\S+)\s+pid (\d+)\s+host (\S+)$")
+STATUS = re.compile(r"^hiform fly: t = ([\d.]+) s: (\d+)/(\d+) drones alive")
+
+
+@pytest.fixture
+def small(tmp_path):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    return path
+
+
+def _env():
+    return dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
+def _gone(pid: int) -> bool:
+    """True when ``pid`` is not in the process table (or only a zombie)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def _wait_until(pred, timeout_s: float, step_s: float = 0.05) -> bool:
+    """Poll ``pred`` until it holds or ``timeout_s`` passed; its last value."""
+    end = time.monotonic() + timeout_s
+    while True:
+        if pred():
+            return True
+        if time.monotonic() > end:
+            return False
+        time.sleep(step_s)
+
+
+class Proc:
+    """A ``hiform`` command run in the background, its stderr read line by line as it comes."""
+
+    def __init__(self, *args):
+        self.p = subprocess.Popen([*HEAD, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  env=_env())
+        self.lines: list[str] = []
+        self.out = ""
+        self.cond = threading.Condition()
+        self._threads = [threading.Thread(target=self._read_err, daemon=True),
+                         threading.Thread(target=self._read_out, daemon=True)]
+        for th in self._threads:
+            th.start()
+
+    def _read_err(self):
+        for line in self.p.stderr:
+            with self.cond:
+                self.lines.append(line.rstrip("\n"))
+                self.cond.notify_all()
+
+    def _read_out(self):
+        self.out = self.p.stdout.read()
+
+    def wait_line(self, pred, timeout_s: float):
+        """The first stderr line for which ``pred`` is true (a match object or True), waiting at most
+        ``timeout_s``; fails the test with what came otherwise."""
+        end = time.monotonic() + timeout_s
+        seen = 0
+        with self.cond:
+            while True:
+                for line in self.lines[seen:]:
+                    m = pred(line)
+                    if m:
+                        return m
+                seen = len(self.lines)
+                left = end - time.monotonic()
+                if left <= 0 or (self.p.poll() is not None and not self._threads[0].is_alive()):
+                    pytest.fail(f"no such line within {timeout_s:g} s; stderr:\n" + "\n".join(self.lines[-30:]))
+                self.cond.wait(min(left, 0.5))
+
+    def flying_at(self, t_s: float, timeout_s: float = 150.0):
+        """Wait for a status line at flight time >= ``t_s``."""
+        return self.wait_line(lambda s: (m := STATUS.match(s)) and float(m.group(1)) >= t_s and m, timeout_s)
+
+    def pids(self) -> dict[str, int]:
+        """drone -> pid, from the table printed at start."""
+        with self.cond:
+            return {m.group(1): int(m.group(2)) for s in self.lines if (m := TABLE.match(s))}
+
+    def wait(self, timeout_s: float) -> int:
+        code = self.p.wait(timeout=timeout_s)
+        for th in self._threads:
+            th.join(timeout=5)
+        return code
+
+    def stop(self):
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait(timeout=10)
+
+
+def test_drone_process_sigkilled_from_outside_in_real_time(small, tmp_path):
+    """Done when: a real-time flight whose drone process is SIGKILLed from outside completes with
+    the death as an event, its follower re-attached and the whole result written."""
+    out = tmp_path / "out"
+    run = Proc("fly", "--formation", str(small), "--mode", "realtime", "--duration", "4", "--timeout-s", "0.3",
+               "--out", str(out), "--json")
+    try:
+        run.flying_at(1.0)
+        pids = run.pids()
+        assert sorted(pids) == ["L", "a", "b", "c"] and len(set(pids.values())) == 4
+        os.kill(pids["a"], signal.SIGKILL)
+        code = run.wait(60)
+    finally:
+        run.stop()
+    err = "\n".join(run.lines)
+    assert code == 1, err  # completed, but without a drone no fault asked to lose
+    assert "the run completed without a" in err
+    doc = json.loads(run.out)
+    ev = doc["runtime"]["events"]
+    assert len(ev) == 1 and ev[0]["drone"] == "a" and ev[0]["event"] == "lost" and not ev[0]["requested"]
+    assert "SIGKILL" in ev[0]["cause"] and ev[0]["pid"] == pids["a"]
+    t_death = ev[0]["time_s"]
+    assert 1.0 <= t_death < 4.0
+    assert doc["drone_status"] == {"L": "ok", "a": "killed", "b": "ok", "c": "ok"}
+    # b, a's follower, re-attached to L by the simulator's rule (a unheard for the timeout)
+    (re_b,) = [e for e in doc["events"] if e["drone"] == "b"]
+    assert (re_b["old_leader"], re_b["new_leader"]) == ("a", "L")
+    assert t_death - 0.2 < re_b["time_s"] < t_death + 0.3 + 0.5
+    assert doc["status"] == "success" and doc["runtime"]["drones_lost"] == 1
+    res = SimResult.load(out / "result.npz")
+    assert res.x.shape == (401, 4, 12) and np.all(np.isfinite(res.x))
+    assert res.drone_status == ("ok", "killed", "ok", "ok")
+    assert res.failed_at_s[1] == pytest.approx(t_death)
+    k = int(np.ceil(t_death / 0.01)) + 1
+    assert np.array_equal(res.x[k:, 1], np.broadcast_to(res.x[-1, 1], res.x[k:, 1].shape))  # a: last state held
+    assert not np.array_equal(res.x[k, 0], res.x[-1, 0])  # L flew on
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runtime"]["events"] == ev
+    assert _wait_until(lambda: all(_gone(p) for p in pids.values()), 10)
+
+
+def test_node_crash_in_lockstep_is_that_drone_failing(small):
+    """A node that raises at 1 s: its drone fails at the period it died in, its follower re-attaches
+    after the timeout, the others fly as in the simulator with that drone silent from then on."""
+    formation = load_formation(small)
+    net = Network(link=LinkSettings(), timeout_s=0.3)
+    lines = []
+    run = fly(formation, "lqr-i", "step", 2.0, control_rate_hz=100, network=net,
+              node_hooks={"a": {"at_s": 1.0, "raise": "boom"}}, progress=lines.append)
+    res = run.result
+    (ev,) = run.runtime["events"]
+    assert (ev["drone"], ev["event"], ev["requested"]) == ("a", "lost", False)
+    assert ev["time_s"] == pytest.approx(1.0, abs=1e-9)  # the period it died in
+    assert ev["cause"] == "crashed: RuntimeError: boom"
+    assert any("a lost: crashed" in s for s in lines)
+    assert res.status.value == "success" and res.drone_status == ("ok", "killed", "ok", "ok")
+    (re_b,) = res.events
+    assert (re_b["drone"], re_b["old_leader"], re_b["new_leader"]) == ("b", "a", "L")
+    assert re_b["time_s"] == pytest.approx(1.3, abs=0.011)
+    # a published its sample at 1.00 s and none after: the simulator's silent fault within (1.00, 1.01]
+    ref = simulate(formation, controller="lqr-i", reference="step", duration_s=2.0, control_rate_hz=100,
+                   network=net, faults=["a@1.005"])
+    others = [0, 2, 3]
+    assert np.array_equal(res.x[:, others], ref.x[:, others])
+    assert np.array_equal(res.u[:, others], ref.u[:, others])
+    assert _wait_until(lambda: all(_gone(p) for p in run.runtime["pids"]), 10)
+
+
+def test_a_forced_deadline_miss_is_counted(small):
+    """A node made to sleep 0.1 s after its period at 0.5 s (100 Hz) ends that period and the next
+    ones after their deadlines: periods 50 to 58 at least (each ends after 0.6 s > its deadline)."""
+    formation = load_formation(small)
+    run = fly(formation, "lqr-i", "step", 1.5, control_rate_hz=100, mode="realtime",
+              node_hooks={"c": {"at_s": 0.5, "sleep_s": 0.1}})
+    per = run.runtime["per_drone"]
+    assert per["c"]["deadline_misses"] >= 9, per["c"]
+    assert run.runtime["deadline_misses"] >= 9 and isinstance(run.runtime["deadline_misses"], int)
+    assert run.result.status.value == "success" and run.runtime["events"] == []
+
+
+def test_a_killed_coordinator_leaves_no_node_after_the_documented_time(small):
+    """Done when: the coordinator SIGKILLed leaves no process after the documented time."""
+    run = Proc("fly", "--formation", str(small), "--mode", "realtime", "--duration", "60")
+    try:
+        run.flying_at(0.5)
+        pids = run.pids()
+        assert len(pids) == 4
+        os.kill(run.p.pid, signal.SIGKILL)
+        t_kill = time.monotonic()
+        run.wait(10)
+        bound = coordinator_lost_bound_s(1000)
+        ok = _wait_until(lambda: all(_gone(p) for p in pids.values()), bound)
+        took = time.monotonic() - t_kill
+    finally:
+        run.stop()
+        for p in run.pids().values():
+            if not _gone(p):
+                os.kill(p, signal.SIGKILL)
+    assert ok, f"node processes left {bound:g} s after the coordinator's death"
+    assert took <= bound
+
+
+def test_external_nodes_end_when_their_coordinator_dies(small):
+    """hiform node processes watch the coordinator's token: SIGKILL of hiform fly --external ends
+    them, exit 1, within the documented time."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    common = ["--formation", str(small), "--duration", "60"]
+    coord = Proc("fly", "--external", "--swarm", "dx", "--listen", f"tcp/127.0.0.1:{port}", "--mode", "realtime",
+                 *common)
+    nodes = {d: subprocess.Popen([*HEAD, "node", "--swarm", "dx", "--drone", d, "--endpoint",
+                                  f"tcp/127.0.0.1:{port}", "--wait-s", "100", *common],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=_env())
+             for d in ["L", "a", "b", "c"]}
+    try:
+        coord.flying_at(0.5)
+        assert coord.pids() == {d: p.pid for d, p in nodes.items()}
+        os.kill(coord.p.pid, signal.SIGKILL)
+        t_kill = time.monotonic()
+        bound = coordinator_lost_bound_s(1000)
+        codes = {}
+        for d, p in nodes.items():
+            codes[d] = p.wait(timeout=max(bound - (time.monotonic() - t_kill), 0.1))
+        took = time.monotonic() - t_kill
+        errs = {d: p.stderr.read() for d, p in nodes.items()}
+    finally:
+        coord.stop()
+        for p in nodes.values():
+            if p.poll() is None:
+                p.kill()
+    assert codes == {d: 1 for d in nodes}, errs
+    assert all("coordinator of swarm 'dx' is gone" in e for e in errs.values()), errs
+    assert took <= bound
+
+
+def test_external_node_sigkilled_is_that_drone_lost(small, tmp_path):
+    """hiform fly --external reads a hiform node's death from its process token: the run completes."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    common = ["--formation", str(small), "--duration", "3", "--mode", "realtime", "--timeout-s", "0.3"]
+    coord = Proc("fly", "--external", "--swarm", "dk", "--listen", f"tcp/127.0.0.1:{port}", "--json",
+                 "--out", str(tmp_path / "out"), *common)
+    nodes = {d: subprocess.Popen([*HEAD, "node", "--swarm", "dk", "--drone", d, "--endpoint",
+                                  f"tcp/127.0.0.1:{port}", "--wait-s", "100", *common[:4], "--timeout-s", "0.3"],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env())
+             for d in ["L", "a", "b", "c"]}
+    try:
+        coord.flying_at(1.0)
+        nodes["a"].kill()
+        code = coord.wait(60)
+        for d, p in nodes.items():
+            p.wait(timeout=15)
+    finally:
+        coord.stop()
+        for p in nodes.values():
+            if p.poll() is None:
+                p.kill()
+    assert code == 1, "\n".join(coord.lines)
+    doc = json.loads(coord.out)
+    (ev,) = doc["runtime"]["events"]
+    assert ev["drone"] == "a" and ev["event"] == "lost" and "token vanished" in ev["cause"]
+    assert 1.0 <= ev["time_s"] < 3.0
+    assert [(e["drone"], e["old_leader"], e["new_leader"]) for e in doc["events"]] == [("b", "a", "L")]
+    assert SimResult.load(tmp_path / "out" / "result.npz").drone_status == ("ok", "killed", "ok", "ok")
+    assert [nodes[d].returncode for d in ["L", "b", "c"]] == [0, 0, 0]
+
+
+def test_sigterm_of_the_coordinator_gives_an_interrupted_result(small, tmp_path):
+    """Done when: SIGTERM gives an interrupted result with everything flown so far (lockstep: equal
+    to the simulator's first samples), exit 130, and no process left."""
+    out = tmp_path / "out"
+    run = Proc("fly", "--formation", str(small), "--duration", "60", "--out", str(out))
+    try:
+        run.flying_at(0.5)
+        pids = run.pids()
+        run.p.send_signal(signal.SIGTERM)
+        code = run.wait(60)
+    finally:
+        run.stop()
+    assert code == 130, "\n".join(run.lines)
+    res = SimResult.load(out / "result.npz")
+    assert res.status.value == "interrupted" and res.message.startswith("interrupted at t = ")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    m = res.x.shape[0]
+    assert 50 < m < 6001
+    ref = simulate(load_formation(small), controller="lqr-i", reference="step", duration_s=(m - 1) * 0.01,
+                   control_rate_hz=100)
+    assert np.array_equal(res.x, ref.x)
+    assert _wait_until(lambda: all(_gone(p) for p in pids.values()), 10)
+
+
+def _fly_parser(command="fly"):
+    from hiform.cli import _build_parser
+
+    parser = _build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    return sub.choices[command]
+
+
+@pytest.mark.parametrize("command", ["fly", "node"])
+def test_help_says_what_the_command_takes(command, capsys):
+    """hiform fly --help (and node's): --rate-hz's default is the one used, --fault lists the kinds it
+    takes, every switch it offers is taken, and what it refuses it does not offer."""
+    from hiform.cli import main
+    from hiform.formation import paper_formation
+    from hiform.runtime.cli import FLY_RATE_HZ, _setup
+    from hiform.runtime.coordinator import parse_fly_fault
+
+    with pytest.raises(SystemExit) as e:
+        main([command, "--help"])
+    assert e.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    parser = _fly_parser(command)
+    acts = {a.dest: a for a in parser._actions}
+    assert acts["rate_hz"].default == FLY_RATE_HZ == 100.0
+    assert "inputs held (default: 100)" in text and "continuous loop" not in text
+    m = re.search(r"a drone fails: kind (.*?); repeatable", text)
+    kinds = re.findall(r"[a-z-]+", m.group(1).replace("(default)", "").replace(" or ", ","))
+    assert kinds == ["silent", "motor-off", "kill", "freeze"]
+    for k in kinds:
+        assert parse_fly_fault(f"f4@1:{k}") == ("f4", 1.0, k)
+    assert "--ground" not in text and "--clock-phase" not in text
+    base = [command] + (["--swarm", "s", "--drone", "L", "--endpoint", "tcp/127.0.0.1:1"] if command == "node"
+                        else [])
+    for refused in ("--ground", "--clock-phase"):
+        with pytest.raises(SystemExit) as e:
+            main([*base, refused])
+        assert e.value.code == 2
+    capsys.readouterr()
+    # every switch offered is taken by the command's set-up, and every "(default N)" is the default
+    for a in parser._actions:
+        if a.option_strings and a.nargs == 0 and a.dest != "help":
+            args = parser.parse_args([*base[1:], a.option_strings[0]])
+            args.command = command
+            _setup(args, paper_formation())
+        for num in re.findall(r"\(default:? ([0-9.]+)\)", a.help or ""):
+            assert float(num) == a.default, (a.dest, a.help)
+    args = parser.parse_args(base[1:])
+    args.command = command
+    _, net, setup = _setup(args, paper_formation())
+    assert setup["control_rate_hz"] == FLY_RATE_HZ
+
+
+def test_readme_fly_section_agrees_with_the_help():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("## Fly it distributed"):]
+    section = section[:section.index("\n## ", 5)]
+    assert "`--rate-hz`, default 100 here" in section
+    for kind in ("`silent`", "`motor-off`", "`kill`", "`freeze`"):
+        assert kind in section
+    assert "`--ground` and `--clock-phase` are not offered" in section
