@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,9 +19,10 @@ import zenoh  # noqa: E402,F401  (the test extra installs it: missing, these tes
 from hiform import simulate  # noqa: E402
 from hiform.network import LinkSettings, Network  # noqa: E402
 from hiform.runtime import fly  # noqa: E402
+from hiform.runtime.node import coordinator_lost_bound_s  # noqa: E402
 from hiform.runtime.wire import STATE_SIZE, WireError, pack_state, unpack_state  # noqa: E402
 
-SRC = str(Path(__file__).resolve().parents[1] / "src")
+from runtime_procs import SRC, Proc, gone, wait_until  # noqa: E402
 
 
 def _gone(pid: int) -> bool:
@@ -63,9 +64,9 @@ def test_lockstep_equals_simulate(controller, loss):
                    seed=4)
     res = run.result
     assert res.status.value == "success"
-    np.testing.assert_allclose(res.x, ref.x, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(res.u, ref.u, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(res.setpoint, ref.setpoint, rtol=0, atol=1e-12)
+    assert np.array_equal(res.x, ref.x)  # bit for bit, as README says
+    assert np.array_equal(res.u, ref.u)
+    assert np.array_equal(res.setpoint, ref.setpoint)
     assert res.network["sent"] == ref.network["sent"] and res.network["lost"] == ref.network["lost"]
     rt = run.runtime
     assert len(rt["pids"]) == 10 and rt["processes"] == 10
@@ -92,7 +93,10 @@ def test_fault_reattaches_and_leaves_no_process(kind):
     assert dict(zip(res.names, res.drone_status))["f4"] == ("killed" if kind == "kill" else "frozen")
     ref = simulate(controller="lqr-i", duration_s=2.0, control_rate_hz=100, network=net, faults=["f4@1"])
     others = [k for k, n in enumerate(res.names) if n != "f4"]
-    np.testing.assert_allclose(res.x[:, others], ref.x[:, others], rtol=0, atol=1e-12)
+    assert np.array_equal(res.x[:, others], ref.x[:, others])
+    (ev,) = run.runtime["events"]
+    assert (ev["drone"], ev["event"], ev["requested"]) == ("f4", "killed" if kind == "kill" else "frozen", True)
+    assert ev["time_s"] == pytest.approx(1.0, abs=1e-9)
     _no_children_left(run.runtime["pids"])
 
 
@@ -148,27 +152,21 @@ def test_bad_input_one_line_exit_2():
 
 
 def test_sigint_keeps_the_result_so_far_interrupted():
-    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    p = subprocess.Popen([sys.executable, "-c", "import sys; from hiform.cli import main; sys.exit(main())",
-                          "fly", "--duration", "60", "--mode", "realtime", "--drones-per-process", "5", "--json"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    run = Proc("fly", "--duration", "60", "--mode", "realtime", "--drones-per-process", "5", "--json")
     try:
-        time.sleep(12)
-        kids = _child_pids(p.pid)
-        p.send_signal(signal.SIGINT)
-        out, err = p.communicate(timeout=30)
+        run.flying_at(1.0)  # a status line from the flight, not a fixed sleep
+        kids = _child_pids(run.p.pid)
+        run.p.send_signal(signal.SIGINT)
+        code = run.wait(30)
     finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 130, err
-    doc = json.loads(out)
+        run.stop()
+    assert code == 130, "\n".join(run.lines)
+    doc = json.loads(run.out)
     assert doc["status"] == "interrupted"
-    assert kids
-    end = time.monotonic() + 10  # orphans are reaped by init a moment after their parent ended
-    while time.monotonic() < end and not all(_gone(k) for k in kids):
-        time.sleep(0.1)
-    left = [(k, open(f"/proc/{k}/cmdline").read()) for k in kids if not _gone(k)]
-    assert left == []
+    m = re.fullmatch(r"interrupted at t = ([\d.]+) s", doc["message"])
+    assert m and float(m.group(1)) >= 0.5  # what was flown before the signal is kept
+    assert kids and set(run.pids().values()) <= set(kids)
+    assert wait_until(lambda: all(gone(k) for k in kids), 10)  # reaped by init a moment after their parent
 
 
 def test_external_nodes_equal_simulate(tmp_path):
@@ -203,7 +201,7 @@ def test_external_nodes_equal_simulate(tmp_path):
     res = SimResult.load(tmp_path / "result.npz")
     ref = simulate(controller="lqr-i", duration_s=2.0, control_rate_hz=100,
                    network=Network(link=LinkSettings(loss=0.1)), seed=3)
-    np.testing.assert_allclose(res.x, ref.x, rtol=0, atol=1e-12)
+    assert np.array_equal(res.x, ref.x)
 
 
 def test_a_killed_coordinator_keeps_the_record_and_its_nodes_end(tmp_path):
@@ -221,8 +219,7 @@ def test_a_killed_coordinator_keeps_the_record_and_its_nodes_end(tmp_path):
             except (OSError, ValueError, EOFError):  # caught while being rewritten
                 return 0
 
-        while time.monotonic() < end and not recorded() > 50:
-            time.sleep(0.2)
+        wait_until(lambda: recorded() > 50, end - time.monotonic(), 0.2)
         kids = _child_pids(p.pid)
         p.kill()
         p.wait(timeout=10)
@@ -233,8 +230,6 @@ def test_a_killed_coordinator_keeps_the_record_and_its_nodes_end(tmp_path):
     z = np.load(tmp_path / "record_z.npy", mmap_mode="r")
     assert c.min() > 50 and np.all(np.isfinite(z[: c.min()]))
     ref = simulate(controller="lqr-i", duration_s=0.5, control_rate_hz=100)
-    np.testing.assert_allclose(z[:51, :, :12], ref.x, rtol=0, atol=1e-12)
-    end = time.monotonic() + 60  # the nodes see their pipe close and end (slowly on a busy machine)
-    while time.monotonic() < end and not all(_gone(k) for k in kids):
-        time.sleep(0.2)
-    assert kids and all(_gone(k) for k in kids)
+    assert np.array_equal(z[:51, :, :12], ref.x)
+    # the nodes see their pipe close (or the coordinator's token vanish) and end in the documented time
+    assert kids and wait_until(lambda: all(_gone(k) for k in kids), coordinator_lost_bound_s(1000))

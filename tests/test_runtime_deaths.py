@@ -10,8 +10,6 @@ import re
 import signal
 import socket
 import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
@@ -27,37 +25,7 @@ from hiform.result import SimResult
 from hiform.runtime import fly
 from hiform.runtime.node import coordinator_lost_bound_s
 
-SRC = str(Path(__file__).resolve().parents[1] / "src")
-HEAD = [sys.executable, "-c", "import sys; from hiform.cli import main; sys.exit(main())"]
-
-SMALL = """\
-description = "four drones: L, a (under L), b (under a), c (under L)"
-
-[[drone]]
-name = "L"
-initial_position_m = [0.0, 0.0, 0.0]
-
-[[drone]]
-name = "a"
-leader = "L"
-offset_m = [1.0, 0.0, 0.0]
-initial_position_m = [1.0, 0.0, 0.0]
-
-[[drone]]
-name = "b"
-leader = "a"
-offset_m = [1.0, 0.0, 0.0]
-initial_position_m = [2.0, 0.0, 0.0]
-
-[[drone]]
-name = "c"
-leader = "L"
-offset_m = [-1.0, 0.0, 0.0]
-initial_position_m = [-1.0, 0.0, 0.0]
-"""
-
-TABLE = re.compile(r"^hiform fly:\s+(\S+)\s+pid (\d+)\s+host (\S+)$")
-STATUS = re.compile(r"^hiform fly: t = ([\d.]+) s: (\d+)/(\d+) drones alive")
+from runtime_procs import HEAD, SMALL, Proc, child_env, gone, wait_until
 
 
 @pytest.fixture
@@ -65,91 +33,6 @@ def small(tmp_path):
     path = tmp_path / "small.toml"
     path.write_text(SMALL)
     return path
-
-
-def _env():
-    return dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
-
-
-def _gone(pid: int) -> bool:
-    """True when ``pid`` is not in the process table (or only a zombie)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] == "Z"
-    except FileNotFoundError:
-        return True
-
-
-def _wait_until(pred, timeout_s: float, step_s: float = 0.05) -> bool:
-    """Poll ``pred`` until it holds or ``timeout_s`` passed; its last value."""
-    end = time.monotonic() + timeout_s
-    while True:
-        if pred():
-            return True
-        if time.monotonic() > end:
-            return False
-        time.sleep(step_s)
-
-
-class Proc:
-    """A ``hiform`` command run in the background, its stderr read line by line as it comes."""
-
-    def __init__(self, *args):
-        self.p = subprocess.Popen([*HEAD, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                  env=_env())
-        self.lines: list[str] = []
-        self.out = ""
-        self.cond = threading.Condition()
-        self._threads = [threading.Thread(target=self._read_err, daemon=True),
-                         threading.Thread(target=self._read_out, daemon=True)]
-        for th in self._threads:
-            th.start()
-
-    def _read_err(self):
-        for line in self.p.stderr:
-            with self.cond:
-                self.lines.append(line.rstrip("\n"))
-                self.cond.notify_all()
-
-    def _read_out(self):
-        self.out = self.p.stdout.read()
-
-    def wait_line(self, pred, timeout_s: float):
-        """The first stderr line for which ``pred`` is true (a match object or True), waiting at most
-        ``timeout_s``; fails the test with what came otherwise."""
-        end = time.monotonic() + timeout_s
-        seen = 0
-        with self.cond:
-            while True:
-                for line in self.lines[seen:]:
-                    m = pred(line)
-                    if m:
-                        return m
-                seen = len(self.lines)
-                left = end - time.monotonic()
-                if left <= 0 or (self.p.poll() is not None and not self._threads[0].is_alive()):
-                    pytest.fail(f"no such line within {timeout_s:g} s; stderr:\n" + "\n".join(self.lines[-30:]))
-                self.cond.wait(min(left, 0.5))
-
-    def flying_at(self, t_s: float, timeout_s: float = 150.0):
-        """Wait for a status line at flight time >= ``t_s``."""
-        return self.wait_line(lambda s: (m := STATUS.match(s)) and float(m.group(1)) >= t_s and m, timeout_s)
-
-    def pids(self) -> dict[str, int]:
-        """drone -> pid, from the table printed at start."""
-        with self.cond:
-            return {m.group(1): int(m.group(2)) for s in self.lines if (m := TABLE.match(s))}
-
-    def wait(self, timeout_s: float) -> int:
-        code = self.p.wait(timeout=timeout_s)
-        for th in self._threads:
-            th.join(timeout=5)
-        return code
-
-    def stop(self):
-        if self.p.poll() is None:
-            self.p.kill()
-            self.p.wait(timeout=10)
 
 
 def test_drone_process_sigkilled_from_outside_in_real_time(small, tmp_path):
@@ -190,7 +73,7 @@ def test_drone_process_sigkilled_from_outside_in_real_time(small, tmp_path):
     assert not np.array_equal(res.x[k, 0], res.x[-1, 0])  # L flew on
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runtime"]["events"] == ev
-    assert _wait_until(lambda: all(_gone(p) for p in pids.values()), 10)
+    assert wait_until(lambda: all(gone(p) for p in pids.values()), 10)
 
 
 def test_node_crash_in_lockstep_is_that_drone_failing(small):
@@ -217,7 +100,7 @@ def test_node_crash_in_lockstep_is_that_drone_failing(small):
     others = [0, 2, 3]
     assert np.array_equal(res.x[:, others], ref.x[:, others])
     assert np.array_equal(res.u[:, others], ref.u[:, others])
-    assert _wait_until(lambda: all(_gone(p) for p in run.runtime["pids"]), 10)
+    assert wait_until(lambda: all(gone(p) for p in run.runtime["pids"]), 10)
 
 
 def test_a_forced_deadline_miss_is_counted(small):
@@ -243,12 +126,12 @@ def test_a_killed_coordinator_leaves_no_node_after_the_documented_time(small):
         t_kill = time.monotonic()
         run.wait(10)
         bound = coordinator_lost_bound_s(1000)
-        ok = _wait_until(lambda: all(_gone(p) for p in pids.values()), bound)
+        ok = wait_until(lambda: all(gone(p) for p in pids.values()), bound)
         took = time.monotonic() - t_kill
     finally:
         run.stop()
         for p in run.pids().values():
-            if not _gone(p):
+            if not gone(p):
                 os.kill(p, signal.SIGKILL)
     assert ok, f"node processes left {bound:g} s after the coordinator's death"
     assert took <= bound
@@ -265,7 +148,7 @@ def test_external_nodes_end_when_their_coordinator_dies(small):
                  *common)
     nodes = {d: subprocess.Popen([*HEAD, "node", "--swarm", "dx", "--drone", d, "--endpoint",
                                   f"tcp/127.0.0.1:{port}", "--wait-s", "100", *common],
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=_env())
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=child_env())
              for d in ["L", "a", "b", "c"]}
     try:
         coord.flying_at(0.5)
@@ -298,7 +181,7 @@ def test_external_node_sigkilled_is_that_drone_lost(small, tmp_path):
                  "--out", str(tmp_path / "out"), *common)
     nodes = {d: subprocess.Popen([*HEAD, "node", "--swarm", "dk", "--drone", d, "--endpoint",
                                   f"tcp/127.0.0.1:{port}", "--wait-s", "100", *common[:4], "--timeout-s", "0.3"],
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env())
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=child_env())
              for d in ["L", "a", "b", "c"]}
     try:
         coord.flying_at(1.0)
@@ -343,7 +226,7 @@ def test_sigterm_of_the_coordinator_gives_an_interrupted_result(small, tmp_path)
     ref = simulate(load_formation(small), controller="lqr-i", reference="step", duration_s=(m - 1) * 0.01,
                    control_rate_hz=100)
     assert np.array_equal(res.x, ref.x)
-    assert _wait_until(lambda: all(_gone(p) for p in pids.values()), 10)
+    assert wait_until(lambda: all(gone(p) for p in pids.values()), 10)
 
 
 def _fly_parser(command="fly"):

@@ -110,18 +110,44 @@ def command(args) -> int:
     (bad input: 2, by :func:`hiform.cli.main`). While it flies, stderr has the drone -> pid, host
     table, a status line a second and a line per drone lost."""
     from hiform.formation import load_formation, paper_formation
-    from hiform.metrics import level_error_stats, to_json_metrics
-    from hiform.network.cli_args import network_summary_lines
-    from hiform.runtime.coordinator import fly
 
     formation = load_formation(args.formation) if args.formation else paper_formation()
     faults, net, _ = _setup(args, formation)
-    run = fly(formation, args.controller, args.reference, args.duration, mode=args.mode,
-              control_rate_hz=net["control_rate_hz"], dt_s=args.dt, network=net["network"], faults=faults,
-              seed=net["seed"], discrete_design=net["discrete_design"],
-              drones_per_process=args.drones_per_process, swarm=args.swarm, endpoint=args.endpoint,
-              listen=args.listen, lease_ms=args.lease_ms, external=args.external, record_dir=args.out,
-              progress=lambda m: print(f"hiform fly: {m}", file=sys.stderr, flush=True))
+    try:
+        run = _fly(args, formation, faults, net)
+    except KeyboardInterrupt:  # before fly() took over the signals (compiling, spawning)
+        print("hiform: interrupted before the flight started", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    result = run.result
+    out = _document(args, formation, faults, run)
+    if args.out is not None:
+        from hiform.files import write_text_atomic
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        result.save(args.out / "result.npz")
+        write_text_atomic(args.out / "summary.json", json.dumps(out, indent=1) + "\n")
+    if args.json:
+        print(json.dumps(out))
+    else:
+        _print_summary(args, formation, run, out)
+    return _exit_status(run)
+
+
+def _fly(args, formation, faults, net):
+    from hiform.runtime.coordinator import fly
+
+    return fly(formation, args.controller, args.reference, args.duration, mode=args.mode,
+               control_rate_hz=net["control_rate_hz"], dt_s=args.dt, network=net["network"], faults=faults,
+               seed=net["seed"], discrete_design=net["discrete_design"],
+               drones_per_process=args.drones_per_process, swarm=args.swarm, endpoint=args.endpoint,
+               listen=args.listen, lease_ms=args.lease_ms, external=args.external, record_dir=args.out,
+               progress=lambda m: print(f"hiform fly: {m}", file=sys.stderr, flush=True))
+
+
+def _document(args, formation, faults, run) -> dict:
+    """The ``--json`` object and ``summary.json``: ``hiform run``'s, plus ``runtime``."""
+    from hiform.metrics import level_error_stats, to_json_metrics
+
     result = run.result
     out = {"controller": args.controller, "reference": args.reference, "case": "nominal",
            "duration_s": result.settings["duration_s"], "formation": str(args.formation or "paper"),
@@ -138,27 +164,29 @@ def command(args) -> int:
     out["drone_status"] = dict(zip(result.names, result.drone_status))
     out["runtime"] = run.runtime
     out["wall_time_s"] = run.runtime["wall_time_s"]
-    if args.out is not None:
-        from hiform.files import write_text_atomic
+    return out
 
-        args.out.mkdir(parents=True, exist_ok=True)
-        result.save(args.out / "result.npz")
-        write_text_atomic(args.out / "summary.json", json.dumps(out, indent=1) + "\n")
-    if args.json:
-        print(json.dumps(out))
-    else:
-        from hiform.cli import _summary
 
-        rt = run.runtime
-        lines = _summary(out, formation.n_drones).split("\n")
-        head, tail = lines[:-1], lines[-1]
-        extra = [f"  runtime: {args.mode}, {rt['processes']} processes, {rt['messages_sent']} state messages "
-                 f"sent and {rt['messages_received']} received through Zenoh"
-                 + (f", {rt['deadline_misses']} deadline misses" if args.mode == "realtime" else "")]
-        for e in rt["events"]:
-            extra.append(f"  t = {e['time_s']:.2f} s: {e['drone']} {e['event']} (pid {e['pid']} on {e['host']}): "
-                         f"{e['cause']}")
-        print("\n".join([*head, *network_summary_lines(result), *extra, tail]))
+def _print_summary(args, formation, run, out) -> None:
+    from hiform.cli import _summary
+    from hiform.network.cli_args import network_summary_lines
+
+    rt = run.runtime
+    lines = _summary(out, formation.n_drones).split("\n")
+    head, tail = lines[:-1], lines[-1]
+    extra = [f"  runtime: {args.mode}, {rt['processes']} processes, {rt['messages_sent']} state messages "
+             f"sent and {rt['messages_received']} received through Zenoh"
+             + (f", {rt['deadline_misses']} deadline misses" if args.mode == "realtime" else "")]
+    for e in rt["events"]:
+        extra.append(f"  t = {e['time_s']:.2f} s: {e['drone']} {e['event']} (pid {e['pid']} on {e['host']}): "
+                     f"{e['cause']}")
+    print("\n".join([*head, *network_summary_lines(run.result), *extra, tail]))
+
+
+def _exit_status(run) -> int:
+    """:data:`EXIT_INTERRUPTED`, :data:`EXIT_NOT_SUCCESS` (diverged, or a drone lost unasked) or
+    :data:`EXIT_OK`, with the reason on stderr."""
+    result = run.result
     if result.status.value == "interrupted":
         print(f"hiform: {result.message}", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -207,7 +207,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
             else:
                 vanished.discard(first)
 
-    entities.append(session.liveliness().declare_subscriber(f"hiform/{swarm}/ctl/*/proc", on_proc))
+    entities.append(session.liveliness().declare_subscriber(proc_key(swarm, "*"), on_proc))
     ctx = multiprocessing.get_context("spawn")
     procs, conns = [], []
     rec = Recorder(run, names, record_dir)

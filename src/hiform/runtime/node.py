@@ -16,12 +16,14 @@ from the other drones' rows, a node reads from the messages it received:
 * a liveliness token ``hiform/<swarm>/<drone>/alive`` while it flies; in real time, a token that
   vanishes marks its drone failed for the re-attachment rule (in lockstep the coordinator's barrier
   message says which drones failed, so that the run is deterministic);
-* a liveliness token ``hiform/<swarm>/proc/<first drone>`` per process while it serves: the
+* a liveliness token ``hiform/<swarm>/ctl/<first drone>/proc`` per process while it serves: the
   coordinator reads a process that vanished (SIGKILL, crash, a link lost for a lease) from it, as
   from its pipe closing;
-* it watches the coordinator's token ``hiform/<swarm>/coordinator``: when that vanishes (the
+* it watches the coordinator's token ``hiform/<swarm>/ctl/coordinator``: when that vanishes (the
   coordinator killed, frozen for a lease, or its router gone) or the pipe closes, the node stops
-  flying, undeclares everything and ends, within :func:`coordinator_lost_bound_s` of the loss.
+  flying, undeclares everything and ends, within :func:`coordinator_lost_bound_s` of the loss. Its
+  messages to the coordinator leave from a thread of their own (:class:`_Sender`), so that a frozen
+  coordinator (a full pipe) cannot hold it.
 
 :func:`serve` is a process's entry (started with ``spawn``; one Zenoh session per process) hosting
 one or more nodes; the coordinator talks to it through a pipe (:mod:`hiform.runtime.coordinator`).
@@ -66,6 +68,41 @@ def coordinator_lost_bound_s(lease_ms: int = 1000) -> float:
 
 class CoordinatorLost(Exception):
     """The coordinator's token vanished or its pipe closed: the node stops."""
+
+
+class _Sender:
+    """Sends a node's messages to the coordinator from a daemon thread, in order: a coordinator
+    that reads nothing (frozen: the pipe fills) blocks that thread, never the node's loop."""
+
+    def __init__(self, conn):
+        import queue
+
+        self.conn = conn
+        self.q: queue.Queue = queue.Queue()
+        self.broken = threading.Event()
+        self.th = threading.Thread(target=self._run, daemon=True, name="hiform-node-sender")
+        self.th.start()
+
+    def _run(self):
+        while True:
+            m = self.q.get()
+            if m is None:
+                return
+            try:
+                self.conn.send(m)
+            except Exception:  # the pipe closed: the coordinator is gone
+                self.broken.set()
+                return
+
+    def send(self, msg) -> None:
+        if self.broken.is_set():
+            raise CoordinatorLost
+        self.q.put(msg)
+
+    def close(self, timeout_s: float = 1.0) -> None:
+        """Let the queued messages go (at most ``timeout_s``), then stop the thread."""
+        self.q.put(None)
+        self.th.join(timeout_s)
 
 
 class Node:
@@ -167,11 +204,15 @@ def serve(spec: dict, conn) -> None:
         _serve(spec, conn)
     except CoordinatorLost:
         pass
-    except Exception as exc:  # reported, then the process ends
-        try:
-            conn.send(("error", f"{type(exc).__name__}: {exc}"))
-        except Exception:
-            pass
+    except Exception as exc:  # reported (at most 2 s: the coordinator may be frozen), then the process ends
+        if not getattr(exc, "hiform_reported", False):  # raised before the node's sender existed
+            sender = _Sender(conn)
+            sender.send(_error(exc))
+            sender.close(2.0)
+
+
+def _error(exc) -> tuple:
+    return ("error", f"{type(exc).__name__}: {exc}")
 
 
 def _serve(spec: dict, conn) -> None:
@@ -253,11 +294,10 @@ def _serve(spec: dict, conn) -> None:
     def recv(timeout_s):
         return _recv(conn, timeout_s, coordinator_lost)
 
+    sender = None
+
     def send(msg):
-        try:
-            conn.send(msg)
-        except (OSError, EOFError):  # the pipe closed: the coordinator is gone
-            raise CoordinatorLost from None
+        sender.send(msg)
 
     def test_hook(nd, t):
         """The tests' way to make a node late or crash (``spec['hooks']``, :func:`hiform.runtime.fly`'s
@@ -279,6 +319,7 @@ def _serve(spec: dict, conn) -> None:
 
             conn = ZenohConn(session, up_key(swarm, nodes[0].name), down_key(swarm, nodes[0].name))
             entities += conn.entities()
+            sender = _Sender(conn)
             end = time.monotonic() + spec.get("wait_s", 120.0)
             while first is None and time.monotonic() < end:
                 send(ready)  # again until the coordinator answers: it may start later
@@ -289,6 +330,7 @@ def _serve(spec: dict, conn) -> None:
             if first is None:
                 raise NodeError(f"no coordinator of swarm {swarm!r} answered within {spec.get('wait_s', 120.0):g} s")
         else:
+            sender = _Sender(conn)
             send(ready)
         ticks = timing.ticks
         n_ticks = run.n_out * timing.tpo
@@ -394,7 +436,16 @@ def _serve(spec: dict, conn) -> None:
             }
         send(("final", final))
         recv(10.0)  # "bye"
+    except CoordinatorLost:
+        raise
+    except Exception as exc:  # the crash reported on the same channel, after what was queued
+        if sender is not None and not sender.broken.is_set():
+            sender.send(_error(exc))
+            exc.hiform_reported = True
+        raise
     finally:
+        if sender is not None:
+            sender.close(0.0 if coordinator_lost.is_set() else 2.0)
         close_session(session, entities + tokens + [nd.token for nd in nodes if nd.token is not None],
                       timeout_s=CLOSE_S)
 
@@ -424,7 +475,8 @@ def settings_fingerprint(setup: dict) -> str:
 def run_node(spec: dict) -> int:
     """``hiform node``: the nodes of ``spec['drones']`` in this process, the control channel over
     Zenoh (``spec['connect']``: the coordinator's router or a shared one); returns 0 when the run
-    ended normally, 1 when the coordinator was lost (its token vanished) and the node stopped."""
+    ended normally, 1 when the coordinator was lost (its token vanished) and the node stopped, 130
+    on Ctrl-C."""
     import sys
 
     try:
@@ -432,6 +484,9 @@ def run_node(spec: dict) -> int:
     except CoordinatorLost:
         print(f"hiform node: the coordinator of swarm {spec['swarm']!r} is gone: stopped", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # its session closed on the way out; for the coordinator, this drone is lost
+        print("hiform node: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 
