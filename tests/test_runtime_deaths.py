@@ -137,6 +137,30 @@ def test_a_killed_coordinator_leaves_no_node_after_the_documented_time(small):
     assert took <= bound
 
 
+def test_a_frozen_coordinator_leaves_no_node_after_the_documented_time(small):
+    """SIGSTOP of the coordinator: its token vanishes after the lease, its nodes end by themselves.
+    Four drones in one process send about 70 kB/s of records: within the 5 s lease they fill the
+    pipe the coordinator no longer reads, and the node's loop must not wait on it."""
+    run = Proc("fly", "--formation", str(small), "--mode", "realtime", "--duration", "60",
+               "--drones-per-process", "4", "--lease-ms", "5000")
+    try:
+        run.flying_at(0.5)
+        pids = set(run.pids().values())
+        assert len(pids) == 1
+        os.kill(run.p.pid, signal.SIGSTOP)
+        t_stop = time.monotonic()
+        bound = coordinator_lost_bound_s(5000)
+        ok = wait_until(lambda: all(gone(p) for p in pids), bound)
+        took = time.monotonic() - t_stop
+    finally:
+        os.kill(run.p.pid, signal.SIGKILL)
+        run.stop()
+        for p in pids:
+            if not gone(p):
+                os.kill(p, signal.SIGKILL)
+    assert ok and took <= bound, f"node process left {bound:g} s after the coordinator froze"
+
+
 def test_external_nodes_end_when_their_coordinator_dies(small):
     """hiform node processes watch the coordinator's token: SIGKILL of hiform fly --external ends
     them, exit 1, within the documented time."""
