@@ -76,6 +76,31 @@ def test_drone_process_sigkilled_from_outside_in_real_time(small, tmp_path):
     assert wait_until(lambda: all(gone(p) for p in pids.values()), 10)
 
 
+def test_a_drone_process_frozen_from_outside_is_lost_at_the_end_not_the_whole_result(small, tmp_path):
+    """SIGSTOP of a drone's process from outside (real time): alive to the OS, its pipe open, it says
+    nothing more; at the end it is lost from its last report and killed, and the result is whole."""
+    out = tmp_path / "out"
+    run = Proc("fly", "--formation", str(small), "--mode", "realtime", "--duration", "3", "--timeout-s", "0.3",
+               "--out", str(out), "--json")
+    try:
+        run.flying_at(1.0)
+        pids = run.pids()
+        os.kill(pids["c"], signal.SIGSTOP)
+        code = run.wait(90)
+    finally:
+        run.stop()
+        if not gone(pids["c"]):
+            os.kill(pids["c"], signal.SIGKILL)
+    assert code == 1, "\n".join(run.lines)
+    doc = json.loads(run.out)
+    (ev,) = doc["runtime"]["events"]
+    assert ev["drone"] == "c" and ev["event"] == "lost" and ev["cause"].startswith("no final report")
+    assert 0.5 <= ev["time_s"] <= 3.0
+    res = SimResult.load(out / "result.npz")
+    assert res.x.shape == (301, 4, 12) and res.drone_status == ("ok", "ok", "ok", "killed")
+    assert wait_until(lambda: all(gone(p) for p in pids.values()), 10)
+
+
 def test_node_crash_in_lockstep_is_that_drone_failing(small):
     """A node that raises at 1 s: its drone fails at the period it died in, its follower re-attaches
     after the timeout, the others fly as in the simulator with that drone silent from then on."""

@@ -15,9 +15,10 @@ liveliness token before t = 0, then
   a period after the next one began counts a deadline miss. Failures are seen through liveliness
   tokens and the link timeout.
 
-Deaths: a node process that dies while flying (killed from outside, crashed, its Zenoh token gone
-for a lease, or silent at the lockstep barrier for :data:`ANSWER_TIMEOUT_S`) is its drones
-failing when it is seen, by the path of the fault ``kill``: the others carry on and the run
+Deaths: a node process that dies while flying (killed from outside or crashed: its pipe closes,
+its process ends; a ``hiform node``: its Zenoh process token vanishes), or that says nothing (at
+the lockstep barrier for :data:`ANSWER_TIMEOUT_S`, in real time up to the end of the flight), is
+its drones failing when that is seen, by the path of the fault ``kill``: the others carry on and the run
 completes. The coordinator holds a liveliness token of its own, which its nodes watch: when it
 dies they end by themselves (:func:`hiform.runtime.node.coordinator_lost_bound_s`). Ctrl-C or
 SIGTERM stops the flight and keeps what was flown (status interrupted).
@@ -111,8 +112,8 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     ``{drone: {"at_s": T, "sleep_s": S}}`` (its node sleeps S after its period at T: deadline
     misses), ``"raise": "text"`` (the node crashes) or ``"exit": CODE``.
 
-    A node process that dies while flying (SIGKILL, SIGTERM, a crash, its token gone for a lease)
-    is its drones failing when that is seen: the others carry on, its followers re-attach by the
+    A node process that dies while flying (SIGKILL, SIGTERM, a crash; a ``hiform node``: its
+    token gone) is its drones failing when that is seen: the others carry on, its followers re-attach by the
     simulator's rule, as after the fault ``kill``; the run completes and its ``runtime["events"]``
     say when, which drones and why. Ctrl-C or SIGTERM of the coordinator ends the flight with the
     result so far (status interrupted); its death ends the nodes
@@ -249,15 +250,14 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         return f"process {p.pid} exited with status {code}"
 
     def gone(gi):
-        """Why group ``gi``'s process is dead (it ended, its token vanished), or None."""
-        with vanished_lock:
-            token_lost = groups[gi][0] in vanished
+        """Why group ``gi``'s process is dead, or None: our child's exit (its pipe and process are
+        exact; its token can lapse on a starved machine while it lives), a node started on its own
+        by its process token vanishing."""
         p = procs[gi]
-        if p.pid is not None and not p.is_alive():
-            return cause_of(gi, "its process ended") + (", its token vanished" if token_lost else "")
-        if token_lost:
-            return "its liveliness token vanished" + (" (its process, still there, killed)" if p.pid else "")
-        return None
+        if p.pid is not None:
+            return None if p.is_alive() else cause_of(gi, "its process ended")
+        with vanished_lock:
+            return "its liveliness token vanished" if groups[gi][0] in vanished else None
 
     def lose(gi, t, cause, how="lost", requested=False):
         """Group ``gi``'s drones fail at ``t``: as the fault ``kill`` does (the others carry on);
@@ -449,6 +449,11 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
                 if progress:
                     status_line(now)
                 stop.wait(0.005)
+            for gi in range(len(procs)):  # alive but silent to the end (frozen from outside, hung)
+                if gi not in stopped and gi not in done:
+                    last = min(int(rec.count[names.index(d)]) for d in groups[gi])
+                    lose(gi, max(last - 1, 0) * run.dt_s * run.record_every,
+                         "no final report by the end of the flight (+10 s)")
         rec.flight_s = time.perf_counter() - rec.flight_start
     except KeyboardInterrupt:
         interrupted = True

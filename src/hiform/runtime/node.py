@@ -17,8 +17,8 @@ from the other drones' rows, a node reads from the messages it received:
   vanishes marks its drone failed for the re-attachment rule (in lockstep the coordinator's barrier
   message says which drones failed, so that the run is deterministic);
 * a liveliness token ``hiform/<swarm>/ctl/<first drone>/proc`` per process while it serves: the
-  coordinator reads a process that vanished (SIGKILL, crash, a link lost for a lease) from it, as
-  from its pipe closing;
+  coordinator reads the death of a node started on its own (``hiform node``: SIGKILL, crash, its
+  link lost for a lease) from it; of the processes it spawned, from their pipe and exit;
 * it watches the coordinator's token ``hiform/<swarm>/ctl/coordinator``: when that vanishes (the
   coordinator killed, frozen for a lease, or its router gone) or the pipe closes, the node stops
   flying, undeclares everything and ends, within :func:`coordinator_lost_bound_s` of the loss. Its
