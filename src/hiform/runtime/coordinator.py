@@ -143,7 +143,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         len(run.runtime["pids"]), run.result.status.value   # (10, 'success')
     """
     from hiform.runtime.control import coordinator_key, proc_key
-    from hiform.runtime.node import serve, settings_fingerprint
+    from hiform.runtime.node import GRACE_S, serve, settings_fingerprint
     from hiform.runtime.recorder import Recorder
     from hiform.runtime.zsession import close_session, free_port, open_session
     from hiform.simulation import sampled_setup
@@ -195,7 +195,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         connect = endpoint
     # The coordinator's token: its nodes end when it vanishes (node.coordinator_lost_bound_s).
     entities = [session.liveliness().declare_token(coordinator_key(swarm))]
-    vanished = set()  # first drones of node processes whose token vanished
+    vanished = {}  # first drone of a node process whose token vanished -> when (time.time())
     vanished_lock = threading.Lock()
 
     def on_proc(sample):
@@ -204,9 +204,9 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         first = str(sample.key_expr).split("/")[-2]
         with vanished_lock:
             if sample.kind == zenoh.SampleKind.DELETE:
-                vanished.add(first)
+                vanished.setdefault(first, time.time())
             else:
-                vanished.discard(first)
+                vanished.pop(first, None)
 
     entities.append(session.liveliness().declare_subscriber(proc_key(swarm, "*"), on_proc))
     ctx = multiprocessing.get_context("spawn")
@@ -257,7 +257,14 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
         if p.pid is not None:
             return None if p.is_alive() else cause_of(gi, "its process ended")
         with vanished_lock:
-            return "its liveliness token vanished" if groups[gi][0] in vanished else None
+            at = vanished.get(groups[gi][0])
+        return "its liveliness token vanished" if at is not None and time.time() - at > GRACE_S else None
+
+    def vanished_since(gi, t0):
+        """Flight time at which group ``gi``'s token vanished (a node started on its own), or None."""
+        with vanished_lock:
+            at = vanished.get(groups[gi][0])
+        return None if at is None else max(at - t0, 0.0)
 
     def lose(gi, t, cause, how="lost", requested=False):
         """Group ``gi``'s drones fail at ``t``: as the fault ``kill`` does (the others carry on);
@@ -444,7 +451,8 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
                     except (OSError, EOFError):
                         lose(gi, now, cause_of(gi, "its pipe closed"))
                     if gi not in stopped and gi not in done and (why := gone(gi)):
-                        lose(gi, now, why)
+                        t_gone = vanished_since(gi, t0) if procs[gi].pid is None else None
+                        lose(gi, now if t_gone is None else t_gone, why)
                 rec.checkpoint()
                 if progress:
                     status_line(now)

@@ -20,7 +20,8 @@ from the other drones' rows, a node reads from the messages it received:
   coordinator reads the death of a node started on its own (``hiform node``: SIGKILL, crash, its
   link lost for a lease) from it; of the processes it spawned, from their pipe and exit;
 * it watches the coordinator's token ``hiform/<swarm>/ctl/coordinator``: when that vanishes (the
-  coordinator killed, frozen for a lease, or its router gone) or the pipe closes, the node stops
+  coordinator killed, frozen for a lease, or its router gone) for :data:`GRACE_S`, or the pipe
+  closes, the node stops
   flying, undeclares everything and ends, within :func:`coordinator_lost_bound_s` of the loss. Its
   messages to the coordinator leave from a thread of their own (:class:`_Sender`), so that a frozen
   coordinator (a full pipe) cannot hold it.
@@ -41,7 +42,7 @@ import numpy as np
 from hiform.errors import HiformError
 
 __all__ = ["serve", "run_node", "Node", "NodeError", "settings_fingerprint", "SUCCESSORS_SUBSCRIBED", "WAIT_S",
-           "coordinator_lost_bound_s", "CoordinatorLost"]
+           "GRACE_S", "coordinator_lost_bound_s", "CoordinatorLost"]
 
 SUCCESSORS_SUBSCRIBED = 3
 """Besides its ancestors, a node subscribes to the root and the next this many drones of its tree
@@ -57,13 +58,19 @@ POLL_S = 0.05
 """Slice of a node's waits for the coordinator: how often it looks at the coordinator's token [s]."""
 
 
+GRACE_S = 3.0
+"""How long a liveliness token must stay gone to count as a death [s]: on a starved machine a
+link's lease can lapse while both ends live, and the token comes back when the link does."""
+
+
 def coordinator_lost_bound_s(lease_ms: int = 1000) -> float:
-    """Longest time from the coordinator's death to its nodes' end [s]: its token vanishes at once
-    when its process dies (its sockets close), within the lease when it is frozen or cut off; then
-    a lockstep node may finish a wait for messages (:data:`WAIT_S`), closes its session
-    (:data:`CLOSE_S`) and ends, with 2 s for the interpreter to exit. ``1 + 5 + 3 + 2 = 11 s`` at
-    the default lease of 1 s."""
-    return lease_ms / 1e3 + WAIT_S + CLOSE_S + 2.0
+    """Longest time from the coordinator's death to its nodes' end [s]. A spawned node sees its
+    pipe close at once; otherwise the coordinator's token vanishes at once when its process dies
+    (its sockets close), within the lease when it is frozen or cut off, and must stay gone
+    :data:`GRACE_S`; then a lockstep node may finish a wait for messages (:data:`WAIT_S`), closes
+    its session (:data:`CLOSE_S`) and ends, with 2 s for the interpreter to exit:
+    ``1 + 3 + 5 + 3 + 2 = 14 s`` at the default lease of 1 s."""
+    return lease_ms / 1e3 + GRACE_S + WAIT_S + CLOSE_S + 2.0
 
 
 class CoordinatorLost(Exception):
@@ -253,7 +260,11 @@ def _serve(spec: dict, conn) -> None:
     tokens = []
     dead = set()
     status_lock = threading.Lock()
-    coordinator_lost = threading.Event()
+    coordinator_gone_at = [None]  # when its token vanished (monotonic), None while it is there
+
+    def coordinator_lost() -> bool:
+        at = coordinator_gone_at[0]
+        return at is not None and time.monotonic() - at > GRACE_S
     hooks = {d: dict(h) for d, h in (spec.get("hooks") or {}).items()}
 
     def on_alive(sample):
@@ -271,7 +282,10 @@ def _serve(spec: dict, conn) -> None:
         import zenoh
 
         if sample.kind == zenoh.SampleKind.DELETE:
-            coordinator_lost.set()
+            if coordinator_gone_at[0] is None:
+                coordinator_gone_at[0] = time.monotonic()
+        else:
+            coordinator_gone_at[0] = None
 
     import zenoh
 
@@ -323,7 +337,7 @@ def _serve(spec: dict, conn) -> None:
             end = time.monotonic() + spec.get("wait_s", 120.0)
             while first is None and time.monotonic() < end:
                 send(ready)  # again until the coordinator answers: it may start later
-                coordinator_lost.clear()  # an earlier coordinator of the swarm that ended
+                coordinator_gone_at[0] = None  # an earlier coordinator of the swarm that ended
                 m = recv(1.0)
                 if m is not None and m[0] == "start":
                     first = m
@@ -343,7 +357,7 @@ def _serve(spec: dict, conn) -> None:
                 t_end = time.monotonic() + WAIT_S
                 need = [a for a in nd.sources if wait_for[a] > 0]
                 while any(nd.got[a] < wait_for[a] for a in need):
-                    if time.monotonic() > t_end or coordinator_lost.is_set():
+                    if time.monotonic() > t_end or coordinator_lost():
                         nd.late_waits += 1
                         break
                     time.sleep(2e-5)
@@ -397,8 +411,8 @@ def _serve(spec: dict, conn) -> None:
                 wake = t0 + k * period_s
                 delay = wake - time.time()
                 if delay > 0:
-                    coordinator_lost.wait(delay)
-                if coordinator_lost.is_set():
+                    time.sleep(delay)
+                if coordinator_lost():
                     raise CoordinatorLost
                 m = recv(0.0)
                 if m is not None and m[0] == "stop":
@@ -417,7 +431,7 @@ def _serve(spec: dict, conn) -> None:
                 if len(next(iter(batch.values()))) >= 10 or k == n_periods - 1:
                     send(("rows", batch, {nd.name: nd.live_stats() for nd in nodes}))
                     batch = {}
-        if coordinator_lost.is_set():
+        if coordinator_lost():
             raise CoordinatorLost
         final = {}
         for nd in nodes:
@@ -445,7 +459,7 @@ def _serve(spec: dict, conn) -> None:
         raise
     finally:
         if sender is not None:
-            sender.close(0.0 if coordinator_lost.is_set() else 2.0)
+            sender.close(0.0 if coordinator_lost() else 2.0)
         close_session(session, entities + tokens + [nd.token for nd in nodes if nd.token is not None],
                       timeout_s=CLOSE_S)
 
@@ -490,13 +504,13 @@ def run_node(spec: dict) -> int:
     return 0
 
 
-def _recv(conn, timeout_s: float, lost: threading.Event | None = None):
+def _recv(conn, timeout_s: float, lost=None):
     """The coordinator's next message, or None after ``timeout_s``; :class:`CoordinatorLost` when
-    the pipe closed or ``lost`` is set (checked every :data:`POLL_S`)."""
+    the pipe closed or ``lost()`` is true (asked every :data:`POLL_S`)."""
     end = time.monotonic() + timeout_s
     try:
         while True:
-            if lost is not None and lost.is_set():
+            if lost is not None and lost():
                 raise CoordinatorLost
             left = end - time.monotonic()
             if conn.poll(max(min(left, POLL_S), 0.0)):
