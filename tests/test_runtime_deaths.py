@@ -305,7 +305,7 @@ def test_help_says_what_the_command_takes(command, capsys):
     assert "inputs held (default: 100)" in text and "continuous loop" not in text
     m = re.search(r"a drone fails: kind (.*?); repeatable", text)
     kinds = re.findall(r"[a-z-]+", m.group(1).replace("(default)", "").replace(" or ", ","))
-    assert kinds == ["silent", "motor-off", "kill", "freeze"]
+    assert kinds == ["silent", "motor-off", *(["kill", "freeze"] if command == "fly" else [])]
     for k in kinds:
         assert parse_fly_fault(f"f4@1:{k}") == ("f4", 1.0, k)
     assert "--ground" not in text and "--clock-phase" not in text
@@ -328,6 +328,11 @@ def test_help_says_what_the_command_takes(command, capsys):
     args.command = command
     _, net, setup = _setup(args, paper_formation())
     assert setup["control_rate_hz"] == FLY_RATE_HZ
+    if command == "node":  # the kinds it does not list, it refuses (one line, exit 2)
+        for k in ("kill", "freeze"):
+            assert main([*base, "--fault", f"f4@1:{k}"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 2 and all(e.startswith("hiform: error: --fault f4@1:") for e in err)
 
 
 def test_readme_fly_section_agrees_with_the_help():

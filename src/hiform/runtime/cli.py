@@ -20,12 +20,14 @@ EXIT_INTERRUPTED = 130
 """Ctrl-C or SIGTERM: the result flown so far, status interrupted."""
 
 
-def _add_runtime_network_arguments(p) -> None:
+def _add_runtime_network_arguments(p, runtime_faults: bool) -> None:
+    """The network options of ``hiform run`` that the runtime takes (``runtime_faults``: the
+    coordinator's fault kinds kill and freeze too)."""
     from hiform.network.cli_args import add_network_arguments
     from hiform.runtime.coordinator import RUNTIME_KINDS
 
-    add_network_arguments(p, rate_hz_default=FLY_RATE_HZ, fault_kinds=("silent", "motor-off", *RUNTIME_KINDS),
-                          ground=False, clock_phase=False)
+    kinds = ("silent", "motor-off", *(RUNTIME_KINDS if runtime_faults else ()))
+    add_network_arguments(p, rate_hz_default=FLY_RATE_HZ, fault_kinds=kinds, ground=False, clock_phase=False)
 
 
 def _add_flight_options(p, positive_float) -> None:
@@ -64,7 +66,7 @@ def add_parser(sub, positive_float, positive_int) -> None:
     p.add_argument("--out", type=Path, default=None, help="directory for result.npz and summary.json, and the record "
                    "written as it comes (record_*.npy)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    _add_runtime_network_arguments(p)
+    _add_runtime_network_arguments(p, runtime_faults=True)
     q = sub.add_parser("node", help="one drone of a hiform fly --external swarm, on its own (one per host)")
     _add_flight_options(q, positive_float)
     q.add_argument("--swarm", required=True, help="the swarm's name, as given to hiform fly --external")
@@ -74,7 +76,7 @@ def add_parser(sub, positive_float, positive_int) -> None:
     q.add_argument("--lease-ms", type=positive_int, default=1000, help="Zenoh link lease [ms]")
     q.add_argument("--wait-s", type=positive_float, default=120.0,
                    help="longest wait for the coordinator [s] (default 120)")
-    _add_runtime_network_arguments(q)
+    _add_runtime_network_arguments(q, runtime_faults=False)
 
 
 def _setup(args, formation):
@@ -99,7 +101,13 @@ def command_node(args) -> int:
     formation = load_formation(args.formation) if args.formation else paper_formation()
     if args.drone not in formation.names:
         raise ConfigError(f"--drone {args.drone!r}: no drone of that name in the formation")
-    _, _, setup = _setup(args, formation)
+    faults, _, setup = _setup(args, formation)
+    from hiform.runtime.coordinator import RUNTIME_KINDS, parse_fly_fault
+
+    for f in faults:
+        if parse_fly_fault(f)[2] in RUNTIME_KINDS:
+            raise ConfigError(f"--fault {f}: kill and freeze are hiform fly's, on the processes it spawns "
+                              f"(hiform node takes silent and motor-off)")
     print(f"hiform node: {args.drone} of swarm {args.swarm!r}, connecting to {args.endpoint}", file=sys.stderr)
     return run_node({"setup": setup, "drones": [args.drone], "swarm": args.swarm, "connect": args.endpoint,
                      "lease_ms": args.lease_ms, "wait_s": args.wait_s})
