@@ -201,6 +201,9 @@ def _exit_status(run) -> int:
     if not result.success:
         print(f"hiform: {result.message}", file=sys.stderr)
         return EXIT_NOT_SUCCESS
+    # Where issue 24's outcome model plugs in: hiform.outcome.judge(result) gives the outcome and
+    # its exit code; a drone lost unasked (runtime["events"], requested False; drone_status
+    # "killed") is a drone no requested fault took out, so never "settled" with exit 0.
     lost = [e for e in run.runtime["events"] if not e["requested"]]
     if lost:
         print(f"hiform: the run completed without {', '.join(e['drone'] for e in lost)}: "

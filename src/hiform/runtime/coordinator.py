@@ -186,6 +186,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     group_of = {d: gi for gi, g in enumerate(groups) for d in g}
     say = progress or (lambda line: None)
 
+    rec = Recorder(run, names, record_dir)
     if endpoint is None:
         listen = listen or f"tcp/127.0.0.1:{free_port()}"
         session = open_session("router", listen=listen, lease_ms=lease_ms)
@@ -193,8 +194,7 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     else:
         session = open_session("client", connect=endpoint, lease_ms=lease_ms, timeout_s=3.0)
         connect = endpoint
-    # The coordinator's token: its nodes end when it vanishes (node.coordinator_lost_bound_s).
-    entities = [session.liveliness().declare_token(coordinator_key(swarm))]
+    entities = []
     vanished = {}  # first drone of a node process whose token vanished -> when (time.time())
     vanished_lock = threading.Lock()
 
@@ -208,10 +208,8 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
             else:
                 vanished.pop(first, None)
 
-    entities.append(session.liveliness().declare_subscriber(proc_key(swarm, "*"), on_proc))
     ctx = multiprocessing.get_context("spawn")
     procs, conns = [], []
-    rec = Recorder(run, names, record_dir)
     interrupted = False
     stop = threading.Event()
     sig = {"raise": True}  # before the flight a signal breaks the blocking waits; then it only sets `stop`
@@ -299,6 +297,9 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
     try:
         for s_ in old_handlers:
             signal.signal(s_, on_signal)
+        # The coordinator's token: its nodes end when it vanishes (node.coordinator_lost_bound_s).
+        entities.append(session.liveliness().declare_token(coordinator_key(swarm)))
+        entities.append(session.liveliness().declare_subscriber(proc_key(swarm, "*"), on_proc))
         if external:
             from hiform.runtime.control import ZenohConn, down_key, up_key
 
