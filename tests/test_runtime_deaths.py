@@ -271,7 +271,7 @@ def test_sigterm_of_the_coordinator_gives_an_interrupted_result(small, tmp_path)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted"
     m = res.x.shape[0]
-    assert 50 < m < 6001
+    assert 40 < m < 6001  # flown past t = 0.45 s (the status line said 0.5 at one decimal)
     ref = simulate(load_formation(small), controller="lqr-i", reference="step", duration_s=(m - 1) * 0.01,
                    control_rate_hz=100)
     assert np.array_equal(res.x, ref.x)
