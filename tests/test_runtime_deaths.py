@@ -4,6 +4,7 @@ outside, a node that crashes, a coordinator killed or stopped; and its help says
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import re
@@ -311,14 +312,14 @@ def test_help_says_what_the_command_takes(command, capsys):
     assert "--ground" not in text and "--clock-phase" not in text
     base = [command] + (["--swarm", "s", "--drone", "L", "--endpoint", "tcp/127.0.0.1:1"] if command == "node"
                         else [])
-    for refused in ("--ground", "--clock-phase"):
-        with pytest.raises(SystemExit) as e:
-            main([*base, refused])
-        assert e.value.code == 2
     capsys.readouterr()
+    for refused in ("--ground", "--clock-phase"):  # not offered, and refused in one line if given
+        assert main([*base, refused]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"hiform: error: hiform {command}: {refused} is not flown by the runtime"]
     # every switch offered is taken by the command's set-up, and every "(default N)" is the default
     for a in parser._actions:
-        if a.option_strings and a.nargs == 0 and a.dest != "help":
+        if a.option_strings and a.nargs == 0 and a.dest != "help" and a.help != argparse.SUPPRESS:
             args = parser.parse_args([*base[1:], a.option_strings[0]])
             args.command = command
             _setup(args, paper_formation())

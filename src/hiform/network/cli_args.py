@@ -20,16 +20,12 @@ def _number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
 
 
-def add_network_arguments(parser: argparse.ArgumentParser, *, rate_hz_default: float | None = None,
-                          fault_kinds=("silent", "motor-off"), ground: bool = True,
-                          clock_phase: bool = True) -> None:
-    """Add ``--rate-hz``, the link options, ``--fault``, ``--ground``, ``--seed`` and friends
-    (``hiform fly``: its default rate and fault kinds, without the options it does not take)."""
+def add_network_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--rate-hz``, the link options, ``--fault``, ``--ground``, ``--seed`` and friends."""
     g = parser.add_argument_group("sampled-data control and links (hiform.network)")
-    g.add_argument("--rate-hz", type=_number, default=rate_hz_default, metavar="HZ",
-                   help="control rate: each drone's law runs at its samples, inputs held (default: "
-                        + ("the continuous loop, the paper's)" if rate_hz_default is None
-                           else f"{rate_hz_default:g})"))
+    g.add_argument("--rate-hz", type=_number, default=None, metavar="HZ",
+                   help="control rate: each drone's law runs at its samples, inputs held (default: the "
+                        "continuous loop, the paper's)")
     g.add_argument("--link-rate-hz", type=_number, default=None, metavar="HZ",
                    help="messages per second on every link (default: the control rate)")
     g.add_argument("--latency-ms", type=_number, default=None, metavar="MS", help="link latency [ms]")
@@ -43,14 +39,11 @@ def add_network_arguments(parser: argparse.ArgumentParser, *, rate_hz_default: f
     g.add_argument("--timeout-s", default=None, metavar="S",
                    help="seconds unheard before a follower re-attaches (default 0.5; inf: never)")
     g.add_argument("--fault", action="append", default=[], metavar="NAME@SECONDS[:KIND]",
-                   help=f"a drone fails: kind {fault_kinds[0]} (default)"
-                        + "".join(f", {k}" for k in fault_kinds[1:-1]) + f" or {fault_kinds[-1]}; repeatable")
-    if ground:
-        g.add_argument("--ground", action="store_true", help="a ground plane at z = 0 (crashes)")
+                   help="a drone fails: kind silent (default) or motor-off; repeatable")
+    g.add_argument("--ground", action="store_true", help="a ground plane at z = 0 (crashes)")
     g.add_argument("--seed", type=int, default=0, help="seed of the keyed random draws (default 0)")
-    if clock_phase:
-        g.add_argument("--clock-phase", action="store_true",
-                       help="unsynchronised drones: a seeded clock phase per drone")
+    g.add_argument("--clock-phase", action="store_true",
+                   help="unsynchronised drones: a seeded clock phase per drone")
     g.add_argument("--continuous-gains", action="store_true",
                    help="hold the continuous design at the control rate (LQR-I: the paper's gains, "
                         "which diverge when held) instead of the discrete one")
@@ -61,9 +54,8 @@ def network_kwargs(args, formation) -> dict[str, Any]:
     file's ``[network]`` table; empty for the continuous loop."""
     link_given = any(getattr(args, k) is not None for k in
                      ("link_rate_hz", "latency_ms", "jitter_ms", "loss", "burst", "policy", "timeout_s"))
-    ground, clock_phase = getattr(args, "ground", False), getattr(args, "clock_phase", False)
     if args.rate_hz is None:
-        if link_given or args.fault or ground or clock_phase or args.continuous_gains:
+        if link_given or args.fault or args.ground or args.clock_phase or args.continuous_gains:
             raise ConfigError("--latency-ms, --loss, --fault and the other link options need "
                               "sampled-data control: give --rate-hz (e.g. 100)")
         return {}
@@ -93,8 +85,8 @@ def network_kwargs(args, formation) -> dict[str, Any]:
             raise ConfigError(f"--timeout-s {args.timeout_s!r} must be seconds or inf") from None
         net = Network(link=net.link, links=net.links, timeout_s=timeout)
     return {"control_rate_hz": args.rate_hz, "network": net,
-            "faults": [parse_fault(f) for f in args.fault], "ground": ground, "seed": args.seed,
-            "clock_phase": clock_phase, "discrete_design": not args.continuous_gains}
+            "faults": [parse_fault(f) for f in args.fault], "ground": args.ground, "seed": args.seed,
+            "clock_phase": args.clock_phase, "discrete_design": not args.continuous_gains}
 
 
 def network_summary_lines(result) -> list[str]:

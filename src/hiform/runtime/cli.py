@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -20,14 +21,28 @@ EXIT_INTERRUPTED = 130
 """Ctrl-C or SIGTERM: the result flown so far, status interrupted."""
 
 
+NOT_OFFERED = ("ground", "ground_crash_speed", "ground_crash_tilt", "clock_phase")
+"""``hiform run``'s options the runtime does not fly: neither listed nor taken."""
+
+
 def _add_runtime_network_arguments(p, runtime_faults: bool) -> None:
-    """The network options of ``hiform run`` that the runtime takes (``runtime_faults``: the
-    coordinator's fault kinds kill and freeze too)."""
+    """``hiform run``'s network options as the runtime takes them: ``--rate-hz`` defaults to
+    :data:`FLY_RATE_HZ`, ``--fault`` lists its kinds (``runtime_faults``: kill and freeze too), the
+    options of :data:`NOT_OFFERED` are left out of the help and refused."""
     from hiform.network.cli_args import add_network_arguments
     from hiform.runtime.coordinator import RUNTIME_KINDS
 
+    add_network_arguments(p)
     kinds = ("silent", "motor-off", *(RUNTIME_KINDS if runtime_faults else ()))
-    add_network_arguments(p, rate_hz_default=FLY_RATE_HZ, fault_kinds=kinds, ground=False, clock_phase=False)
+    for a in p._actions:
+        if a.dest == "rate_hz":
+            a.default = FLY_RATE_HZ
+            a.help = f"control rate: each drone's law runs at its samples, inputs held (default: {FLY_RATE_HZ:g})"
+        elif a.dest == "fault":
+            a.help = (f"a drone fails: kind {kinds[0]} (default)" + "".join(f", {k}" for k in kinds[1:-1])
+                      + f" or {kinds[-1]}; repeatable")
+        elif a.dest in NOT_OFFERED:
+            a.help = argparse.SUPPRESS
 
 
 def _add_flight_options(p, positive_float) -> None:
@@ -80,9 +95,13 @@ def add_parser(sub, positive_float, positive_int) -> None:
 
 
 def _setup(args, formation):
+    from hiform.errors import ConfigError
     from hiform.network.cli_args import network_kwargs
     from hiform.runtime.coordinator import parse_fly_fault, run_setup
 
+    for dest in NOT_OFFERED:
+        if getattr(args, dest, None) not in (None, False):
+            raise ConfigError(f"hiform {args.command}: --{dest.replace('_', '-')} is not flown by the runtime")
     faults, args.fault = list(args.fault), []
     for f in faults:
         parse_fly_fault(f)
