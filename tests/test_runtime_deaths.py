@@ -343,4 +343,4 @@ def test_readme_fly_section_agrees_with_the_help():
     assert "`--rate-hz`, default 100 here" in section
     for kind in ("`silent`", "`motor-off`", "`kill`", "`freeze`"):
         assert kind in section
-    assert "`--ground` and `--clock-phase` are not offered" in section
+    assert "`--ground` and `--clock-phase` are not offered" in section and "refused in one line" in section
