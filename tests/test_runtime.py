@@ -192,9 +192,10 @@ def test_external_nodes_equal_simulate(tmp_path):
         for p in [coord, *nodes]:
             if p.poll() is None:
                 p.kill()
-    assert coord.returncode == 0, err
-    assert all(p.returncode == 0 for p in nodes)
     doc = json.loads(out)
+    # 2 s of the paper's step: unsettled, exit 3, as hiform run's (hiform.result.EXIT_STATUS)
+    assert (doc["outcome"], coord.returncode) == ("unsettled", 3), err
+    assert all(p.returncode == 0 for p in nodes)
     assert len(doc["runtime"]["pids"]) == 10
     from hiform.result import SimResult
 

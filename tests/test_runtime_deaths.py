@@ -51,8 +51,8 @@ def test_drone_process_sigkilled_from_outside_in_real_time(small, tmp_path):
     finally:
         run.stop()
     err = "\n".join(run.lines)
-    assert code == 1, err  # completed, but without a drone no fault asked to lose
-    assert "the run completed without a" in err
+    assert code == 4, err  # completed, but without a drone no fault asked to lose: crashed
+    assert "hiform: crashed: drone 'a' lost at t = " in err
     doc = json.loads(run.out)
     ev = doc["runtime"]["events"]
     assert len(ev) == 1 and ev[0]["drone"] == "a" and ev[0]["event"] == "lost" and not ev[0]["requested"]
@@ -65,8 +65,9 @@ def test_drone_process_sigkilled_from_outside_in_real_time(small, tmp_path):
     assert (re_b["old_leader"], re_b["new_leader"]) == ("a", "L")
     assert t_death - 0.2 < re_b["time_s"] < t_death + 0.3 + 0.5
     assert doc["status"] == "success" and doc["runtime"]["drones_lost"] == 1
+    assert (doc["outcome"], doc["exit_status"]) == ("crashed", 4) and "SIGKILL" in doc["outcome_reason"]
     res = SimResult.load(out / "result.npz")
-    assert res.x.shape == (401, 4, 12) and np.all(np.isfinite(res.x))
+    assert res.x.shape == (401, 4, 12) and np.all(np.isfinite(res.x)) and res.outcome.value == "crashed"
     assert res.drone_status == ("ok", "killed", "ok", "ok")
     assert res.failed_at_s[1] == pytest.approx(t_death)
     k = int(np.ceil(t_death / 0.01)) + 1
@@ -92,8 +93,9 @@ def test_a_drone_process_frozen_from_outside_is_lost_at_the_end_not_the_whole_re
         run.stop()
         if not gone(pids["c"]):
             os.kill(pids["c"], signal.SIGKILL)
-    assert code == 1, "\n".join(run.lines)
+    assert code == 4, "\n".join(run.lines)
     doc = json.loads(run.out)
+    assert doc["outcome"] == "crashed"
     (ev,) = doc["runtime"]["events"]
     assert ev["drone"] == "c" and ev["event"] == "lost" and ev["cause"].startswith("no final report")
     assert 0.5 <= ev["time_s"] <= 3.0
@@ -117,6 +119,7 @@ def test_node_crash_in_lockstep_is_that_drone_failing(small):
     assert ev["cause"] == "crashed: RuntimeError: boom"
     assert any("a lost: crashed" in s for s in lines)
     assert res.status.value == "success" and res.drone_status == ("ok", "killed", "ok", "ok")
+    assert res.outcome.value == "crashed" and "'a' lost at t = 1.00 s" in res.outcome_reason
     (re_b,) = res.events
     assert (re_b["drone"], re_b["old_leader"], re_b["new_leader"]) == ("b", "a", "L")
     assert re_b["time_s"] == pytest.approx(1.3, abs=0.011)
@@ -139,6 +142,7 @@ def test_a_forced_deadline_miss_is_counted(small):
     assert per["c"]["deadline_misses"] >= 9, per["c"]
     assert run.runtime["deadline_misses"] >= 9 and isinstance(run.runtime["deadline_misses"], int)
     assert run.result.status.value == "success" and run.runtime["events"] == []
+    assert run.result.outcome.value != "crashed"  # late, not lost
 
 
 def test_a_killed_coordinator_leaves_no_node_after_the_documented_time(small):
@@ -244,8 +248,9 @@ def test_external_node_sigkilled_is_that_drone_lost(small, tmp_path):
         for p in nodes.values():
             if p.poll() is None:
                 p.kill()
-    assert code == 1, "\n".join(coord.lines)
+    assert code == 4, "\n".join(coord.lines)
     doc = json.loads(coord.out)
+    assert doc["outcome"] == "crashed"
     (ev,) = doc["runtime"]["events"]
     assert ev["drone"] == "a" and ev["event"] == "lost" and "token vanished" in ev["cause"]
     assert 1.0 <= ev["time_s"] < 3.0
@@ -269,6 +274,7 @@ def test_sigterm_of_the_coordinator_gives_an_interrupted_result(small, tmp_path)
     assert code == 130, "\n".join(run.lines)
     res = SimResult.load(out / "result.npz")
     assert res.status.value == "interrupted" and res.message.startswith("interrupted at t = ")
+    assert res.outcome.value == "interrupted"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted"
     m = res.x.shape[0]

@@ -7,19 +7,10 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["add_parser", "command", "command_node", "FLY_RATE_HZ", "EXIT_OK", "EXIT_NOT_SUCCESS", "EXIT_INTERRUPTED"]
+__all__ = ["add_parser", "command", "command_node", "FLY_RATE_HZ", "NOT_OFFERED"]
 
 FLY_RATE_HZ = 100.0
 """``hiform fly``'s and ``hiform node``'s default control rate [Hz] (the runtime is sampled-data only)."""
-
-EXIT_OK = 0
-"""The run completed; every drone flew to the end or was taken out by a requested ``--fault``."""
-EXIT_NOT_SUCCESS = 1
-"""The run diverged, or it completed without a drone whose process died unasked (result written).
-(Where the outcome model of issue 24 plugs in: this becomes its exit code per outcome.)"""
-EXIT_INTERRUPTED = 130
-"""Ctrl-C or SIGTERM: the result flown so far, status interrupted."""
-
 
 NOT_OFFERED = ("ground", "ground_crash_speed", "ground_crash_tilt", "clock_phase")
 """``hiform run``'s options the runtime does not fly: neither listed nor taken."""
@@ -133,9 +124,9 @@ def command_node(args) -> int:
 
 
 def command(args) -> int:
-    """Run ``hiform fly``: :data:`EXIT_OK`, :data:`EXIT_NOT_SUCCESS` or :data:`EXIT_INTERRUPTED`
-    (bad input: 2, by :func:`hiform.cli.main`). While it flies, stderr has the drone -> pid, host
-    table, a status line a second and a line per drone lost."""
+    """Run ``hiform fly``; exit status by outcome as ``hiform run``'s (:func:`_exit_status`; bad
+    input: 2, by :func:`hiform.cli.main`). While it flies, stderr has the drone -> pid, host table,
+    a status line a second and a line per drone lost."""
     from hiform.formation import load_formation, paper_formation
 
     formation = load_formation(args.formation) if args.formation else paper_formation()
@@ -143,8 +134,10 @@ def command(args) -> int:
     try:
         run = _fly(args, formation, faults, net)
     except KeyboardInterrupt:  # before fly() took over the signals (compiling, spawning)
+        from hiform.result import EXIT_STATUS, Outcome
+
         print("hiform: interrupted before the flight started", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return EXIT_STATUS[Outcome.INTERRUPTED]
     result = run.result
     out = _document(args, formation, faults, run)
     if args.out is not None:
@@ -174,6 +167,7 @@ def _fly(args, formation, faults, net):
 def _document(args, formation, faults, run) -> dict:
     """The ``--json`` object and ``summary.json``: ``hiform run``'s, plus ``runtime``."""
     from hiform.metrics import level_error_stats, to_json_metrics
+    from hiform.outcome import outcome_json
 
     result = run.result
     out = {"controller": args.controller, "reference": args.reference, "case": "nominal",
@@ -182,6 +176,9 @@ def _document(args, formation, faults, run) -> dict:
            "message": result.message, "hiform_version": result.settings["hiform_version"],
            "record_every": 1, "record_dt_s": float(args.dt)}
     out.update(to_json_metrics(result))
+    out.update(outcome_json(result))
+    # the judge's verdict, but the outcome the recorder set: a drone lost unasked makes it crashed
+    out.update(outcome=result.outcome.value, outcome_reason=result.outcome_reason, exit_status=result.exit_status)
     out["level_error_m"] = {str(k): v for k, v in level_error_stats(result).items()}
     out["sampled"] = {k: result.settings[k] for k in ("control_rate_hz", "plant_step_s", "network", "faults",
                                                        "seed", "discrete_design")}
@@ -211,22 +208,12 @@ def _print_summary(args, formation, run, out) -> None:
 
 
 def _exit_status(run) -> int:
-    """:data:`EXIT_INTERRUPTED`, :data:`EXIT_NOT_SUCCESS` (diverged, or a drone lost unasked) or
-    :data:`EXIT_OK`, with the reason on stderr."""
+    """The exit status of the run's outcome (:data:`hiform.result.EXIT_STATUS`, as ``hiform run``:
+    settled 0, diverged 1, unsettled 3, crashed 4 (also a drone lost that no fault asked for),
+    interrupted 130), with the outcome's reason on stderr unless it settled."""
+    from hiform.result import Outcome
+
     result = run.result
-    if result.status.value == "interrupted":
-        print(f"hiform: {result.message}", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    if not result.success:
-        print(f"hiform: {result.message}", file=sys.stderr)
-        return EXIT_NOT_SUCCESS
-    # Where issue 24's outcome model plugs in: hiform.outcome.judge(result) gives the outcome and
-    # its exit code; a drone lost unasked (runtime["events"], requested False; drone_status
-    # "killed") is a drone no requested fault took out, so never "settled" with exit 0.
-    lost = [e for e in run.runtime["events"] if not e["requested"]]
-    if lost:
-        print(f"hiform: the run completed without {', '.join(e['drone'] for e in lost)}: "
-              + "; ".join(f"{e['drone']} {e['event']} at t = {e['time_s']:.2f} s ({e['cause']})" for e in lost),
-              file=sys.stderr)
-        return EXIT_NOT_SUCCESS
-    return EXIT_OK
+    if result.outcome is not Outcome.SETTLED:
+        print(f"hiform: {result.outcome.value}: {result.outcome_reason}", file=sys.stderr)
+    return result.exit_status

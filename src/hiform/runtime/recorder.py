@@ -9,7 +9,8 @@ Zenoh, end-to-end latency (receive wall time minus the sender's stamp) p50/p99/m
 misses (real time) and lockstep waits that timed out; ``events``: the runtime's failures, each
 ``{"time_s", "drone", "event" (lost: its process died or vanished unasked; killed or frozen: a
 --fault), "cause", "requested" (a --fault asked for it),
-"pid", "host"}``, and ``drones_lost``: how many of them no fault asked for.
+"pid", "host"}``, and ``drones_lost``: how many of them no fault asked for; with any, the
+result's outcome is ``crashed`` (unless it diverged or was interrupted).
 
 With a record directory the samples are written as they arrive into ``record_z.npy``,
 ``record_u.npy``, ``record_sp.npy``, ``record_aux.npy`` (memory-mapped, axes (time, drone,
@@ -28,6 +29,25 @@ from types import SimpleNamespace
 import numpy as np
 
 __all__ = ["Recorder"]
+
+
+def _with_losses(res, events):
+    """``res`` with the outcome ``crashed`` when the runtime lost a drone no fault asked for and the
+    judge (:func:`hiform.outcome.judge`, which leaves a failed drone out like a requested fault)
+    found it settled or unsettled: a run is settled only with every drone alive that no requested
+    fault took out (``diverged`` and ``interrupted`` stand)."""
+    import dataclasses
+
+    from hiform.result import Outcome
+
+    lost = [e for e in events if not e["requested"]]
+    if not lost or res.outcome not in (Outcome.SETTLED, Outcome.UNSETTLED):
+        return res
+    first = min(lost, key=lambda e: e["time_s"])
+    more = f" ({len(lost)} drones lost)" if len(lost) > 1 else ""
+    reason = (f"drone {first['drone']!r} lost at t = {first['time_s']:.2f} s, no fault asking for it: "
+              f"{first['cause']}{more}; otherwise {res.outcome.value} ({res.outcome_reason})")
+    return dataclasses.replace(res, outcome=Outcome.CRASHED, outcome_reason=reason)
 
 
 class Recorder:
@@ -163,6 +183,7 @@ class Recorder:
                       message=f"interrupted at t = {(max(n_rec, 1) - 1) * run.dt_s * run.record_every:g} s")
         res = sampled_result(run, STATUS_OK, max(n_rec, 1), -1, 0, 0, self.z[max(n_rec, 1) - 1], out, st, stats,
                              wall0, drone_status=tuple(drone_status), **kw)
+        res = _with_losses(res, self.events)
         from hiform.runtime.coordinator import FlyRun
 
         runtime = {"mode": mode, "processes": len(groups), "drones_per_process": max(len(g) for g in groups),
