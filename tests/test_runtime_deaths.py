@@ -79,6 +79,28 @@ def test_drone_process_sigkilled_from_outside_in_real_time(small, tmp_path):
     assert wait_until(lambda: all(gone(p) for p in pids.values()), 10)
 
 
+def test_drone_process_sigkilled_from_outside_in_lockstep(small):
+    """The same death at the lockstep barrier: seen at the period its pipe closed, with its exit
+    signal as the cause (not as a node that did not answer), and the follower re-attached after
+    the timeout."""
+    run = Proc("fly", "--formation", str(small), "--duration", "8", "--timeout-s", "0.3", "--json")
+    try:
+        run.flying_at(1.0)
+        pids = run.pids()
+        os.kill(pids["a"], signal.SIGKILL)
+        code = run.wait(90)
+    finally:
+        run.stop()
+    assert code == 4, "\n".join(run.lines)
+    doc = json.loads(run.out)
+    (ev,) = doc["runtime"]["events"]
+    assert (ev["drone"], ev["event"], ev["cause"]) == ("a", "lost", f"process {pids['a']} ended by SIGKILL")
+    re_b = [e for e in doc["events"] if e["drone"] == "b"]
+    assert [(e["old_leader"], e["new_leader"]) for e in re_b] == [("a", "L")]
+    assert re_b[0]["time_s"] == pytest.approx(ev["time_s"] + 0.3, abs=0.021)
+    assert wait_until(lambda: all(gone(p) for p in pids.values()), 10)
+
+
 def test_a_drone_process_frozen_from_outside_is_lost_at_the_end_not_the_whole_result(small, tmp_path):
     """SIGSTOP of a drone's process from outside (real time): alive to the OS, its pipe open, it says
     nothing more; at the end it is lost from its last report and killed, and the result is whole."""

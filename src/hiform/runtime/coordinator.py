@@ -401,12 +401,17 @@ def fly(formation=None, controller: str = "lqr-i", reference: str = "step", dura
                     except (OSError, EOFError):
                         lose(gi, t, cause_of(gi, "its pipe closed"))
                 for gi in asked:
+                    asked_at = time.monotonic()
                     msg = _get(conns[gi], procs[gi], ANSWER_TIMEOUT_S, lambda: gone(gi) is not None)
                     if msg is None or msg[0] != "done":
-                        why = (f"crashed: {msg[1]}" if msg and msg[0] == "error" else gone(gi)
-                               or (cause_of(gi, "its pipe closed") if procs[gi].pid is not None
-                                   and not procs[gi].is_alive() else
-                                   f"no answer within {ANSWER_TIMEOUT_S:g} s"))
+                        silent = f"no answer within {ANSWER_TIMEOUT_S:g} s"
+                        if msg and msg[0] == "error":
+                            why = f"crashed: {msg[1]}"
+                        elif procs[gi].pid is not None:  # our child: its exit code (it may be exiting still)
+                            why = cause_of(gi, silent if time.monotonic() - asked_at >= ANSWER_TIMEOUT_S
+                                           else "its pipe closed")
+                        else:
+                            why = gone(gi) or silent
                         lose(gi, t, why)
                         continue
                     for d, (rows, st_code, np_i) in msg[2].items():
