@@ -6,7 +6,11 @@ those of ``hiform run``. A drone that was killed or frozen keeps its last record
 then on (as the simulator records a motor-off drone without ground) and leaves the metrics from
 its failure time. Runtime statistics per drone: process id, messages sent and received through
 Zenoh, end-to-end latency (receive wall time minus the sender's stamp) p50/p99/max, deadline
-misses (real time) and lockstep waits that timed out.
+misses (real time) and lockstep waits that timed out; ``events``: the runtime's failures, each
+``{"time_s", "drone", "event" (lost: its process died or vanished unasked; killed or frozen: a
+--fault), "cause", "requested" (a --fault asked for it),
+"pid", "host"}``, and ``drones_lost``: how many of them no fault asked for; with any, the
+result's outcome is ``crashed`` (unless it diverged or was interrupted).
 
 With a record directory the samples are written as they arrive into ``record_z.npy``,
 ``record_u.npy``, ``record_sp.npy``, ``record_aux.npy`` (memory-mapped, axes (time, drone,
@@ -25,6 +29,25 @@ from types import SimpleNamespace
 import numpy as np
 
 __all__ = ["Recorder"]
+
+
+def _with_losses(res, events):
+    """``res`` with the outcome ``crashed`` when the runtime lost a drone no fault asked for and the
+    judge (:func:`hiform.outcome.judge`, which leaves a failed drone out like a requested fault)
+    found it settled or unsettled: a run is settled only with every drone alive that no requested
+    fault took out (``diverged`` and ``interrupted`` stand)."""
+    import dataclasses
+
+    from hiform.result import Outcome
+
+    lost = [e for e in events if not e["requested"]]
+    if not lost or res.outcome not in (Outcome.SETTLED, Outcome.UNSETTLED):
+        return res
+    first = min(lost, key=lambda e: e["time_s"])
+    more = f" ({len(lost)} drones lost)" if len(lost) > 1 else ""
+    reason = (f"drone {first['drone']!r} lost at t = {first['time_s']:.2f} s, no fault asking for it: "
+              f"{first['cause']}{more}; otherwise {res.outcome.value} ({res.outcome_reason})")
+    return dataclasses.replace(res, outcome=Outcome.CRASHED, outcome_reason=reason)
 
 
 class Recorder:
@@ -54,6 +77,8 @@ class Recorder:
         self.stopped = {}  # drone -> (time, how)
         self.finals = {}
         self.pids = {}
+        self.hosts = {}
+        self.events = []  # the runtime's failures: kills, freezes, processes that died
         self.closed = False
         self.wall_s = 0.0
         self.flight_start = None
@@ -88,6 +113,14 @@ class Recorder:
     def stop_drone(self, j, t, how):
         self.stopped.setdefault(j, (float(t), how))
 
+    def event(self, j, t, how, cause, requested):
+        """Drone ``j`` failed at ``t`` [s] by the runtime: ``how`` lost, killed or frozen, ``cause``
+        in words, ``requested`` when a ``--fault`` asked for it."""
+        name = self.names[j]
+        self.events.append({"time_s": float(t), "drone": name, "event": how, "cause": cause,
+                            "requested": bool(requested), "pid": self.pids.get(name),
+                            "host": self.hosts.get(name)})
+
     def final(self, info: dict):
         self.finals.update(info)
 
@@ -104,11 +137,11 @@ class Recorder:
         n = len(self.names)
         live = [j for j in range(n) if j not in self.stopped]
         n_rec = int(min((self.count[j] for j in live), default=self.z.shape[0]))
+        for j in range(n):  # a drone with no sample yet (interrupted at once): its initial state
+            if self.count[j] == 0:
+                self.z[0, j] = run.prob.z0[j]
         for j, (t, _) in self.stopped.items():  # its last state held
-            c = int(self.count[j])
-            if c == 0:
-                self.z[:, j] = run.prob.z0[j]
-                c = 1
+            c = max(int(self.count[j]), 1)
             self.z[c:, j] = self.z[c - 1, j]
             self.u[c:, j] = 0.0
             self.sp[c:, j] = self.sp[c - 1, j]
@@ -130,7 +163,7 @@ class Recorder:
                 events += [tuple(e) for e in f["events"]]
                 per_drone[name] = dict(f["runtime"])
             else:
-                per_drone[name] = {"pid": self.pids.get(name)}
+                per_drone[name] = {"pid": self.pids.get(name), "host": self.hosts.get(name)}
             if j in self.stopped:
                 fail_t[j] = min(fail_t[j], self.stopped[j][0])
                 drone_status.append(self.stopped[j][1])
@@ -150,6 +183,7 @@ class Recorder:
                       message=f"interrupted at t = {(max(n_rec, 1) - 1) * run.dt_s * run.record_every:g} s")
         res = sampled_result(run, STATUS_OK, max(n_rec, 1), -1, 0, 0, self.z[max(n_rec, 1) - 1], out, st, stats,
                              wall0, drone_status=tuple(drone_status), **kw)
+        res = _with_losses(res, self.events)
         from hiform.runtime.coordinator import FlyRun
 
         runtime = {"mode": mode, "processes": len(groups), "drones_per_process": max(len(g) for g in groups),
@@ -161,5 +195,7 @@ class Recorder:
                    "messages_received": int(sum(d.get("received", 0) or 0 for d in per_drone.values())),
                    "deadline_misses": int(sum(d.get("deadline_misses", 0) or 0 for d in per_drone.values())),
                    "late_waits": int(sum(d.get("late_waits", 0) or 0 for d in per_drone.values())),
+                   "events": sorted(self.events, key=lambda e: (e["time_s"], e["drone"])),
+                   "drones_lost": sum(1 for e in self.events if not e["requested"]),
                    "per_drone": per_drone}
         return FlyRun(res, runtime)
