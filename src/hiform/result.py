@@ -43,7 +43,9 @@ class Outcome(enum.Enum):
     """The run completed with its drones alive but had not settled by its end (or no drone was
     left to judge)."""
     CRASHED = "crashed"
-    """A drone that no requested fault brought down hit the ground (:mod:`hiform.ground`)."""
+    """A drone that no requested fault brought down hit the ground (:mod:`hiform.ground`), or, in
+    ``hiform fly``, was lost: its process died without a fault asking for it (a real drone whose
+    computer dies falls)."""
     DIVERGED = "diverged"
     """A live drone's state became non-finite or left the plausible envelope
     (:data:`hiform.outcome.ENVELOPE`)."""
