@@ -32,6 +32,8 @@ def atomic_path(path: str | Path, *, suffix: str | None = None) -> Iterator[Path
     ...     _ = tmp.write_text("whole")
     >>> target.read_text()
     'whole'
+    >>> oct(target.stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+    True
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -39,6 +41,7 @@ def atomic_path(path: str | Path, *, suffix: str | None = None) -> Iterator[Path
                                 dir=path.parent)
     os.close(fd)
     tmp = Path(name)
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private (0600): a result file follows the umask
     try:
         yield tmp
         with open(tmp, "rb+") as fh:  # on disk before the rename makes it visible
@@ -47,6 +50,12 @@ def atomic_path(path: str | Path, *, suffix: str | None = None) -> Iterator[Path
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_text_atomic(path: str | Path, text: str, encoding: str = "utf-8") -> Path:
