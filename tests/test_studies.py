@@ -117,7 +117,8 @@ def test_results_schema_and_read_parquet_reads_exactly_the_results(small_study):
     # a per-drone draw replaces the level-4 axis' masses: every drone's mass is drawn
     drawn = df[[c for c in df.columns if c.startswith("plant.mass_kg.drone.")]].to_numpy()
     assert drawn.shape == (8, 10) and np.all((drawn >= 0.75) & (drawn <= 0.85))
-    assert sorted(p.name for p in out.iterdir()) == ["_spec.toml", "runs-000000000.parquet",
+    # the lock (_lock.json) is gone once the writer has ended
+    assert sorted(p.name for p in out.iterdir()) == ["_manifest.jsonl", "_spec.toml", "runs-000000000.parquet",
                                                     "runs-000000003.parquet", "runs-000000006.parquet"]
 
 

@@ -52,11 +52,11 @@ def plot_study(out_dir: str | Path, x: str, metric: str, y: str | None = None,
         for ctrl in ctrls:
             g = ok[ok["controller"] == ctrl].groupby(x)[metric]
             mean, lo, hi = g.mean(), g.min(), g.max()
-            ax.plot(mean.index, mean.values, marker="o", ms=3, label=ctrl)
+            ax.plot(mean.index, mean.values, marker="o", ms=3, label=f"{ctrl}: mean")
             if (hi - lo).abs().max() > 0:
-                ax.fill_between(mean.index, lo.values, hi.values, alpha=0.2)
+                ax.fill_between(mean.index, lo.values, hi.values, alpha=0.2, label=f"{ctrl}: min .. max")
         ax.set_xlabel(x)
-        ax.set_ylabel(metric)
+        ax.set_ylabel(f"{metric} (mean per {x})")
         ax.grid(alpha=0.3)
         ax.legend()
     else:
@@ -69,17 +69,34 @@ def plot_study(out_dir: str | Path, x: str, metric: str, y: str | None = None,
                 continue
             xs, ys = table.columns.to_numpy(dtype=float), table.index.to_numpy(dtype=float)
             im = ax.pcolormesh(_edges(xs), _edges(ys), table.to_numpy(dtype=float), shading="flat")
-            fig.colorbar(im, ax=ax, label=metric)
+            fig.colorbar(im, ax=ax, label=f"{metric} (mean per cell)")
             ax.set_xlabel(x)
             ax.set_ylabel(y)
-    fig.suptitle(f"{metric} ({len(ok)} of {len(df)} runs succeeded)", fontsize=10)
+    fig.suptitle(f"{metric} ({len(ok)} of {len(df)} runs succeeded)\n{how(df, x, y, ok, metric)}",
+                 fontsize=9)
     fig.tight_layout()
     path = Path(out) if out is not None else (Path(out_dir) / "_plots" /
                                               f"{metric}__{x}{'__' + y if y else ''}.png")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    from hiform.files import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
     return path
+
+
+def how(df, x: str, y: str | None, ok, metric: str) -> str:
+    """How a map combines its runs, in words (the figure's subtitle): the mean of the
+    successful runs that share the plotted parameters (the other axes and the replicates; NaN
+    values, a t_PE of a run that never settled say, left out), and the band's minimum to maximum."""
+    cells = ok.groupby([x] if y is None else [x, y])[metric].count()
+    if len(cells) and cells.min() == cells.max():
+        n = f"{cells.min()}"
+    else:
+        n = f"{cells.min()} to {cells.max()}" if len(cells) else "0"
+    point = f"each {x} value" if y is None else "each cell"
+    band = "; band: their minimum to maximum" if y is None else ""
+    return f"mean of the {n} finite value(s) at {point} (other axes and replicates pooled){band}"
 
 
 def _edges(v: np.ndarray) -> np.ndarray:

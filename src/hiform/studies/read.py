@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hiform.errors import ConfigError
+from hiform.errors import ConfigError, HiformWarning
 from hiform.studies.sweep import METRICS, param_columns, read_results, read_spec
 
 __all__ = ["wilson_interval", "failed", "show", "rerun", "worst_cases"]
@@ -103,42 +103,66 @@ def rerun(out_dir: str | Path, index: int, out: str | Path) -> dict:
     ``result.npz`` (:meth:`hiform.result.SimResult.save`), ``summary.json`` (its parameters and
     headline metrics, as ``hiform run --out`` writes them) and ``trajectory_3d.png``.
 
-    Returns the summary (with ``matches_study``: whether KE_max equals the study's row).
+    Returns the summary (with ``matches_study``: whether KE_max equals the study's row; a
+    damaged chunk of the study is left out of that comparison, said in one warning). ``out`` is
+    locked while it is written (:mod:`hiform.studies.folder`) and every file is written whole
+    (:mod:`hiform.files`).
     """
+    import warnings
+
+    from hiform.files import atomic_path, write_text_atomic
     from hiform.metrics import to_json_metrics
     from hiform.studies.build import batch_args
+    from hiform.studies.folder import folder_lock
+    from hiform.studies.sweep import check_folder
 
     study = read_spec(out_dir)
     if not (0 <= index < study.n_runs):
         raise ConfigError(f"--index {index}: the study has runs 0 .. {study.n_runs - 1}")
-    args = batch_args(study, [index])
-    batch = args.fly(threads=1)
-    res = batch.result(0)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    res.save(out / "result.npz")
-    summary = {"study": str(out_dir), "index": index, "parameters": args.columns[0],
-               "status": res.status.value, "message": res.message,
-               "hiform_version": res.settings["hiform_version"]}
-    summary.update(to_json_metrics(res))
-    try:
-        import pandas as pd
-
-        stored = pd.read_parquet(out_dir, filters=[("index", "==", index)])
-        if len(stored):
-            ke = float(stored["KE_max_J"].iloc[0])
+    if out.resolve() == Path(out_dir).resolve():
+        raise ConfigError(f"--out {out}: the study folder itself; give the run a folder of its own")
+    with folder_lock(out, "hiform sweep rerun"):
+        args = batch_args(study, [index])
+        batch = args.fly(threads=1)
+        res = batch.result(0)
+        with atomic_path(out / "result.npz") as tmp:
+            res.save(tmp)
+        summary = {"study": str(out_dir), "index": index, "parameters": args.columns[0],
+                   "status": res.status.value, "message": res.message,
+                   "hiform_version": res.settings["hiform_version"]}
+        summary.update(to_json_metrics(res))
+        listing = check_folder(out_dir, study)
+        if listing.problems:
+            warnings.warn(listing.summary(out_dir), HiformWarning, stacklevel=2)
+        stored = _stored_row(Path(out_dir), listing, index)
+        if stored is not None:
+            ke = float(stored["KE_max_J"])
             summary["matches_study"] = bool(ke == summary.get("KE_max_J")
                                             or (not np.isfinite(ke) and summary.get("KE_max_J") is None))
-    except (OSError, ValueError, KeyError):
-        pass
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
-    if len(res.t) >= 2:
-        from hiform.report.figures import plot_trajectories_3d, save, use_agg
+        write_text_atomic(out / "summary.json", json.dumps(summary, indent=1, default=str) + "\n")
+        if len(res.t) >= 2:
+            from hiform.report.figures import plot_trajectories_3d, save, use_agg
 
-        use_agg()
-        ax = plot_trajectories_3d(res)
-        save(ax.figure, out / "trajectory_3d.png")
+            use_agg()
+            ax = plot_trajectories_3d(res)
+            with atomic_path(out / "trajectory_3d.png") as tmp:
+                save(ax.figure, tmp)
     return summary
+
+
+def _stored_row(out_dir: Path, listing, index: int):
+    """The study's row of run ``index`` from its whole chunks (None if none holds it)."""
+    import pyarrow.parquet as pq
+
+    from hiform.studies.folder import indices_of
+
+    for e in listing.readable:
+        if index in set(indices_of(e["runs"]).tolist()):
+            df = pq.read_table(out_dir / e["file"]).to_pandas()
+            row = df[df["index"] == index]
+            return None if row.empty else row.iloc[0]
+    return None
 
 
 def metric_names() -> list[str]:

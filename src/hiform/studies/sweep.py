@@ -3,14 +3,18 @@ one Parquet file per chunk, resumable.
 
 Layout of an output folder ``DIR``:
 
-* ``runs-<first index>.parquet``: one file per chunk, written atomically (a temporary
-  ``_tmp-...`` file renamed into place), with the fixed schema of :func:`schema` even when every
+* ``runs-<first index>.parquet``: one file per chunk, written atomically (a temporary file
+  beside it renamed into place, :mod:`hiform.files`), with the fixed schema of :func:`schema` even when every
   run of the chunk failed: the run's ``index`` and ``seed``, ``controller``, ``reference``,
   ``case``, every swept and drawn parameter (by its dotted key), every metric of
   :data:`METRICS`, ``status`` (``success``, ``diverged`` or ``error``), ``message`` and
   ``hiform_version``;
 * ``_spec.toml``: the resolved spec (every axis as its values, a gains file's settings inlined,
-  the checksums of the files it reads); ``--resume`` refuses a spec whose content differs.
+  the checksums of the files it reads); ``--resume`` refuses a spec whose content differs;
+* ``_manifest.jsonl``: a line per finished chunk (its rows, run indices and SHA-256), appended
+  after the chunk's rename; ``_lock.json`` while a writer works in the folder (one writer at a
+  time); ``_damaged-runs-*.parquet``: damaged chunks ``--resume`` set aside (see
+  :mod:`hiform.studies.folder`).
 
 Files whose names start with ``_`` are skipped by Parquet readers, so ``pandas.read_parquet(DIR)``
 reads exactly the results. A chunk's runs do not depend on the chunk's size or on the worker that
@@ -26,9 +30,12 @@ its batch on one thread.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
+import signal
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from hiform.errors import ConfigError, shown
+from hiform.errors import ConfigError, HiformWarning, shown
 from hiform.studies.build import Chunk, batch_args, default_chunk, plan_chunks, run_bytes
 from hiform.studies.parameters import PARAMETERS, parse_key
 from hiform.studies.spec import DRAWS_PER_DRONE, Study, load_study, study_from_dict
@@ -254,14 +261,19 @@ def _worker_name() -> str:
 
 
 # ------------------------------------------------------------------ the output folder
-def _write_atomic(table, path: Path) -> None:
+def _write_chunk(table, out_dir: Path, name: str) -> None:
+    """Write a chunk's file atomically, then list it in the manifest."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    tmp = path.with_name(f"_tmp-{path.stem}-{os.getpid()}.parquet")
-    pq.write_table(table, tmp)
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    from hiform.files import write_bytes_atomic
+    from hiform.studies.folder import append_manifest
+
+    buf = pa.BufferOutputStream()
+    pq.write_table(table, buf)
+    data = buf.getvalue().to_pybytes()
+    write_bytes_atomic(out_dir / name, data)
+    append_manifest(out_dir, name, data, table.column("index").to_numpy())
 
 
 def _spec_text(study: Study) -> str:
@@ -285,24 +297,44 @@ def read_spec(out_dir: str | Path) -> Study:
     return study_from_dict(d, source=str(path), root=path.parent, check=False)
 
 
-def finished_indices(out_dir: Path) -> np.ndarray:
-    """Run indices in the finished chunk files of ``out_dir``."""
-    import pyarrow.parquet as pq
+def check_folder(out_dir: str | Path, study: Study | None = None):
+    """The chunks of a study folder checked against its manifest
+    (:func:`hiform.studies.folder.check_chunks`)."""
+    from hiform.studies.folder import check_chunks
 
-    parts = [pq.read_table(p, columns=["index"]).column("index").to_numpy()
-             for p in sorted(out_dir.glob("runs-*.parquet"))]
+    study = read_spec(out_dir) if study is None else study
+    return check_chunks(out_dir, schema(study).names, study.n_runs)
+
+
+def finished_indices(out_dir: Path) -> np.ndarray:
+    """Run indices of the whole chunks of ``out_dir`` (listed or not)."""
+    from hiform.studies.folder import indices_of
+
+    parts = [indices_of(e["runs"]) for e in check_folder(out_dir).readable]
     return np.concatenate(parts) if parts else np.empty(0, dtype=np.int64)
 
 
 def read_results(out_dir: str | Path):
-    """All results of a study folder as one DataFrame, sorted by run index."""
-    import pandas as pd
+    """All results of a study folder as one DataFrame, sorted by run index.
+
+    Its chunks are checked against the manifest first: a damaged one is left out and a chunk
+    missing from the manifest read, each said in one :class:`~hiform.errors.HiformWarning`."""
+    import warnings
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
     out_dir = Path(out_dir)
-    read_spec(out_dir)
-    if not any(out_dir.glob("runs-*.parquet")):
-        raise ConfigError(f"{out_dir}: no finished chunks yet")
-    return pd.read_parquet(out_dir).sort_values("index").reset_index(drop=True)
+    study = read_spec(out_dir)
+    listing = check_folder(out_dir, study)
+    if listing.problems:
+        warnings.warn(listing.summary(out_dir), HiformWarning, stacklevel=2)
+    files = [e["file"] for e in listing.readable]
+    if not files:
+        raise ConfigError(f"{out_dir}: no finished chunks yet"
+                          + (" (every chunk is damaged: hiform sweep run --resume)" if listing.problems else ""))
+    table = pa.concat_tables([pq.read_table(out_dir / f) for f in files])
+    return table.to_pandas().sort_values("index").reset_index(drop=True)
 
 
 # ------------------------------------------------------------------ the study
@@ -346,18 +378,58 @@ class SweepSummary:
     threads: dict
 
 
+def chunk_size(study: Study, workers: int, remaining: int | None = None) -> int:
+    """Runs per chunk without ``--chunk``: :func:`hiform.studies.build.default_chunk`, and at
+    least four chunks per worker of the ``remaining`` runs (a resumed study's missing ones), so
+    that a resume spreads over the workers too."""
+    k = default_chunk(study, workers)
+    if remaining is not None and remaining > 0:
+        k = min(k, max(1, math.ceil(remaining / (4 * max(workers, 1)))))
+    return int(k)
+
+
+@contextlib.contextmanager
+def terminate_cleanly(what: str = "the finished chunks are kept; --resume goes on"):
+    """While the block runs (in the main thread), SIGTERM ends it as an exception would: the
+    ``finally`` clauses run (the Dask cluster closed, its processes stopped, the folder's lock
+    released) and the process exits with status 143 (128 + SIGTERM), instead of dying at once
+    and leaving its workers' semaphores behind."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)   # one is enough: let the clean-up run
+        print(f"hiform: terminated (SIGTERM): {what}", file=sys.stderr, flush=True)
+        raise SystemExit(128 + signal.SIGTERM)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def dry_run(spec: str | Path | Study, *, chunk: int | None = None, workers: int | None = None) -> str:
     """What ``hiform sweep run --dry-run`` prints: runs, batches, chunks and a chunk's memory."""
     study = spec if isinstance(spec, Study) else load_study(spec)
     nw = workers or os.cpu_count() or 1
-    k = chunk or default_chunk(study, nw)
+    k = chunk or chunk_size(study, nw)
     chunks = plan_chunks(study, k)
     per_run = run_bytes(study)
+    sizes = [len(c.indices) for c in chunks]
+    big, small = max(sizes), min(sizes)
+    runs = lambda n: f"{n} run{'s' if n != 1 else ''}"  # noqa: E731
+    held = (f"of {runs(big)} each" if big == small else f"of {small} to {runs(big)}")
     lines = [f"{study.n_runs} runs ({' x '.join(str(n) for n in study.shape[:-1]) or '1'} grid points"
              f" x {study.replicates} replicate{'s' if study.replicates != 1 else ''}), "
-             f"{len(chunks)} chunks of up to {k} runs",
-             f"a chunk's record needs up to {per_run * k / 2**20:.1f} MiB "
-             f"({per_run / 2**20:.2f} MiB a run)"]
+             f"{len(chunks)} chunk{'s' if len(chunks) != 1 else ''} {held}"
+             + (f" (up to {k} a chunk, but runs that differ in formation, duration or step "
+                f"cannot share one)" if big < k else ""),
+             f"a chunk's record needs up to {per_run * big / 2**20:.1f} MiB "
+             f"({runs(big)} x up to {per_run / 2**20:.2f} MiB a run)"]
     for j, axis in enumerate(study.axes):
         for key, vals in zip(axis.keys, axis.values):
             lines.append(f"  axis {j + 1}: {key}: {len(vals)} values, {_range(vals)}")
@@ -441,8 +513,11 @@ def _parent_watch(parent_pid: int):
     return ParentWatch()
 
 
-def _check_out_dir(study: Study, out_dir: Path, resume: bool) -> int:
-    """Prepare ``out_dir``; returns the runs already finished there."""
+def _check_out_dir(study: Study, out_dir: Path, resume: bool) -> np.ndarray:
+    """Prepare ``out_dir`` (its lock held); returns the indices of the runs already finished
+    there. On ``resume`` the folder is repaired first: damaged chunks are set aside, whole
+    chunks missing from the manifest listed, and temporary files of killed writers removed (the
+    lock says no other writer is at work)."""
     spec_path = out_dir / SPEC_FILE
     text = _spec_text(study)
     if spec_path.exists():
@@ -454,16 +529,33 @@ def _check_out_dir(study: Study, out_dir: Path, resume: bool) -> int:
             diff = next((k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)), "?")
             raise ConfigError(f"{out_dir}: the spec changed since the study started (first "
                               f"difference: {diff}); --resume continues the same spec only")
-        for tmp in out_dir.glob("_tmp-*"):
-            tmp.unlink()
-        return len(finished_indices(out_dir))
+        return _repair(study, out_dir)
     if out_dir.exists() and any(out_dir.glob("*.parquet")):
         raise ConfigError(f"{out_dir} holds Parquet files but no {SPEC_FILE}: choose another --out")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / "_tmp-spec.toml"
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, spec_path)
-    return 0
+    from hiform.files import write_text_atomic
+
+    write_text_atomic(spec_path, text)
+    return np.empty(0, dtype=np.int64)
+
+
+def _repair(study: Study, out_dir: Path) -> np.ndarray:
+    """``--resume``'s repair of a folder (see :func:`_check_out_dir`); returns the finished runs."""
+    import sys
+
+    from hiform.studies.folder import indices_of, rewrite_manifest, set_aside
+
+    for tmp in [*out_dir.glob("_tmp-*"), *out_dir.glob(".runs-*.part.parquet")]:
+        tmp.unlink()          # a killed writer's: the lock is ours
+    listing = check_folder(out_dir, study)
+    for name, why in listing.damaged.items():
+        kept = set_aside(out_dir, name)
+        print(f"hiform: note: {out_dir / name}: {why}: set aside as {kept.name}; its runs fly again",
+              file=sys.stderr, flush=True)
+    entries = listing.readable
+    if listing.problems:
+        rewrite_manifest(out_dir, entries)
+    parts = [indices_of(e["runs"]) for e in entries]
+    return np.concatenate(parts) if parts else np.empty(0, dtype=np.int64)
 
 
 def run_study(spec: str | Path | Study, out_dir: str | Path, *, scheduler: str | None = None,
@@ -498,37 +590,44 @@ def run_study(spec: str | Path | Study, out_dir: str | Path, *, scheduler: str |
         raise ConfigError(f"workers must be >= 0, got {workers}")
     if chunk is not None and chunk < 1:
         raise ConfigError(f"chunk must be >= 1, got {chunk}")
-    done_before = _check_out_dir(study, out_dir, resume)
-    done = finished_indices(out_dir) if done_before else None
-    nw = workers if workers is not None else (os.cpu_count() or 1)
-    k = chunk or default_chunk(study, max(nw, 1))
-    chunks = plan_chunks(study, k, done)
-    todo = sum(len(c.indices) for c in chunks)
-    bar = tqdm(total=todo, unit="run", disable=not progress, desc="sweep", smoothing=0.1)
-    by_worker: dict[str, int] = {}
-    threads: dict[str, tuple] = {}
-    rates: list[tuple[float, int]] = []
-    failures = 0
+    from hiform.studies.folder import folder_lock
 
-    def finished(c: Chunk, table, info):
-        nonlocal failures
-        _write_atomic(table, out_dir / c.name)
-        failures += int(sum(s != "success" for s in table.column("status").to_pylist()))
-        by_worker[info["worker"]] = by_worker.get(info["worker"], 0) + 1
-        if "numba_threads" in info:
-            threads[info["worker"]] = (info["numba_threads"], info["blas_threads_env"])
-        rates.append((time.perf_counter() - t0, info["runs"], info.get("wall_s", 0.0)))
-        bar.update(info["runs"])
+    with folder_lock(out_dir, "hiform sweep run" + (" --resume" if resume else "")), terminate_cleanly():
+        done = _check_out_dir(study, out_dir, resume)
+        nw = workers if workers is not None else (os.cpu_count() or 1)
+        remaining = study.n_runs - len(done)
+        k = chunk or chunk_size(study, max(nw, 1), remaining)
+        chunks = plan_chunks(study, k, done if len(done) else None)
+        todo = sum(len(c.indices) for c in chunks)
+        bar = tqdm(total=todo, unit="run", disable=not progress, desc="sweep", smoothing=0.1,
+                   file=sys.stderr, dynamic_ncols=True)
+        bar.set_postfix(failed=0)
+        by_worker: dict[str, int] = {}
+        threads: dict[str, tuple] = {}
+        rates: list[tuple[float, int]] = []
+        failures = 0
 
-    try:
-        if chunks and scheduler is None and nw == 0:
-            for c in chunks:
-                table, info = run_chunk(study, c.indices)
-                finished(c, table, info)
-        elif chunks:
-            _run_dask(study, chunks, scheduler, nw, finished)
-    finally:
-        bar.close()
+        def finished(c: Chunk, table, info):
+            nonlocal failures
+            _write_chunk(table, out_dir, c.name)
+            failures += int(sum(s != "success" for s in table.column("status").to_pylist()))
+            by_worker[info["worker"]] = by_worker.get(info["worker"], 0) + 1
+            if "numba_threads" in info:
+                threads[info["worker"]] = (info["numba_threads"], info["blas_threads_env"])
+            rates.append((time.perf_counter() - t0, info["runs"], info.get("wall_s", 0.0)))
+            bar.set_postfix(failed=failures, refresh=False)
+            bar.update(info["runs"])
+
+        try:
+            if chunks and scheduler is None and nw == 0:
+                for c in chunks:
+                    table, info = run_chunk(study, c.indices)
+                    finished(c, table, info)
+            elif chunks:
+                _run_dask(study, chunks, scheduler, nw, finished)
+        finally:
+            bar.close()
+    done_before = len(done)
     wall = time.perf_counter() - t0
     return SweepSummary(out_dir=out_dir, n_runs=study.n_runs, n_done_before=done_before,
                         n_flown=todo, n_chunks=len(chunks), chunk=k, failures=failures, wall_s=wall,
@@ -555,14 +654,31 @@ def _run_dask(study: Study, chunks: list[Chunk], scheduler: str | None, workers:
     try:
         # The study travels once to every worker, not with every task.
         [study_f] = client.scatter([study], broadcast=True, hash=False)
-        futures = {client.submit(run_chunk, study_f, c.indices, key=f"hiform-chunk-{c.first}-{id(c)}",
-                                 pure=False): c for c in chunks}
-        for fut in as_completed(futures):
+        # Chunks are handed out as workers free up (two in flight per worker): submitted all at
+        # once, tasks that depend on the scattered study were placed on the workers up front,
+        # and a resumed study's chunks went 2 : 52 to two workers.
+        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+        pending = list(reversed(chunks))
+        futures: dict = {}
+
+        def submit_next(ac=None):
+            c = pending.pop()
+            fut = client.submit(run_chunk, study_f, c.indices, key=f"hiform-chunk-{c.first}-{id(c)}",
+                                pure=False)
+            futures[fut] = c
+            if ac is not None:
+                ac.add(fut)
+            return fut
+
+        first = [submit_next() for _ in range(min(len(pending), 2 * n_workers))]
+        ac = as_completed(first)
+        for fut in ac:
             c = futures.pop(fut)
+            if pending:
+                submit_next(ac)
             try:
                 table, info = fut.result()
             except Exception as exc:  # noqa: BLE001 - a worker that died with the task, say
-                from hiform.studies.sweep import _failed_table
                 table, info = _failed_table(study, c, exc), {"worker": "?", "runs": len(c.indices)}
             finished(c, table, info)
     finally:
