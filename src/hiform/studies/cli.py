@@ -41,6 +41,9 @@ def add_parser(sub, parser_class) -> None:
                      help="runs per chunk (default: up to 100, a record under 512 MiB)")
     run.add_argument("--resume", action="store_true",
                      help="finish the study in --out: fly only its missing runs")
+    run.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                     help="a progress bar on stderr: runs done, failures, rate, time left "
+                          "(default: when stderr is a terminal)")
     run.add_argument("--dry-run", action="store_true",
                      help="print the runs, chunks and a chunk's memory; fly nothing")
     show = ssub.add_parser("show", help="runs, failures, ranges and worst runs of a study folder")
@@ -77,7 +80,8 @@ def command(args) -> int:
             print(dry_run(study, chunk=args.chunk, workers=args.workers))
             return 0
         s = run_study(study, args.out, scheduler=args.scheduler, workers=args.workers,
-                      chunk=args.chunk, resume=args.resume, progress=sys.stderr.isatty())
+                      chunk=args.chunk, resume=args.resume,
+                      progress=sys.stderr.isatty() if args.progress is None else args.progress)
         where = ", ".join(f"{w}: {k}" for w, k in sorted(s.workers.items())) or "none"
         print(f"{s.n_flown} runs in {s.n_chunks} chunks of up to {s.chunk} in {s.wall_s:.1f} s "
               f"({s.runs_per_s:.1f} runs/s); {s.failures} not successful; "

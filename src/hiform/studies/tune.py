@@ -37,6 +37,7 @@ import functools
 import json
 import math
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass
@@ -45,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from hiform.errors import ConfigError, shown
+from hiform.errors import ConfigError, HiformWarning, shown
 from hiform.studies.tune_spec import TuneSpec, load_tune_spec, round_dict, spec_fingerprint
 
 __all__ = ["tune", "TuneSummary", "storage_of", "evaluate_round", "trial_values", "best_gains",
@@ -77,10 +78,17 @@ def _round_seed(seed: int, r: int) -> int:
     return int(np.random.SeedSequence(seed, spawn_key=(2, r)).generate_state(1, np.uint32)[0])
 
 
-def _sampler(spec: TuneSpec, seed: int, r: int, batch: int):
+def _slot_seed(seed: int, r: int, slot: int) -> int:
+    return int(np.random.SeedSequence(seed, spawn_key=(2, r, slot)).generate_state(1, np.uint32)[0])
+
+
+def _sampler(spec: TuneSpec, seed: int, r: int, batch: int, slot: int = 0):
+    """The sampler of slot ``slot`` of round ``r``, made afresh for every ask: what it asks
+    depends on the seed and on the trials in the journal only, not on what this process asked
+    before (a resumed round asks what an uninterrupted one asks)."""
     import optuna
 
-    s = _round_seed(seed, r)
+    s = _slot_seed(seed, r, slot)
     if spec.sampler == "random":
         return optuna.samplers.RandomSampler(seed=s)
     if spec.sampler == "cmaes":
@@ -246,13 +254,26 @@ class TuneSummary:
     wall_s: float
 
 
+SAMPLING = 2
+"""How trials are asked (``_tune.json``'s ``sampling``): 2, a fresh sampler per slot
+(:func:`_sampler`). A study asked otherwise is not resumed."""
+
+
 def _check_out_dir(spec: TuneSpec, out_dir: Path, seed: int, batch: int, resume: bool) -> None:
-    state = {"fingerprint": spec_fingerprint(spec), "seed": seed, "batch": batch}
+    from hiform.files import write_text_atomic
+
+    state = {"fingerprint": spec_fingerprint(spec), "seed": seed, "batch": batch, "sampling": SAMPLING}
     path = out_dir / STATE_FILE
     if path.exists():
         if not resume:
             raise ConfigError(f"{out_dir} holds a tuning study already: --resume to go on, or another --out")
-        old = json.loads(path.read_text(encoding="utf-8"))
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError:
+            raise ConfigError(f"{path}: damaged (not JSON)") from None
+        if old.get("sampling") != SAMPLING:
+            raise ConfigError(f"{out_dir}: the study was asked by an older hiform (sampling "
+                              f"{old.get('sampling', 1)}, not {SAMPLING}); start it afresh in another --out")
         for key in ("seed", "batch"):
             if old.get(key) != state[key]:
                 raise ConfigError(f"{out_dir}: the study ran with {key} {old.get(key)}, not "
@@ -265,10 +286,7 @@ def _check_out_dir(spec: TuneSpec, out_dir: Path, seed: int, batch: int, resume:
         raise ConfigError(f"{out_dir}: nothing to resume (no {STATE_FILE})")
     if out_dir.exists() and (out_dir / JOURNAL).exists():
         raise ConfigError(f"{out_dir} holds {JOURNAL} but no {STATE_FILE}: choose another --out")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / "_tmp-tune.json"
-    tmp.write_text(json.dumps(state, indent=1), encoding="utf-8")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(state, indent=1))
 
 
 def _client(scheduler: str | None, workers: int):
@@ -303,7 +321,7 @@ def _finished(study) -> list:
 def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None = None,
          batch: int | None = None, seed: int | None = None, scheduler: str | None = None,
          workers: int | None = 0, resume: bool = False, outputs: bool = True,
-         progress=None) -> TuneSummary:
+         progress=None, bar: bool = False) -> TuneSummary:
     """Run (or, ``resume``, go on with) a tuning study in ``out_dir`` (module docstring).
 
     Parameters
@@ -322,9 +340,11 @@ def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None
         Write the best gains, the re-flown best trial and the figures at the end.
     progress : callable, optional
         Called with a line of text after every round.
+    bar : bool
+        A progress bar on stderr (trials told, pruned so far, rate, time left); the round lines
+        then go above it.
     """
     import optuna
-    from optuna.trial import TrialState
 
     t0 = time.perf_counter()
     spec = spec if isinstance(spec, TuneSpec) else load_tune_spec(spec)
@@ -338,47 +358,112 @@ def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None
         raise ConfigError(f"trials and batch must be >= 1, got {total} and {k}")
     if workers is not None and workers < 0:
         raise ConfigError(f"workers must be >= 0, got {workers}")
-    _check_out_dir(spec, out_dir, seed, k, resume)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = storage_of(out_dir)
-    directions = [o.direction for o in spec.objectives]
-    study = optuna.create_study(study_name=STUDY_NAME, storage=storage, directions=directions,
-                                load_if_exists=True)
-    dists = {p.key: p.distribution() for p in spec.params}
-    n_resumed = 0
-    if resume:
-        running = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.RUNNING]
-        for t in sorted(running, key=lambda t: t.number):
-            study.enqueue_trial(dict(t.params), user_attrs={"round": t.user_attrs.get("round"),
-                                                            "slot": t.user_attrs.get("slot"),
-                                                            "resumed_from": t.number})
-            study.tell(t.number, state=TrialState.FAIL)
-            n_resumed += 1
-    elif not study.get_trials(deepcopy=False):
-        study.enqueue_trial({p.key: p.default for p in spec.params},
-                            user_attrs={"round": 0, "slot": 0, "defaults": True})
+    from hiform.studies.folder import folder_lock
+    from hiform.studies.sweep import terminate_cleanly
 
+    with folder_lock(out_dir, "hiform tune" + (" --resume" if resume else "")), \
+            terminate_cleanly("the told trials are kept in the journal; --resume goes on"):
+        _check_out_dir(spec, out_dir, seed, k, resume)
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        storage = storage_of(out_dir)
+        directions = [o.direction for o in spec.objectives]
+        study = optuna.create_study(study_name=STUDY_NAME, storage=storage, directions=directions,
+                                    load_if_exists=True)
+        n_resumed = _requeue_running(study) if resume else 0
+        if not resume and not study.get_trials(deepcopy=False):
+            study.enqueue_trial({p.key: p.default for p in spec.params},
+                                user_attrs={"round": 0, "slot": 0, "defaults": True})
+        n_flown, n_rounds = _rounds(spec, study, seed, k, total, scheduler, workers, progress, bar)
+        best = _best(study, len(spec.objectives))
+        if best is not None:
+            for line in at_bounds(spec, best):
+                warnings.warn(line, HiformWarning, stacklevel=2)
+        if outputs:
+            write_outputs(spec, study, out_dir)
+    return TuneSummary(out_dir=out_dir, n_trials=len(_finished(study)), n_flown=n_flown,
+                       n_rounds=n_rounds, n_resumed=n_resumed,
+                       best_number=None if best is None else best.number,
+                       best_values=None if best is None else list(best.values),
+                       best_params=None if best is None else dict(best.params),
+                       wall_s=time.perf_counter() - t0)
+
+
+def _requeue_running(study) -> int:
+    """``--resume``: the trials a killed process left RUNNING are failed and enqueued again with
+    their parameters and user attributes (trial 0's ``defaults`` included), in their order, as
+    the rest of their round. A trial killed before its round and slot were set gets them here:
+    every running trial belongs to the round in progress (a round is told before the next is
+    asked), and fresh asks take the free slots in trial order."""
+    import itertools
+
+    from optuna.trial import TrialState
+
+    trials = study.get_trials(deepcopy=False)
+    running = sorted((t for t in trials if t.state == TrialState.RUNNING), key=lambda t: t.number)
+    if not running:
+        return 0
+    waiting = [t for t in trials if t.state == TrialState.WAITING]
+    told = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+    rounds = {t.user_attrs.get("round") for t in running + waiting} - {None}
+    r = (min(rounds) if rounds
+         else max((t.user_attrs.get("round", -1) for t in told), default=-1) + 1)
+    used = {t.user_attrs.get("slot") for t in told + waiting + running
+            if t.user_attrs.get("round") == r} - {None}
+    free = (j for j in itertools.count() if j not in used)
+    again = {t.user_attrs.get("resumed_from") for t in waiting}
+    for t in running:
+        if t.number not in again:   # not enqueued already by a resume killed in turn
+            attrs = {key: v for key, v in t.user_attrs.items() if key not in ("metrics", "violation")}
+            if attrs.get("round") is None or attrs.get("slot") is None:
+                attrs.update(round=r, slot=next(free))
+            attrs["resumed_from"] = t.number
+            study.enqueue_trial(dict(t.params), user_attrs=attrs)
+        study.tell(t.number, state=TrialState.FAIL)
+    return len(running)
+
+
+def _rounds(spec: TuneSpec, study, seed: int, k: int, total: int, scheduler, workers, progress,
+            bar: bool) -> tuple[int, int]:
+    """Ask, fly and tell rounds until ``total`` trials are told; returns (trials, rounds) flown."""
+    import itertools
+
+    from tqdm import tqdm
+
+    from optuna.trial import TrialState
+
+    dists = {p.key: p.distribution() for p in spec.params}
     nw = workers if workers is not None else (os.cpu_count() or 1)
+    shown_bar = tqdm(total=total, initial=min(total, len(_finished(study))), unit="trial",
+                     desc="tune", disable=not bar, file=sys.stderr, dynamic_ncols=True)
+    pruned = sum(1 for t in _finished(study) if t.state == TrialState.PRUNED)
+    shown_bar.set_postfix(pruned=pruned)
     client, cluster = _client(scheduler, nw)
     n_flown = n_rounds = 0
     try:
         while True:
             done = _finished(study)
-            waiting = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.WAITING]
+            waiting = sorted((t for t in study.get_trials(deepcopy=False) if t.state == TrialState.WAITING),
+                             key=lambda t: t.number)
             if waiting:   # trial 0, or the rest of a round a killed process left unfinished
                 r = waiting[0].user_attrs.get("round", 0)
             else:
                 r = max((t.user_attrs.get("round", -1) for t in done), default=-1) + 1
-            in_round = sum(1 for t in done if t.user_attrs.get("round") == r)
-            n_ask = min(k - in_round, total - len(done))
+            in_round = [t for t in done if t.user_attrs.get("round") == r]
+            n_ask = min(k - len(in_round), total - len(done))
             if n_ask <= 0:
                 break
-            study.sampler = _sampler(spec, seed, r, k)
-            asked = [study.ask(dists) for _ in range(n_ask)]
-            for j, t in enumerate(asked):
-                if t.user_attrs.get("slot") is None:
+            taken = {t.user_attrs.get("slot") for t in in_round + waiting}
+            fresh = (j for j in itertools.count() if j not in taken)
+            asked = []
+            for _ in range(n_ask):
+                # the slot of this ask: a waiting trial's own (asks pop them first, in order)
+                slot = waiting.pop(0).user_attrs.get("slot") if waiting else next(fresh)
+                study.sampler = _sampler(spec, seed, r, k, slot)
+                t = study.ask(dists)
+                if t.user_attrs.get("slot") is None:   # set at once: a kill here loses nothing
                     t.set_user_attr("round", r)
-                    t.set_user_attr("slot", in_round + j)
+                    t.set_user_attr("slot", slot)
+                asked.append(t)
             values = [[t.params[p.key] for p in spec.params] for t in asked]
             results = evaluate_round(spec, values, client)
             for t, rows in zip(asked, results):
@@ -387,26 +472,52 @@ def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None
                 if vals is None:
                     t.set_user_attr("violation", why)
                     study.tell(t, state=TrialState.PRUNED)
+                    pruned += 1
                 else:
                     study.tell(t, vals if len(vals) > 1 else vals[0])
             n_flown += n_ask
             n_rounds += 1
+            shown_bar.set_postfix(pruned=pruned, refresh=False)
+            shown_bar.update(n_ask)
             if progress is not None:
-                progress(_round_line(study, r, n_ask, len(spec.objectives)))
+                line = _round_line(study, r, n_ask, len(spec.objectives))
+                shown_bar.write(line, file=sys.stderr) if bar else progress(line)
     finally:
+        shown_bar.close()
         if client is not None:
             client.close()
         if cluster is not None:
             cluster.close()
-    best = _best(study, len(spec.objectives))
-    if outputs:
-        write_outputs(spec, study, out_dir)
-    return TuneSummary(out_dir=out_dir, n_trials=len(_finished(study)), n_flown=n_flown,
-                       n_rounds=n_rounds, n_resumed=n_resumed,
-                       best_number=None if best is None else best.number,
-                       best_values=None if best is None else list(best.values),
-                       best_params=None if best is None else dict(best.params),
-                       wall_s=time.perf_counter() - t0)
+    return n_flown, n_rounds
+
+
+BOUND_FRACTION = 0.01
+"""A best value within this fraction of its range (in log space with ``log = true``) of a
+search bound is said to sit on it (:func:`at_bounds`)."""
+
+
+def at_bounds(spec: TuneSpec, trial) -> list[str]:
+    """One line per tuned number of ``trial`` that sits on a search bound: the optimum may lie
+    beyond it (a Z weight of 103 against a bound of 100)."""
+    out = []
+    for p in spec.params:
+        if p.choices or p.key not in trial.params:
+            continue
+        v = float(trial.params[p.key])
+        lo, hi = float(p.low), float(p.high)
+        if p.integer:
+            near = {lo: v <= lo, hi: v >= hi}
+        else:
+            f = (lambda x: math.log(x)) if p.log else (lambda x: x)
+            u = (f(v) - f(lo)) / (f(hi) - f(lo))
+            near = {lo: u <= BOUND_FRACTION, hi: u >= 1 - BOUND_FRACTION}
+        for bound, hit in near.items():
+            if hit:
+                out.append(f"the best trial ({trial.number}) has {p.key} = {v:.6g}, on its search "
+                           f"bound {'low' if bound == lo else 'high'} = {bound:g} (within "
+                           f"{BOUND_FRACTION:.0%} of the range{', log scale' if p.log else ''}): "
+                           f"the optimum may lie beyond it; widen the range")
+    return out
 
 
 def _compact(spec: TuneSpec, rows: list[dict]) -> dict:
@@ -516,10 +627,13 @@ def write_outputs(spec: TuneSpec, study, out_dir: Path) -> dict:
         row.update({o.name: v for o, v in zip(spec.objectives, vals)})
         row.update(t.params)
         row["violation"] = t.user_attrs.get("violation", "")
+        row["resumed_from"] = t.user_attrs.get("resumed_from")
         rows.append(row)
     import pandas as pd
 
-    pd.DataFrame(rows).to_csv(out_dir / "trials.csv", index=False)
+    from hiform.files import write_text_atomic
+
+    write_text_atomic(out_dir / "trials.csv", pd.DataFrame(rows).to_csv(index=False))
     plot_history(spec, study, out_dir / "history.png")
     if len(spec.objectives) > 1:
         plot_pareto(spec, study, out_dir / "pareto.png")
@@ -527,16 +641,18 @@ def write_outputs(spec: TuneSpec, study, out_dir: Path) -> dict:
     if best is None:
         return {}
     gains = best_gains(spec, dict(best.params))
-    (out_dir / "best_gains.toml").write_text(
-        f"# hiform tune: trial {best.number} of {out_dir}\n" + tomli_w.dumps(gains), encoding="utf-8")
+    write_text_atomic(out_dir / "best_gains.toml",
+                      f"# hiform tune: trial {best.number} of {out_dir}\n" + tomli_w.dumps(gains))
     flown: dict = {}
     summary = {"trial": best.number, "values": dict(zip([o.name for o in spec.objectives], best.values)),
                "params": dict(best.params),
                "other_params": {k: v for k, v in best.params.items() if not k.startswith(spec.controller + ".")},
-               "defaults_values": None, "defaults_state": None,
+               "defaults_values": None, "defaults_state": None, "defaults_trial": None,
+               "at_bounds": at_bounds(spec, best),
                "scenarios": refly(spec, dict(best.params), flown)}
-    t0 = next((t for t in study.get_trials(deepcopy=False) if t.user_attrs.get("defaults")), None)
+    t0 = defaults_trial(study)
     if t0 is not None:
+        summary["defaults_trial"] = t0.number
         summary["defaults_state"] = t0.state.name
         if t0.values is not None:
             summary["defaults_values"] = dict(zip([o.name for o in spec.objectives], t0.values))
@@ -545,6 +661,14 @@ def write_outputs(spec: TuneSpec, study, out_dir: Path) -> dict:
         first = spec.scenarios[0][0]
         plot_before_after(before[first], flown[first], out_dir / "before_after.png",
                           f"{first}: trial 0 (defaults) and trial {best.number} (best)")
-    (out_dir / "best.json").write_text(json.dumps(summary, indent=1, default=_json_default),
-                                       encoding="utf-8")
+    write_text_atomic(out_dir / "best.json", json.dumps(summary, indent=1, default=_json_default))
     return summary
+
+
+def defaults_trial(study):
+    """Trial 0, the defaults: the last trial marked ``defaults`` (a resume re-enqueues it when
+    a kill left it running, and the copy is the one told), told ones first."""
+    marked = [t for t in study.get_trials(deepcopy=False) if t.user_attrs.get("defaults")]
+    if not marked:
+        return None
+    return max(marked, key=lambda t: (t.state.name in ("COMPLETE", "PRUNED"), t.number))

@@ -3,6 +3,7 @@ call of :func:`hiform.studies.tune.tune`)."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -27,6 +28,8 @@ def add_parser(sub) -> None:
                    help="worker processes of a LocalCluster (default 0: in this process)")
     p.add_argument("--resume", action="store_true",
                    help="go on with the study in --out (trials that were running are flown again)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="a progress bar on stderr (default: when stderr is a terminal)")
 
 
 def command(args) -> int:
@@ -37,7 +40,8 @@ def command(args) -> int:
     spec = load_tune_spec(args.spec)  # validated before any trial
     s = tune(spec, args.out, trials=args.trials, batch=args.batch, seed=args.seed,
              scheduler=args.scheduler, workers=args.workers, resume=args.resume,
-             progress=lambda line: print(line, file=sys.stderr, flush=True))
+             progress=lambda line: print(line, file=sys.stderr, flush=True),
+             bar=sys.stderr.isatty() if args.progress is None else args.progress)
     print(f"{s.n_flown} trials flown in {s.n_rounds} rounds in {s.wall_s:.1f} s "
           f"({s.n_resumed} re-enqueued); {s.n_trials} finished in the study")
     if s.best_number is None:

@@ -18,6 +18,14 @@ def _plt():
     return plt
 
 
+def _save(fig, path: Path) -> None:
+    """Write a figure whole or not at all (:mod:`hiform.files`)."""
+    from hiform.files import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".") or "png")
+
+
 def plot_history(spec, study, path: Path) -> Path:
     """One panel per objective: each complete trial's value (pruned trials as ticks at the
     bottom) and the best so far."""
@@ -47,7 +55,7 @@ def plot_history(spec, study, path: Path) -> Path:
     axes[-1, 0].set_xlabel("trial")
     fig.suptitle(spec.description or "hiform tune", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     plt.close(fig)
     return path
 
@@ -76,7 +84,7 @@ def plot_pareto(spec, study, path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     plt.close(fig)
     return path
 
@@ -111,6 +119,6 @@ def plot_before_after(before, after, path: Path, title: str = "") -> Path:
         ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     plt.close(fig)
     return path

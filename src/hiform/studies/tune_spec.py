@@ -187,6 +187,11 @@ def _num(v, where: str) -> float:
     return float(v)
 
 
+def _same(a, b) -> bool:
+    """``a == b`` without ``True == 1``."""
+    return type(a) is type(b) and a == b if isinstance(a, bool) or isinstance(b, bool) else a == b
+
+
 def _default_of(key: str, base: dict):
     """Trial 0's value of a tuned key: the base's, else the controller's default."""
     import numpy as np
@@ -236,9 +241,20 @@ def _param(table: Any, where: str, base: dict) -> TunedParam:
         if not isinstance(choices, list) or not choices or set(table) & {"low", "high", "log", "int"}:
             raise ConfigError(f"{where}: choices = [a non-empty list], without low/high/log/int")
         vals = tuple(p.check(c, f"{where}: choices") for c in choices)
-        default = table.get("default", _default_of(key, base))
-        if default not in vals:
-            default = vals[0]
+        if "default" in table:
+            default = table["default"]
+            if not any(_same(default, c) for c in vals):
+                raise ConfigError(f"{where}: default {shown(default)} is not among the choices "
+                                  f"{shown(list(vals))}")
+        else:
+            default = _default_of(key, base)
+            if default is None:
+                default = vals[0]     # nothing known: the first choice is trial 0's
+            elif not any(_same(default, c) for c in vals):
+                raise ConfigError(f"{where}: trial 0's value {shown(default)} (the current default) "
+                                  f"is not among the choices {shown(list(vals))}: add it, or give "
+                                  f"default = one of them")
+        default = next(c for c in vals if _same(default, c))
         return TunedParam(key=key, choices=vals, default=default)
     if p.kind not in ("float", "int", "gain"):
         raise ConfigError(f"{where}: a {p.kind} parameter needs choices = [...] (low/high take "
@@ -258,6 +274,9 @@ def _param(table: Any, where: str, base: dict) -> TunedParam:
         raise ConfigError(f"{where}: log and int are true or false")
     if log and low <= 0:
         raise ConfigError(f"{where}: log = true needs low > 0, got {low:g}")
+    if integer and not (low.is_integer() and high.is_integer()):
+        raise ConfigError(f"{where}: int = true needs integer bounds, got low = {low:g}, "
+                          f"high = {high:g}")
     if "default" in table:
         default = _num(table["default"], f"{where}: default")
     else:
@@ -269,7 +288,10 @@ def _param(table: Any, where: str, base: dict) -> TunedParam:
         raise ConfigError(f"{where}: trial 0's value {default:g} (the current default) is outside "
                           f"[{low:g}, {high:g}]: widen the range or give default = ...")
     if integer:
-        default = int(round(default))
+        if not float(default).is_integer():
+            raise ConfigError(f"{where}: int = true, but trial 0's value {default:g} is not an "
+                              f"integer: give default = an integer")
+        default = int(default)
     return TunedParam(key=key, low=low, high=high, log=log, integer=integer, default=default)
 
 
