@@ -67,8 +67,9 @@ def _alive(pid: int) -> bool:
 
 
 def _holder_text(h: dict) -> str:
-    return (f"pid {h.get('pid', '?')} on host {h.get('host', '?')}"
-            + (f" ({h['command']}, since {h['started']})" if h.get("command") else ""))
+    extra = ", ".join(str(h[k]) if k == "command" else f"since {h[k]}"
+                      for k in ("command", "started") if h.get(k))
+    return f"pid {h.get('pid', '?')} on host {h.get('host', '?')}" + (f" ({extra})" if extra else "")
 
 
 @dataclass
