@@ -170,6 +170,15 @@ BAD = {
               "one objective"),
     "owner": ({"param": [{"key": "smc-pd.k_factors.0", "low": 1.0, "high": 90.0}]}, "setting of smc-pd"),
     "top": ({"trails": 4}, "unknown key"),
+    "int-bounds": ({"param": [{"key": "lqr-i.q_diag.11", "low": 0.2, "high": 0.7, "int": True}]},
+                   "int = true needs integer bounds, got low = 0.2, high = 0.7"),
+    "int-default": ({"param": [{"key": "lqr-i.q_diag.11", "low": 1.0, "high": 7.0, "int": True,
+                                "default": 2.5}]}, "is not an integer"),
+    "choice-default": ({"param": [{"key": "reference", "choices": ["step", "eight"], "default": "hover"}]},
+                       "default 'hover' is not among the choices"),
+    "choice-base": ({"base": dict(CHAIN, reference="spiral"),
+                     "param": [{"key": "reference", "choices": ["step", "eight"]}]},
+                    "(the current default) is not among the choices"),
 }
 
 
@@ -208,3 +217,115 @@ def test_shipped_tuning_specs_validate(name):
     path = next(p for p in example_files() if p.name == name and p.parent.name == "tune")
     spec = load_tune_spec(path)
     assert spec.seed is not None and spec.params and spec.objectives
+
+
+# ------------------------------------------------------------------ kills at any point (issue 24, 28)
+TINY = {"controller": "lqr-i", "reference": "step", "duration_s": 4.0,
+        "formation.shape": "chain", "formation.n_drones": 2}
+
+_KILL_AT_ASK = """
+import os, signal, sys
+import optuna
+from hiform.studies.tune import tune
+from hiform.studies.tune_spec import load_tune_spec
+
+n_kill = int(sys.argv[3])
+ask = optuna.study.Study.ask
+calls = [0]
+
+def dying_ask(self, *a, **k):
+    t = ask(self, *a, **k)           # asked: RUNNING in the journal, its params drawn
+    calls[0] += 1
+    if calls[0] == n_kill:           # before hiform can set its round and slot
+        os.kill(os.getpid(), signal.SIGKILL)
+    return t
+
+optuna.study.Study.ask = dying_ask
+tune(load_tune_spec(sys.argv[1]), sys.argv[2], trials=int(sys.argv[4]), batch=int(sys.argv[5]), outputs=False)
+"""
+
+
+def _killed_at_ask(tmp_path: Path, d: dict, n_kill: int, trials: int, batch: int) -> Path:
+    """Run a tuning study in a process that SIGKILLs itself right after its ``n_kill``-th ask."""
+    import tomli_w
+
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(tomli_w.dumps(d), encoding="utf-8")
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"),
+               OPENBLAS_NUM_THREADS="1")
+    proc = subprocess.run([sys.executable, "-c", _KILL_AT_ASK, str(spec_file), str(out), str(n_kill),
+                           str(trials), str(batch)], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    return out
+
+
+@pytest.mark.parametrize("sampler", ["tpe", "random", "cmaes", "nsga2"])
+def test_killed_between_a_rounds_asks_resumes_to_the_same_trials(tmp_path, sampler):
+    """SIGKILL right after the second ask of round 1 (its round and slot not yet set): --resume
+    ends with the trials of an uninterrupted study, for every sampler."""
+    d = _spec(base=dict(TINY), sampler=sampler, startup_trials=2,
+              param=[dict(Z_WEIGHT), dict(Z_INTEGRAL)])
+    out = _killed_at_ask(tmp_path, d, n_kill=3 + 2, trials=9, batch=3)
+    from hiform.studies.tune import STUDY_NAME, storage_of
+
+    left = optuna.load_study(study_name=STUDY_NAME, storage=storage_of(out)).get_trials()
+    running = [t for t in left if t.state.name == "RUNNING"]
+    assert len(running) == 2 and "slot" not in running[-1].user_attrs
+    spec = tune_spec_from_dict(d)
+    s = tune(spec, out, trials=9, batch=3, resume=True, outputs=False)
+    assert s.n_resumed == 2 and s.n_trials == 9
+    whole = tune(spec, tmp_path / "whole", trials=9, batch=3, outputs=False)
+    assert whole.n_resumed == 0
+    assert _trials(out) == _trials(tmp_path / "whole")
+
+
+def test_kill_in_round_0_keeps_the_defaults_trial(tmp_path):
+    """SIGKILL in round 0 (trial 0, the defaults, asked and running): after --resume, best.json
+    reports trial 0's told state and values, as an uninterrupted study does."""
+    d = _spec(base=dict(TINY), startup_trials=2)
+    out = _killed_at_ask(tmp_path, d, n_kill=2, trials=4, batch=2)
+    spec = tune_spec_from_dict(d)
+    tune(spec, out, trials=4, batch=2, resume=True)
+    tune(spec, tmp_path / "whole", trials=4, batch=2)
+    got = json.loads((out / "best.json").read_text())
+    want = json.loads((tmp_path / "whole" / "best.json").read_text())
+    assert got["defaults_state"] == "COMPLETE" and got["defaults_values"] is not None
+    assert got["defaults_values"] == want["defaults_values"]
+    assert got["values"] == want["values"] and got["params"] == want["params"]
+    assert _trials(out) == _trials(tmp_path / "whole")
+
+
+def test_best_on_a_search_bound_is_warned(tmp_path, capsys):
+    """A range whose best lies beyond its low bound (a fast Z weight ends at the lower edge)."""
+    import tomli_w
+
+    from hiform.studies.tune import at_bounds
+
+    d = _spec(base=dict(TINY), param=[{"key": "lqr-i.q_diag.11", "low": 900.0, "high": 1000.0}],
+              objective=[{"metric": "KE_max_J"}], sampler="random")
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(tomli_w.dumps(d), encoding="utf-8")
+    assert main(["tune", str(spec_file), "--out", str(tmp_path / "o"), "--trials", "3", "--batch", "3"]) == 0
+    err = capsys.readouterr().err
+    best = json.loads((tmp_path / "o" / "best.json").read_text())
+    v = best["params"]["lqr-i.q_diag.11"]
+    spec = tune_spec_from_dict(d)
+
+    class T:
+        number = best["trial"]
+        params = best["params"]
+
+    lines = at_bounds(spec, T)
+    assert best["at_bounds"] == lines
+    if (v - 900.0) / 100.0 <= 0.01 or (1000.0 - v) / 100.0 <= 0.01:
+        assert lines and f"hiform: warning: {lines[0]}" in err
+    T.params = {"lqr-i.q_diag.11": 900.5}
+    assert at_bounds(spec, T) and "low = 900" in at_bounds(spec, T)[0]
+    T.params = {"lqr-i.q_diag.11": 950.0}
+    assert at_bounds(spec, T) == []
+    log = tune_spec_from_dict(_spec(base=dict(TINY)))       # Z_WEIGHT: [100, 30000], log
+    T.params = {"lqr-i.q_diag.11": 103.0}                    # issue 28's case
+    assert "low = 100" in at_bounds(log, T)[0]
+    T.params = {"lqr-i.q_diag.11": 110.0}                    # 1.7 % of the log range
+    assert at_bounds(log, T) == []

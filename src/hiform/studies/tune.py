@@ -23,12 +23,17 @@ comes closer than ``min_separation_m``, exceeds a bound of ``max`` or (``settled
 not end settled is told as
 *pruned*, with the reason in its ``violation`` user attribute.
 
-**Determinism and resume.** Round ``r``'s sampler is made afresh with the seed
-``SeedSequence(seed, spawn_key=(2, r))``, so a round's trials depend only on the seed, the batch
-size and the trials told before it, not on the process that asks them. Optuna's heartbeat does
-not cover the journal storage, so a trial whose process died stays RUNNING: ``--resume`` marks
-such trials failed and enqueues their parameters again, in their order, as the rest of their
-round; the study then goes on as if never interrupted (the same trials, resumed or not).
+**Determinism and resume.** Every ask of round ``r``, slot ``j`` is made by a sampler made afresh
+with the seed ``SeedSequence(seed, spawn_key=(2, r, j))``, and the trial's round and slot are
+set right after its ask, so a trial depends only on the seed, the batch size and the trials in
+the journal when it is asked, not on the process that asks it. Optuna's heartbeat does not
+cover the journal storage, so a trial whose process died stays RUNNING: ``--resume`` finishes
+such trials under their own numbers (a trial killed before its round and slot were set gets
+the round in progress and the next free slot) and asks the rest of their round; the study then
+goes on as if never interrupted: the same trials, resumed or not, wherever the kill fell (in a
+round's asks, its flight, its tells, or the outputs). The folder is locked while a process
+writes in it (:mod:`hiform.studies.folder`); every output file is written whole
+(:mod:`hiform.files`).
 """
 
 from __future__ import annotations
@@ -247,7 +252,7 @@ class TuneSummary:
     n_trials: int            # finished trials in the study (complete or pruned)
     n_flown: int             # trials flown by this call
     n_rounds: int            # rounds flown by this call
-    n_resumed: int           # running trials re-enqueued
+    n_resumed: int           # trials a killed process left running, finished by this call
     best_number: int | None
     best_values: list | None
     best_params: dict | None
@@ -369,11 +374,13 @@ def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None
         directions = [o.direction for o in spec.objectives]
         study = optuna.create_study(study_name=STUDY_NAME, storage=storage, directions=directions,
                                     load_if_exists=True)
-        n_resumed = _requeue_running(study) if resume else 0
+        adopted = _adopt_running(spec, study) if resume else []
+        n_resumed = len(adopted)
         if not resume and not study.get_trials(deepcopy=False):
             study.enqueue_trial({p.key: p.default for p in spec.params},
                                 user_attrs={"round": 0, "slot": 0, "defaults": True})
-        n_flown, n_rounds = _rounds(spec, study, seed, k, total, scheduler, workers, progress, bar)
+        n_flown, n_rounds = _rounds(spec, study, seed, k, total, scheduler, workers, progress, bar,
+                                    adopted)
         best = _best(study, len(spec.objectives))
         if best is not None:
             for line in at_bounds(spec, best):
@@ -388,12 +395,28 @@ def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None
                        wall_s=time.perf_counter() - t0)
 
 
-def _requeue_running(study) -> int:
-    """``--resume``: the trials a killed process left RUNNING are failed and enqueued again with
-    their parameters and user attributes (trial 0's ``defaults`` included), in their order, as
-    the rest of their round. A trial killed before its round and slot were set gets them here:
-    every running trial belongs to the round in progress (a round is told before the next is
-    asked), and fresh asks take the free slots in trial order."""
+class _Adopted:
+    """A trial a killed process left RUNNING, finished by this one under its own number (its
+    user attributes set through the storage: no sampler runs again for it)."""
+
+    def __init__(self, study, frozen):
+        self._study, self._frozen = study, frozen
+        self.number, self.params = frozen.number, frozen.params
+        self.user_attrs = dict(frozen.user_attrs)
+
+    def set_user_attr(self, key: str, value) -> None:
+        self._study._storage.set_trial_user_attr(self._frozen._trial_id, key, value)
+        self.user_attrs[key] = value
+
+
+def _adopt_running(spec: TuneSpec, study) -> list:
+    """``--resume``: the trials a killed process left RUNNING (Optuna's heartbeat does not
+    cover the journal storage). Every one belongs to the round in progress (a round is told
+    before the next is asked). A trial with all its parameters is finished under its own number,
+    so that the trials asked after it get the numbers, and so the parameters (CMA-ES seeds by
+    the number), of an uninterrupted study; one killed before its round and slot were set gets
+    the round in progress and the next free slot, in trial order. A trial killed inside its ask
+    (a parameter missing) is failed, and its slot asked again."""
     import itertools
 
     from optuna.trial import TrialState
@@ -401,30 +424,32 @@ def _requeue_running(study) -> int:
     trials = study.get_trials(deepcopy=False)
     running = sorted((t for t in trials if t.state == TrialState.RUNNING), key=lambda t: t.number)
     if not running:
-        return 0
-    waiting = [t for t in trials if t.state == TrialState.WAITING]
+        return []
     told = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
-    rounds = {t.user_attrs.get("round") for t in running + waiting} - {None}
+    rounds = {t.user_attrs.get("round") for t in running} - {None}
     r = (min(rounds) if rounds
          else max((t.user_attrs.get("round", -1) for t in told), default=-1) + 1)
-    used = {t.user_attrs.get("slot") for t in told + waiting + running
-            if t.user_attrs.get("round") == r} - {None}
-    free = (j for j in itertools.count() if j not in used)
-    again = {t.user_attrs.get("resumed_from") for t in waiting}
+    whole = [t for t in running if all(p.key in t.params for p in spec.params)]
     for t in running:
-        if t.number not in again:   # not enqueued already by a resume killed in turn
-            attrs = {key: v for key, v in t.user_attrs.items() if key not in ("metrics", "violation")}
-            if attrs.get("round") is None or attrs.get("slot") is None:
-                attrs.update(round=r, slot=next(free))
-            attrs["resumed_from"] = t.number
-            study.enqueue_trial(dict(t.params), user_attrs=attrs)
-        study.tell(t.number, state=TrialState.FAIL)
-    return len(running)
+        if t not in whole:
+            study.tell(t.number, state=TrialState.FAIL)
+    used = {t.user_attrs.get("slot") for t in told + whole if t.user_attrs.get("round") == r} - {None}
+    free = (j for j in itertools.count() if j not in used)
+    adopted = []
+    for t in whole:
+        a = _Adopted(study, t)
+        if a.user_attrs.get("round") is None or a.user_attrs.get("slot") is None:
+            a.set_user_attr("round", r)
+            a.set_user_attr("slot", next(free))
+        a.set_user_attr("resumed", True)
+        adopted.append(a)
+    return adopted
 
 
 def _rounds(spec: TuneSpec, study, seed: int, k: int, total: int, scheduler, workers, progress,
-            bar: bool) -> tuple[int, int]:
-    """Ask, fly and tell rounds until ``total`` trials are told; returns (trials, rounds) flown."""
+            bar: bool, adopted: list) -> tuple[int, int]:
+    """Ask, fly and tell rounds until ``total`` trials are told (the ``adopted`` running trials
+    first, in their round); returns (trials, rounds) flown."""
     import itertools
 
     from tqdm import tqdm
@@ -444,18 +469,21 @@ def _rounds(spec: TuneSpec, study, seed: int, k: int, total: int, scheduler, wor
             done = _finished(study)
             waiting = sorted((t for t in study.get_trials(deepcopy=False) if t.state == TrialState.WAITING),
                              key=lambda t: t.number)
-            if waiting:   # trial 0, or the rest of a round a killed process left unfinished
+            if adopted:
+                r = adopted[0].user_attrs["round"]
+            elif waiting:   # trial 0
                 r = waiting[0].user_attrs.get("round", 0)
             else:
                 r = max((t.user_attrs.get("round", -1) for t in done), default=-1) + 1
             in_round = [t for t in done if t.user_attrs.get("round") == r]
-            n_ask = min(k - len(in_round), total - len(done))
-            if n_ask <= 0:
+            n_ask = min(k - len(in_round) - len(adopted), total - len(done) - len(adopted))
+            if n_ask <= 0 and not adopted:
                 break
-            taken = {t.user_attrs.get("slot") for t in in_round + waiting}
+            taken = {t.user_attrs.get("slot") for t in in_round + waiting + adopted}
             fresh = (j for j in itertools.count() if j not in taken)
-            asked = []
-            for _ in range(n_ask):
+            asked = list(adopted)
+            adopted = []
+            for _ in range(max(n_ask, 0)):
                 # the slot of this ask: a waiting trial's own (asks pop them first, in order)
                 slot = waiting.pop(0).user_attrs.get("slot") if waiting else next(fresh)
                 study.sampler = _sampler(spec, seed, r, k, slot)
@@ -471,16 +499,16 @@ def _rounds(spec: TuneSpec, study, seed: int, k: int, total: int, scheduler, wor
                 t.set_user_attr("metrics", _compact(spec, rows))
                 if vals is None:
                     t.set_user_attr("violation", why)
-                    study.tell(t, state=TrialState.PRUNED)
+                    study.tell(t.number, state=TrialState.PRUNED)
                     pruned += 1
                 else:
-                    study.tell(t, vals if len(vals) > 1 else vals[0])
-            n_flown += n_ask
+                    study.tell(t.number, vals if len(vals) > 1 else vals[0])
+            n_flown += len(asked)
             n_rounds += 1
             shown_bar.set_postfix(pruned=pruned, refresh=False)
-            shown_bar.update(n_ask)
+            shown_bar.update(len(asked))
             if progress is not None:
-                line = _round_line(study, r, n_ask, len(spec.objectives))
+                line = _round_line(study, r, len(asked), len(spec.objectives))
                 shown_bar.write(line, file=sys.stderr) if bar else progress(line)
     finally:
         shown_bar.close()
@@ -627,7 +655,7 @@ def write_outputs(spec: TuneSpec, study, out_dir: Path) -> dict:
         row.update({o.name: v for o, v in zip(spec.objectives, vals)})
         row.update(t.params)
         row["violation"] = t.user_attrs.get("violation", "")
-        row["resumed_from"] = t.user_attrs.get("resumed_from")
+        row["resumed"] = bool(t.user_attrs.get("resumed", False))
         rows.append(row)
     import pandas as pd
 
@@ -666,8 +694,7 @@ def write_outputs(spec: TuneSpec, study, out_dir: Path) -> dict:
 
 
 def defaults_trial(study):
-    """Trial 0, the defaults: the last trial marked ``defaults`` (a resume re-enqueues it when
-    a kill left it running, and the copy is the one told), told ones first."""
+    """Trial 0, the defaults: the trial marked ``defaults`` (a told one before any other)."""
     marked = [t for t in study.get_trials(deepcopy=False) if t.user_attrs.get("defaults")]
     if not marked:
         return None

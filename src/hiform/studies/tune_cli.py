@@ -43,7 +43,7 @@ def command(args) -> int:
              progress=lambda line: print(line, file=sys.stderr, flush=True),
              bar=sys.stderr.isatty() if args.progress is None else args.progress)
     print(f"{s.n_flown} trials flown in {s.n_rounds} rounds in {s.wall_s:.1f} s "
-          f"({s.n_resumed} re-enqueued); {s.n_trials} finished in the study")
+          f"({s.n_resumed} left running by a killed process finished); {s.n_trials} finished in the study")
     if s.best_number is None:
         print("no trial met the constraints")
         return 1
