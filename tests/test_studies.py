@@ -126,7 +126,7 @@ def test_chunk_size_does_not_change_any_result(small_study, tmp_path):
     spec, out = small_study
     other = tmp_path / "one_by_one"
     run_study(spec, other, workers=0, chunk=1)
-    pd.testing.assert_frame_equal(read_results(out), read_results(other))
+    pd.testing.assert_frame_equal(read_results(out), read_results(other), check_exact=True)
 
 
 def test_failed_chunk_keeps_the_schema(tmp_path, monkeypatch):
@@ -160,7 +160,7 @@ values = [1.0, 0.02, 0.9]
     assert ok[0] == "success" and ok[2] == "success"
     # alone, the same runs give the same rows
     run_study(spec, tmp_path / "solo", workers=0, chunk=1)
-    pd.testing.assert_frame_equal(df, read_results(tmp_path / "solo"))
+    pd.testing.assert_frame_equal(df, read_results(tmp_path / "solo"), check_exact=True)
 
 
 def test_show_plot_rerun(small_study, tmp_path, capsys):

@@ -211,16 +211,22 @@ def test_truncated_chunk_reported_then_repaired_by_resume(spec, reference, flown
     _same_table(pd.read_parquet(out).sort_values("index").reset_index(drop=True), reference)
 
 
-def test_bytes_changed_in_place_are_found_by_the_checksum(spec, reference, flown, capsys):
+def test_a_changed_chunk_is_found_by_the_checksum(spec, reference, flown, capsys):
+    """A chunk that still reads as Parquet, with its runs, but other values (a file written over,
+    a flipped bit in a value): only the manifest's SHA-256 tells."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     out = flown
     victim = out / "runs-000000006.parquet"
-    data = bytearray(victim.read_bytes())
-    # a value in the middle of the file: same size, Parquet may still read it
-    data[len(data) // 2] ^= 0x01
-    victim.write_bytes(bytes(data))
+    table = pq.read_table(victim)
+    ke = table.column("KE_max_J").to_pylist()
+    ke[1] *= 1.5
+    pq.write_table(table.set_column(table.schema.get_field_index("KE_max_J"), "KE_max_J",
+                                    pa.array(ke, pa.float64())), victim)
     with pytest.warns(Warning, match="runs-000000006.parquet: damaged"):
         df = read_results(out)
-    assert 6 not in set(df["index"]) and len(df) == N_RUNS - 3
+    assert not {6, 7, 8} & set(df["index"]) and len(df) == N_RUNS - 3
     run_study(spec, out, workers=0, resume=True)
     _same_table(read_results(out), reference)
 
@@ -309,25 +315,34 @@ values = [2, 3, 4, 5]
 
 
 def test_progress_bar_counts_runs_and_failures(spec, tmp_path):
-    p = _hiform("sweep", "run", str(spec), "--out", str(tmp_path / "o"), "--workers", "0", "--chunk", "4",
+    """--progress: runs done of all, the rate, the time left and the failures so far (a run
+    that diverges); without a terminal, and without --progress, nothing on stderr."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[base]\ncontroller = "lqr-i"\nduration_s = 2.0\n"formation.shape" = "chain"\n'
+                   '"formation.n_drones" = 3\n[[axis]]\nparam = "disturbance.force_N"\n'
+                   'values = [0.0, -1e4, -0.5]\n')      # -1e4 N: the drones diverge
+    p = _hiform("sweep", "run", str(bad), "--out", str(tmp_path / "o"), "--workers", "0", "--chunk", "1",
                 "--progress")
     out, err = p.communicate(timeout=180)
     assert p.returncode == 0, err
     last = err.replace("\r", "\n").strip().splitlines()[-1]
-    assert re.search(rf"sweep: 100%.*{N_RUNS}/{N_RUNS} .*run/s.*failed=0", last), err
+    assert re.search(r"sweep: 100%.* 3/3 \[[0-9:]+<00:00, .*run/s, failed=1\]", last), err
     q = _hiform("sweep", "run", str(spec), "--out", str(tmp_path / "q"), "--workers", "0")
     out, err = q.communicate(timeout=180)
     assert q.returncode == 0 and err == "", err        # not a terminal: quiet
 
 
 def test_resume_spreads_its_chunks_over_the_workers(spec, tmp_path):
-    """A resumed study (3 of 12 runs missing, default chunk) still gives each worker chunks of
-    its own: the default chunk counts the missing runs, not the study's."""
+    """A resumed study's default chunk counts its missing runs, not the study's: 20 missing
+    runs of a 400-run study on two workers go in chunks of 3 (not of 50, one worker idle)."""
+    from hiform.studies.spec import study_from_dict
     from hiform.studies.sweep import chunk_size, load_study
 
+    big = study_from_dict({"base": {"duration_s": 1.0},
+                           "axis": [{"param": "plant.mass_kg", "linspace": [0.7, 1.3, 400]}]}, source="t")
+    assert chunk_size(big, 2) == 50 and chunk_size(big, 2, remaining=20) == 3
     study = load_study(spec)
-    assert chunk_size(study, 2) == 2               # 12 runs, 2 workers: 4 chunks a worker at least
-    assert chunk_size(study, 2, remaining=3) == 1
+    assert chunk_size(study, 2) == 2 and chunk_size(study, 2, remaining=3) == 1
     out = tmp_path / "o"
     run_study(spec, out, workers=0, chunk=3)
     for name in ("runs-000000000.parquet", "runs-000000006.parquet", "runs-000000009.parquet"):

@@ -110,7 +110,7 @@ def test_external_scheduler_and_worker_run_the_study(spec, reference, external_c
     text = capsys.readouterr().out
     assert "chunks by worker: ext-worker: 4" in text, text
     # another chunk size, another process: the same table, bit for bit
-    pd.testing.assert_frame_equal(read_results(out), reference)
+    pd.testing.assert_frame_equal(read_results(out), reference, check_exact=True)
 
 
 def _tree(pid: int) -> list[int]:
@@ -170,5 +170,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(spec, reference, tmp_pa
     assert summary.threads and all(t == (1, "1") for t in summary.threads.values()), summary.threads
     after = _files(out)
     assert {k: after[k] for k in done} == done, "a finished chunk file was touched"
-    pd.testing.assert_frame_equal(read_results(out), reference)
-    assert not list(out.glob("_tmp-*"))
+    pd.testing.assert_frame_equal(read_results(out), reference, check_exact=True)
+    # the killed writer's temporary files were removed by the resume, which held the lock
+    assert not list(out.glob("_tmp-*")) and not list(out.glob(".*.part*"))
+    assert not (out / "_lock.json").exists()

@@ -277,7 +277,10 @@ def test_killed_between_a_rounds_asks_resumes_to_the_same_trials(tmp_path, sampl
     assert s.n_resumed == 2 and s.n_trials == 9
     whole = tune(spec, tmp_path / "whole", trials=9, batch=3, outputs=False)
     assert whole.n_resumed == 0
-    assert _trials(out) == _trials(tmp_path / "whole")
+    trials = _trials(out)
+    assert trials == _trials(tmp_path / "whole")
+    # every slot of a round asks with its own seed: no two trials alike
+    assert len({tuple(sorted(p.items())) for p, _, _ in trials.values()}) == len(trials)
 
 
 def test_kill_in_round_0_keeps_the_defaults_trial(tmp_path):
