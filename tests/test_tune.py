@@ -332,3 +332,53 @@ def test_best_on_a_search_bound_is_warned(tmp_path, capsys):
     assert "low = 100" in at_bounds(log, T)[0]
     T.params = {"lqr-i.q_diag.11": 110.0}                    # 1.7 % of the log range
     assert at_bounds(log, T) == []
+
+
+def test_sigterm_ends_a_tune_cleanly_and_progress_bar(tmp_path):
+    """SIGTERM after round 0: exit 143 in one line, the lock released; --resume ends with the
+    uninterrupted trials. --progress draws trials told, pruned so far, rate and time left."""
+    import tomli_w
+
+    d = _spec(base=dict(TINY), startup_trials=2)
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(tomli_w.dumps(d), encoding="utf-8")
+    out = tmp_path / "term"
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"),
+               OPENBLAS_NUM_THREADS="1")
+    code = "import sys; from hiform.cli import main; sys.exit(main())"
+    proc = subprocess.Popen([sys.executable, "-c", code, "tune", str(spec_file), "--out", str(out),
+                             "--trials", "40", "--batch", "2"], env=env, stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        line = ""
+        while not line.startswith("round 0") and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            if not line and proc.poll() is not None:
+                break
+        assert line.startswith("round 0"), line
+        proc.send_signal(signal.SIGTERM)
+        rest = proc.stderr.read()
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    assert proc.returncode == 143, rest
+    assert rest.strip().splitlines()[-1].startswith("hiform: terminated (SIGTERM)"), rest
+    assert "Traceback" not in rest and not (out / "_lock.json").exists()
+    told = len(_trials(out))
+    assert 2 <= told < 40
+    spec = tune_spec_from_dict(d)
+    tune(spec, out, trials=8, batch=2, resume=True, outputs=False)
+    tune(spec, tmp_path / "whole", trials=8, batch=2, outputs=False)
+    assert _trials(out) == _trials(tmp_path / "whole")
+    bar = subprocess.run([sys.executable, "-c", code, "tune", str(spec_file), "--out", str(tmp_path / "bar"),
+                          "--trials", "4", "--batch", "2", "--progress"], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert bar.returncode == 0, bar.stderr
+    import re
+
+    last = [x for x in bar.stderr.replace("\r", "\n").splitlines() if x.startswith("tune:")][-1]
+    assert re.search(r"tune: 100%.* 4/4 \[[0-9:]+<00:00, .*trial/s, pruned=0\]", last), bar.stderr

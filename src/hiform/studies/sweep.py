@@ -388,12 +388,23 @@ def chunk_size(study: Study, workers: int, remaining: int | None = None) -> int:
     return int(k)
 
 
+class _Termination:
+    """SIGTERM's state (:func:`terminate_cleanly`): asked for, and whether the code is where
+    it may stop at once (:func:`interruptible`)."""
+
+    requested = False
+    safe = 0
+
+
 @contextlib.contextmanager
 def terminate_cleanly(what: str = "the finished chunks are kept; --resume goes on"):
     """While the block runs (in the main thread), SIGTERM ends it as an exception would: the
     ``finally`` clauses run (the Dask cluster closed, its processes stopped, the folder's lock
     released) and the process exits with status 143 (128 + SIGTERM), instead of dying at once
-    and leaving its workers' semaphores behind."""
+    and leaving its workers' semaphores behind. It stops at once inside :func:`interruptible`
+    blocks (waiting for runs: nothing is written there), else at the next
+    :func:`stop_if_terminated`, so that no file or journal write is cut in the middle (an
+    exception raised inside Optuna's journal lock left it unreleasable)."""
     import threading
 
     if threading.current_thread() is not threading.main_thread():
@@ -401,15 +412,36 @@ def terminate_cleanly(what: str = "the finished chunks are kept; --resume goes o
         return
 
     def handler(signum, frame):
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)   # one is enough: let the clean-up run
-        print(f"hiform: terminated (SIGTERM): {what}", file=sys.stderr, flush=True)
-        raise SystemExit(128 + signal.SIGTERM)
+        if not _Termination.requested:
+            print(f"hiform: terminated (SIGTERM): {what}", file=sys.stderr, flush=True)
+        _Termination.requested = True
+        if _Termination.safe:
+            raise SystemExit(128 + signal.SIGTERM)
 
     previous = signal.signal(signal.SIGTERM, handler)
+    _Termination.requested, _Termination.safe = False, 0
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        _Termination.requested, _Termination.safe = False, 0
+
+
+@contextlib.contextmanager
+def interruptible():
+    """A block SIGTERM may end at once (:func:`terminate_cleanly`): one that writes nothing."""
+    stop_if_terminated()
+    _Termination.safe += 1
+    try:
+        yield
+    finally:
+        _Termination.safe -= 1
+
+
+def stop_if_terminated() -> None:
+    """End here (status 143) if SIGTERM came while the code could not stop."""
+    if _Termination.requested:
+        raise SystemExit(128 + signal.SIGTERM)
 
 
 def dry_run(spec: str | Path | Study, *, chunk: int | None = None, workers: int | None = None) -> str:
@@ -621,8 +653,10 @@ def run_study(spec: str | Path | Study, out_dir: str | Path, *, scheduler: str |
         try:
             if chunks and scheduler is None and nw == 0:
                 for c in chunks:
-                    table, info = run_chunk(study, c.indices)
+                    with interruptible():
+                        table, info = run_chunk(study, c.indices)
                     finished(c, table, info)
+                    stop_if_terminated()
             elif chunks:
                 _run_dask(study, chunks, scheduler, nw, finished)
         finally:
@@ -654,33 +688,37 @@ def _run_dask(study: Study, chunks: list[Chunk], scheduler: str | None, workers:
     try:
         # The study travels once to every worker, not with every task.
         [study_f] = client.scatter([study], broadcast=True, hash=False)
-        # Chunks are handed out as workers free up (two in flight per worker): submitted all at
-        # once, tasks that depend on the scattered study were placed on the workers up front,
-        # and a resumed study's chunks went 2 : 52 to two workers.
-        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+        # Chunks are handed out as workers free up (two in flight per worker, the workers
+        # counted again at each completion, so that workers that join later get theirs), not
+        # placed on the workers all at once when the study starts.
         pending = list(reversed(chunks))
         futures: dict = {}
 
-        def submit_next(ac=None):
+        def in_flight() -> int:
+            return 2 * max(1, len(client.scheduler_info().get("workers", {})))
+
+        def submit_next():
             c = pending.pop()
             fut = client.submit(run_chunk, study_f, c.indices, key=f"hiform-chunk-{c.first}-{id(c)}",
                                 pure=False)
             futures[fut] = c
-            if ac is not None:
-                ac.add(fut)
             return fut
 
-        first = [submit_next() for _ in range(min(len(pending), 2 * n_workers))]
-        ac = as_completed(first)
-        for fut in ac:
+        ac = as_completed([submit_next() for _ in range(min(len(pending), in_flight()))])
+        while True:
+            with interruptible():      # waiting: SIGTERM may stop here at once
+                fut = next(ac, None)
+            if fut is None:
+                break
             c = futures.pop(fut)
-            if pending:
-                submit_next(ac)
+            while pending and len(futures) < in_flight():
+                ac.add(submit_next())
             try:
                 table, info = fut.result()
             except Exception as exc:  # noqa: BLE001 - a worker that died with the task, say
                 table, info = _failed_table(study, c, exc), {"worker": "?", "runs": len(c.indices)}
             finished(c, table, info)
+            stop_if_terminated()
     finally:
         client.close()
         if cluster is not None:

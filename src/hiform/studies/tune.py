@@ -452,6 +452,8 @@ def _rounds(spec: TuneSpec, study, seed: int, k: int, total: int, scheduler, wor
     first, in their round); returns (trials, rounds) flown."""
     import itertools
 
+    from hiform.studies.sweep import interruptible, stop_if_terminated
+
     from tqdm import tqdm
 
     from optuna.trial import TrialState
@@ -493,7 +495,8 @@ def _rounds(spec: TuneSpec, study, seed: int, k: int, total: int, scheduler, wor
                     t.set_user_attr("slot", slot)
                 asked.append(t)
             values = [[t.params[p.key] for p in spec.params] for t in asked]
-            results = evaluate_round(spec, values, client)
+            with interruptible():      # flying: SIGTERM may stop here at once
+                results = evaluate_round(spec, values, client)
             for t, rows in zip(asked, results):
                 vals, why = trial_values(spec, rows)
                 t.set_user_attr("metrics", _compact(spec, rows))
@@ -510,6 +513,7 @@ def _rounds(spec: TuneSpec, study, seed: int, k: int, total: int, scheduler, wor
             if progress is not None:
                 line = _round_line(study, r, len(asked), len(spec.objectives))
                 shown_bar.write(line, file=sys.stderr) if bar else progress(line)
+            stop_if_terminated()
     finally:
         shown_bar.close()
         if client is not None:
