@@ -154,6 +154,18 @@ def test_lock_in_one_process_and_a_dead_writers_lock(tmp_path, capsys):
     assert json.loads((out / LOCK_FILE).read_text())["host"] == "elsewhere.example"
 
 
+def test_a_refused_study_leaves_no_folder(tmp_path):
+    from hiform.studies.tune import tune
+    from hiform.studies.tune_spec import tune_spec_from_dict
+
+    spec = tune_spec_from_dict({"seed": 1, "base": {"controller": "lqr-i", "duration_s": 2.0},
+                                "param": [{"key": "lqr-i.q_diag.11", "low": 100.0, "high": 3e4}],
+                                "objective": [{"metric": "t_PE_s"}]})
+    with pytest.raises(ConfigError, match="nothing to resume"):
+        tune(spec, tmp_path / "none", resume=True, outputs=False)
+    assert not (tmp_path / "none").exists()
+
+
 def test_tune_refuses_a_second_writer(tmp_path):
     from hiform.studies.tune import tune
     from hiform.studies.tune_spec import tune_spec_from_dict
@@ -258,6 +270,17 @@ def test_killed_writers_temporary_file_is_not_a_result(spec, reference, flown):
     _same_table(pd.read_parquet(out).sort_values("index").reset_index(drop=True), reference)
     run_study(spec, out, workers=0, resume=True)
     assert not half.exists()
+
+
+def test_line_plot_says_how_it_combines_runs(spec, flown, tmp_path):
+    from hiform.studies.plot import how, plot_study
+
+    df = read_results(flown)
+    ok = df[df["status"] == "success"]
+    text = how(df, "plant.mass_kg", None, ok, "KE_max_J")
+    assert text == ("mean of the 1 finite value(s) at each plant.mass_kg value (other axes and "
+                    "replicates pooled); band: their minimum to maximum")
+    assert plot_study(flown, "plant.mass_kg", "KE_max_J", out=tmp_path / "p.png").stat().st_size > 1000
 
 
 # ------------------------------------------------------------------ SIGTERM

@@ -169,6 +169,7 @@ def folder_lock(out_dir: str | Path, command: str) -> Iterator[FolderLock]:
     """Hold the lock of ``out_dir`` (created if need be) for the block; a second writer gets a
     one-line :class:`ConfigError`. A note about a dead writer's lock taken over goes to stderr."""
     out_dir = Path(out_dir)
+    created = not out_dir.exists()
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
@@ -179,10 +180,15 @@ def folder_lock(out_dir: str | Path, command: str) -> Iterator[FolderLock]:
     lock = _acquire(path, me) if fcntl is not None else _acquire_exclusive(path, me)
     if lock.note:
         print(f"hiform: note: {lock.note}", file=sys.stderr, flush=True)
+    ok = False
     try:
         yield lock
+        ok = True
     finally:
         lock.release()
+        if created and not ok:   # refused before it wrote anything: leave no empty folder
+            with contextlib.suppress(OSError):
+                out_dir.rmdir()
 
 
 # ------------------------------------------------------------------ the manifest
