@@ -305,14 +305,11 @@ class Listing:
                   "and its runs flown again)")
 
 
-def _read_chunk(data: bytes, names: list[str] | None):
+def _read_chunk(data: bytes, names: list[str] | None = None):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pq.read_table(pa.BufferReader(data))
-    if names is not None and table.schema.names != names:
-        raise ValueError("its columns are not the study's")
-    return table
+    return pq.read_table(pa.BufferReader(data))
 
 
 def check_chunks(out_dir: str | Path, columns: list[str] | None = None, n_runs: int | None = None) -> Listing:
@@ -334,10 +331,14 @@ def check_chunks(out_dir: str | Path, columns: list[str] | None = None, n_runs: 
             out.problems[name] = "damaged (its bytes are not those the manifest lists)"
             continue
         try:
-            table = _read_chunk(data, columns)
+            table = _read_chunk(data, None)
             idx = table.column("index").to_numpy()
         except Exception as exc:  # noqa: BLE001 - ArrowInvalid, OSError, ...: a damaged file
             out.problems[name] = "damaged (" + " ".join(f"{type(exc).__name__}: {exc}".split())[:160] + ")"
+            continue
+        if columns is not None and table.schema.names != columns:
+            out.problems[name] = ("its columns are not the study's (written by another version of "
+                                  "hiform?)")
             continue
         if (len(np.unique(idx)) != len(idx) or (n_runs is not None and len(idx)
                                                 and (idx.min() < 0 or idx.max() >= n_runs))):
