@@ -93,7 +93,7 @@ def reference(spec, tmp_path_factory) -> pd.DataFrame:
 
 # ------------------------------------------------------------------ one writer per folder
 @pytest.mark.parametrize("first, second", [("run", "resume"), ("resume", "run"), ("run", "run")])
-def test_two_writers_on_one_folder_one_is_refused(spec, reference, tmp_path, first, second):
+def test_two_writers_on_one_folder_one_is_refused(spec, reference, tmp_path, first, second, capsys):
     """A sweep and a --resume (or two sweeps) on one folder at once: the second is refused in
     one line, exit 2, touching nothing; the first finishes with every run once, equal to an
     uninterrupted run's table. The first is stopped (SIGSTOP) while it holds the folder, so
@@ -116,6 +116,9 @@ def test_two_writers_on_one_folder_one_is_refused(spec, reference, tmp_path, fir
         assert b_err.count("\n") == 1 and b_err.startswith("hiform: error: "), b_err
         assert "in use by another writer" in b_err and f"pid {a.pid}" in b_err, b_err
         assert sorted(p.name for p in out.iterdir()) == before    # nothing touched
+        assert main(["sweep", "show", str(out)]) == 0              # a reader is no writer
+        shown_text = capsys.readouterr().out
+        assert f"to go: a writer is at work, pid {a.pid} on host" in shown_text, shown_text
         os.kill(a.pid, signal.SIGCONT)
         a_out, a_err = a.communicate(timeout=120)
     finally:
@@ -126,6 +129,8 @@ def test_two_writers_on_one_folder_one_is_refused(spec, reference, tmp_path, fir
     _same_table(df, reference)
     assert not (out / LOCK_FILE).exists()
     assert not [p for p in out.iterdir() if ".part" in p.name or p.name.startswith("_tmp")]
+    assert main(["sweep", "show", str(out)]) == 0
+    assert f"{N_RUNS} of {N_RUNS} runs finished" in capsys.readouterr().out
 
 
 def test_lock_in_one_process_and_a_dead_writers_lock(tmp_path, capsys):

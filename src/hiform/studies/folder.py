@@ -39,7 +39,7 @@ import numpy as np
 
 from hiform.errors import ConfigError
 
-__all__ = ["LOCK_FILE", "MANIFEST_FILE", "FolderLock", "folder_lock", "Listing", "check_chunks",
+__all__ = ["LOCK_FILE", "MANIFEST_FILE", "FolderLock", "folder_lock", "current_writer", "Listing", "check_chunks",
            "append_manifest", "rewrite_manifest", "set_aside", "ranges_of", "indices_of"]
 
 LOCK_FILE = "_lock.json"
@@ -189,6 +189,32 @@ def folder_lock(out_dir: str | Path, command: str) -> Iterator[FolderLock]:
         if created and not ok:   # refused before it wrote anything: leave no empty folder
             with contextlib.suppress(OSError):
                 out_dir.rmdir()
+
+
+def current_writer(out_dir: str | Path) -> dict | None:
+    """The holder of ``out_dir``'s lock (host, pid, command, start) while a writer is at work
+    there, else None (a lock file a dead writer left is no writer)."""
+    path = Path(out_dir) / LOCK_FILE
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        if fcntl is None:  # pragma: no cover
+            h = _read_holder(fd)
+            return h if h.get("host") == socket.gethostname() and _alive(h.get("pid", -1)) else None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return _read_holder(fd) or {"host": "?", "pid": "?"}
+        return None
+    finally:
+        os.close(fd)
+
+
+def writer_text(h: dict) -> str:
+    """A lock holder in words."""
+    return _holder_text(h)
 
 
 # ------------------------------------------------------------------ the manifest

@@ -66,9 +66,15 @@ def show(out_dir: str | Path) -> str:
     probability with a 95 % Wilson interval per controller, and the worst runs."""
     study = read_spec(out_dir)
     df = read_results(out_dir)
+    from hiform.studies.folder import current_writer, writer_text
+
     n, total = len(df), study.n_runs
-    lines = [f"{out_dir}: {n} of {total} runs finished"
-             + ("" if n == total else f" ({total - n} missing: hiform sweep run --resume)")]
+    writer = current_writer(out_dir)
+    if writer is not None:
+        todo = f" ({total - n} to go: a writer is at work, {writer_text(writer)})"
+    else:
+        todo = f" ({total - n} missing: hiform sweep run --resume)"
+    lines = [f"{out_dir}: {n} of {total} runs finished" + ("" if n == total else todo)]
     if study.description:
         lines.append(f"  {study.description}")
     status = df["status"].value_counts().to_dict()
