@@ -144,6 +144,26 @@ def test_failed_chunk_keeps_the_schema(tmp_path, monkeypatch):
     assert df["KE_max_J"].isna().all()
 
 
+def test_runs_in_error_make_sweep_run_exit_2_saying_how_many_and_why(tmp_path, monkeypatch, capsys):
+    import hiform.studies.sweep as sw
+
+    spec = write(tmp_path, SMALL)
+    real = sw.batch_args
+
+    def boom_on_3(study, indices):
+        if 3 in list(indices):
+            raise RuntimeError("engine went away")
+        return real(study, indices)
+    monkeypatch.setattr(sw, "batch_args", boom_on_3)
+    out = tmp_path / "out"
+    assert main(["sweep", "run", str(spec), "--out", str(out), "--workers", "0", "--chunk", "1"]) == 2
+    captured = capsys.readouterr()
+    assert captured.err == (f"hiform: error: 1 of 8 runs ended in error (runs 3): 1 x RuntimeError: "
+                            f"engine went away; their rows are in {out} (hiform sweep show {out})\n")
+    assert "8 runs in 8 chunks" in captured.out      # the summary first, on stdout
+    assert len(read_results(out)) == 8
+
+
 def test_diverged_run_is_data_and_the_others_fly(tmp_path):
     text = """
 [base]

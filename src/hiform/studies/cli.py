@@ -87,6 +87,12 @@ def command(args) -> int:
               f"({s.runs_per_s:.1f} runs/s); {s.failures} not successful; "
               f"{s.n_done_before} finished before; chunks by worker: {where}")
         print(f"results in {args.out} (pandas.read_parquet); hiform sweep show {args.out}")
+        from hiform.studies.read import errors_line
+
+        line = errors_line(args.out)
+        if line:
+            print(f"hiform: error: {line}", file=sys.stderr)
+            return 2
         return 0
     if which == "show":
         from hiform.studies.read import show

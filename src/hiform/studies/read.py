@@ -12,7 +12,7 @@ import numpy as np
 from hiform.errors import ConfigError, HiformWarning
 from hiform.studies.sweep import METRICS, param_columns, read_results, read_spec
 
-__all__ = ["wilson_interval", "failed", "show", "rerun", "worst_cases"]
+__all__ = ["wilson_interval", "failed", "show", "rerun", "worst_cases", "errors_line"]
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -35,6 +35,25 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 def failed(df):
     """A run failed when it did not succeed (diverged, error) or did not end settled."""
     return (df["status"] != "success") | ~df["settled"].astype(bool)
+
+
+def errors_line(out_dir: str | Path) -> str:
+    """One line saying how many runs of a study ended in ``error`` (they could not be set up
+    or raised) and why, the commonest reasons first; '' when none did."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")   # a damaged chunk was said already
+        df = read_results(out_dir)
+    bad = df[df["status"] == "error"]
+    if bad.empty:
+        return ""
+    reasons = bad["message"].fillna("").value_counts()
+    why = "; ".join(f"{n} x {text[:120]}" for text, n in reasons.head(2).items())
+    more = f"; and {len(reasons) - 2} other reasons" if len(reasons) > 2 else ""
+    return (f"{len(bad)} of {len(df)} runs ended in error (runs "
+            f"{', '.join(str(i) for i in bad['index'].head(5))}{', ...' if len(bad) > 5 else ''}): "
+            f"{why}{more}; their rows are in {out_dir} (hiform sweep show {out_dir})")
 
 
 def _fmt(v) -> str:
