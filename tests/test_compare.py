@@ -30,6 +30,11 @@ def softer():
     params[4] = 2.0          # kp_z
     return FunctionController(law=pd_law_compiled, params=params, name="softer pd")
 
+def sluggish():
+    params = list(PD_PARAMS)
+    params[4] = 0.02         # kp_z: the climb takes minutes, the 25 s step ends unsettled
+    return FunctionController(law=pd_law_compiled, params=params, name="sluggish pd")
+
 def broken():
     raise RuntimeError("no gains")
 
@@ -82,8 +87,12 @@ def test_ranking_and_pairs_follow_the_numbers(three):
     runs = data["runs"]
     ke = {k: runs[f"{k}/step"]["metrics"]["KE_max_J"] for k in data["controllers"]}
     rows = data["ranking"]["peak_energy"]["by_where"]["step"]
-    assert [r["controller"] for r in rows] == sorted(ke, key=ke.get)
-    assert [r["rank"] for r in rows] == [1, 2, 3]
+    # both PDs' level-4 drones are still moving at 25 s: unsettled, so they share the last rank
+    # whatever their numbers, marked; LQR-I is ranked on its own
+    assert [runs[f"{k}/step"]["outcome"] for k in ke] == ["settled", "unsettled", "unsettled"]
+    assert [(r["controller"], r["rank"], r["marked"]) for r in rows] == [
+        ("lqr-i", 1, False), ("custom-pd", 2, True), ("softer-pd", 2, True)]
+    assert [r["measured"] for r in rows] == [ke["lqr-i"], ke["custom-pd"], ke["softer-pd"]]
     assert set(data["ranking"]["robustness"]["by_where"]) == {"mass-mismatch"}
     assert len(data["pairwise"]) == 3
     pair = data["pairwise"][0]
@@ -177,7 +186,7 @@ def test_bad_input_exits_2_with_one_line(args, words, factory_file, tmp_path, ca
 def _run(ctrl, ke, tp, sep, cost, case="nominal", err_pct=None, status="success"):
     rec = {"controller": ctrl, "reference": "step", "case": case, "status": status,
            "metrics": {"KE_max_J": ke, "t_PE_s": tp, "min_separation_m": {"distance_m": sep},
-                       "cost": {"swarm_total": cost}}}
+                       "tracking_cost": {"swarm_total": cost}}}
     if err_pct is not None:
         rec["robustness"] = {"per_drone": {"L": {"final_error_pct": err_pct},
                                            "f1": {"final_error_pct": -err_pct / 2}}}
@@ -197,15 +206,56 @@ def test_ranks_ties_and_missing_numbers_by_hand():
     assert ranks["settling"] == {"a": 1, "b": 1, "c": 3}
     assert ranks["peak_energy"] == {"a": 1, "c": 2, "b": 3}
     assert ranks["separation"] == {"b": 1, "c": 2, "a": 3}
-    assert ranks["cost"] == {"c": 1, "a": 2, "b": 2}
+    assert ranks["tracking_cost"] == {"c": 1, "a": 2, "b": 2}
     assert ranks["robustness"] == {"a": 1, "b": 2, "c": 3}      # the diverged run ranks last
     assert r["peak_energy"]["mean_rank"] == {"a": 1.0, "b": 3.0, "c": 2.0}
     pairs = compare_pairs(runs, ["a", "b", "c"], ["step"], ["nominal", "disturbance"])
     ab = pairs[0]
     assert [(row["criterion"], row["better"]) for row in ab["rows"]] == [
-        ("settling", None), ("peak_energy", "a"), ("separation", "b"), ("cost", None),
+        ("settling", None), ("peak_energy", "a"), ("separation", "b"), ("tracking_cost", None),
         ("robustness", "a")]
     assert (ab["a_better"], ab["b_better"], ab["ties"]) == (2, 1, 2)
     assert ab["indices"]["step"]["E_KE_pct"] == pytest.approx(100 * (40 - 50) / 90, rel=1e-12, abs=0)
     assert "step" not in pairs[1]["indices"]                    # c has no t_PE
     assert [c.key for c in CRITERIA] == list(r)
+
+
+def test_an_unsettled_run_ranks_last_and_is_marked_by_hand():
+    runs = {"a/step": _run("a", 40.0, 7.0, 0.60, 100.0),
+            "b/step": _run("b", 10.0, 3.0, 0.90, 10.0),           # best numbers, but unsettled
+            "c/step": _run("c", 45.0, 7.5, 0.70, 90.0)}
+    runs["b/step"]["outcome"] = "unsettled"
+    runs["c/step"]["outcome"] = "settled"
+    r = rank_controllers(runs, ["a", "b", "c"], ["step"], ["nominal"])
+    for crit, v in r.items():
+        rows = {e["controller"]: e for e in v["by_where"]["step"]}
+        assert rows["b"]["rank"] == 3 and rows["b"]["marked"] and rows["b"]["value"] is None, crit
+        assert rows["b"]["outcome"] == "unsettled" and rows["b"]["measured"] is not None
+        assert not rows["a"]["marked"] and not rows["c"]["marked"]
+    crashed = dict(runs, **{"a/step": dict(runs["a/step"], outcome="crashed")})
+    r = rank_controllers(crashed, ["a", "b", "c"], ["step"], ["nominal"])
+    assert [(e["controller"], e["rank"]) for e in r["peak_energy"]["by_where"]["step"]] == \
+        [("c", 1), ("a", 2), ("b", 2)]                           # both unranked runs share last
+    pairs = compare_pairs(runs, ["a", "b"], ["step"], ["nominal"])
+    assert all(row["better"] == "a" and row["b_outcome"] == "unsettled" for row in pairs[0]["rows"])
+    assert pairs[0]["indices"]["step"]["b_outcome"] == "unsettled"  # its energy index is marked
+
+
+def test_compare_ranks_an_unsettled_controller_last_and_marks_it(factory_file, tmp_path):
+    report = compare(["lqr-i", f"{factory_file}:sluggish"], references="step", cases="nominal",
+                     out_dir=tmp_path, jobs=1)
+    data = json.loads((tmp_path / "metrics.json").read_text())
+    slow = data["runs"]["sluggish-pd/step"]
+    assert slow["status"] == "success" and slow["outcome"] == "unsettled" and slow["outcome_reason"]
+    assert data["runs"]["lqr-i/step"]["outcome"] == "settled"
+    # its peak energy is far below LQR-I's: ranked on its number it would come first
+    assert slow["metrics"]["KE_max_J"] < data["runs"]["lqr-i/step"]["metrics"]["KE_max_J"]
+    for crit, v in data["ranking"].items():
+        rows = {e["controller"]: e for e in v["by_where"]["step"]}
+        assert rows["sluggish-pd"]["rank"] == 2 and rows["sluggish-pd"]["marked"], crit
+        assert rows["lqr-i"]["rank"] == 1 and not rows["lqr-i"]["marked"], crit
+    text = report.read_text()
+    ke = f"{slow['metrics']['KE_max_J']:.4f} **unsettled** (2)"
+    assert f"| sluggish-pd | 2.00 | {ke} |" in text
+    assert "| sluggish-pd | `" in text and "0/1 (sluggish-pd/step **unsettled**)" in text
+    assert "| step change | sluggish-pd **unsettled** |" in text

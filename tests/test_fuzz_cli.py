@@ -43,13 +43,15 @@ def mutated_files(draw):
 
 
 def _one_line_or_ok(code, err):
-    # 1: a run that diverged (not bad input), which says so in one line too.
-    assert code in (0, 2) or (code == 1 and "diverged" in err), (code, err)
+    # 0 settled, 2 bad input; a run that ended otherwise (hiform.result.EXIT_STATUS: 1 diverged,
+    # 3 unsettled, 4 crashed) is not bad input and says its outcome in one line too.
+    outcomes = {1: "diverged", 3: "unsettled", 4: "crashed"}
+    assert code in (0, 2) or (code in outcomes and f"hiform: {outcomes[code]}:" in err), (code, err)
     assert "Traceback" not in err
-    if code in (1, 2):
+    if code in (1, 2, 4):
         lines = err.strip().splitlines()
         assert len(lines) == 1 and len(lines[0]) < 500, err
-        assert "error" in lines[0] or "diverged" in lines[0], err
+        assert "error" in lines[0] or outcomes.get(code, "?") in lines[0], err
 
 
 @settings(max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -94,6 +96,43 @@ def command_lines(draw):
 @settings(max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(command_lines())
 def test_random_command_lines_run_or_fail_in_one_line(capsys, args):
+    t0 = time.perf_counter()
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse
+        code = exc.code
+    captured = capsys.readouterr()
+    err = "\n".join(line for line in captured.err.splitlines() if "warning" not in line)
+    _one_line_or_ok(code, err)
+    assert time.perf_counter() - t0 < 60, args
+
+
+SAMPLED_ARGS = {  # the sampled-data mode's options (hiform.network.cli_args)
+    "--rate-hz": ["100", "50", "1000", "3", "0", "-1", "nan", "inf", "1e9", "1e300", "x"],
+    "--link-rate-hz": ["50", "30", "0", "-5", "nan", "x"],
+    "--latency-ms": ["0", "20", "-1", "nan", "inf", "3.7e6", "x"],
+    "--jitter-ms": ["0", "5", "-1", "nan", "x"],
+    "--loss": ["0", "0.2", "1", "1.5", "-0.1", "nan", "x"],
+    "--burst": ["0.1:0.5", "0.1:", ":", "2:0.5", "0.1:0.5:0.9", "0.1:0.5:0.9:1", "x"],
+    "--timeout-s": ["0.5", "inf", "0", "-1", "nan", "x"],
+    "--fault": ["f4@0.1", "f4@0.1:motor-off", "f4@5", "f4@-1", "zz@0.1", "f4", "f4@x", "f4@0.1:boom", "L@0.1"],
+    "--seed": ["0", "7", "-1", "x"],
+}
+
+
+@st.composite
+def sampled_command_lines(draw):
+    args = ["run", "--duration", "0.3", "--rate-hz", "100"]
+    for flag in draw(st.lists(st.sampled_from(sorted(SAMPLED_ARGS)), unique=True, max_size=4)):
+        args += [flag, draw(st.sampled_from(SAMPLED_ARGS[flag]))]
+    return args + ["--json"]
+
+
+@pytest.mark.filterwarnings("ignore::hiform.errors.HiformWarning")
+@settings(max_examples=MAX_EXAMPLES // 2, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(sampled_command_lines())
+def test_random_sampled_command_lines_run_or_fail_in_one_line(capsys, args):
     t0 = time.perf_counter()
     try:
         code = main(args)
