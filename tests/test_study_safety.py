@@ -410,13 +410,14 @@ def _shipped_commands() -> list[tuple[str, str]]:
                 if cmd:
                     out.append((str(f.relative_to(root)), cmd))
     for f in [*sorted((root / "docs").rglob("*.md")), root / "README.md"]:
-        fenced = False
+        fenced = shell = False
         for line in f.read_text(encoding="utf-8").splitlines():
             if line.lstrip().startswith("```"):
                 fenced = not fenced
+                shell = fenced and line.strip()[3:].strip() in ("", "bash", "sh", "shell", "console")
                 continue
             text = line.strip().removeprefix("$ ")
-            if fenced and re.match(rf"hiform\s+{_SUBCOMMANDS}\b", text):
+            if shell and re.match(rf"hiform\s+{_SUBCOMMANDS}\b", text):
                 cmd = _clean(text)
                 if cmd:
                     out.append((str(f.relative_to(root)), cmd))
