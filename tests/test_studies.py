@@ -194,8 +194,14 @@ def test_show_plot_rerun(small_study, tmp_path, capsys):
     assert (tmp_path / "map.png").stat().st_size > 1000
     pd.read_parquet(out)  # the plots in DIR/_plots do not disturb the reader
     assert main(["sweep", "plot", str(out), "--x", "nope", "--metric", "KE_max_J"]) == 2
-    assert main(["sweep", "rerun", str(out), "--index", "5", "--out", str(tmp_path / "r5")]) == 0
-    assert "as in the study" in capsys.readouterr().out
+    # rerun exits with its outcome's status, as hiform run does (these 1 s runs do not settle)
+    from hiform.result import EXIT_STATUS, Outcome
+
+    row = read_results(out).set_index("index").loc[5]
+    assert main(["sweep", "rerun", str(out), "--index", "5", "--out", str(tmp_path / "r5")]) \
+        == EXIT_STATUS[Outcome(row["outcome"])]
+    text = capsys.readouterr().out
+    assert "as in the study" in text and f"run 5: {row['outcome']} ({row['outcome_reason']})" in text
     assert (tmp_path / "r5" / "result.npz").exists()
     assert main(["sweep", "rerun", str(out), "--index", "99", "--out", str(tmp_path / "r")]) == 2
 

@@ -212,10 +212,13 @@ def test_truncated_chunk_reported_then_repaired_by_resume(spec, reference, flown
                  "--out", str(tmp_path / "m.png")]) == 0
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "damaged" in err, err
-    assert main(["sweep", "rerun", str(out), "--index", "4", "--out", str(tmp_path / "r4")]) == 0
+    from hiform.result import EXIT_STATUS, Outcome
+
+    status = main(["sweep", "rerun", str(out), "--index", "4", "--out", str(tmp_path / "r4")])
     captured = capsys.readouterr()
     assert captured.err.count("\n") == 1 and "damaged" in captured.err, captured.err
-    assert json.loads((tmp_path / "r4" / "summary.json").read_text())["index"] == 4
+    summary = json.loads((tmp_path / "r4" / "summary.json").read_text())
+    assert summary["index"] == 4 and status == EXIT_STATUS[Outcome(summary["outcome"])]
     # --resume: set aside (kept, under a name Parquet readers skip) and flown again
     damaged = victim.read_bytes()
     s = run_study(spec, out, workers=0, resume=True)
@@ -342,11 +345,12 @@ values = [2, 3, 4, 5]
     assert "4 chunks of 1 run each" in capsys.readouterr().out
 
 
-def test_progress_bar_counts_runs_and_failures(spec, tmp_path):
-    """--progress: runs done of all, the rate, the time left and the failures so far (a run
-    that diverges); without a terminal, and without --progress, nothing on stderr."""
+def test_progress_bar_counts_runs_and_failures(spec, tmp_path, capsys):
+    """--progress: runs done of all, the rate, the time left and the failures so far (runs
+    whose outcome is not settled: here the one that diverges; 25 s: the others settle); without
+    a terminal, and without --progress, nothing on stderr."""
     bad = tmp_path / "bad.toml"
-    bad.write_text('[base]\ncontroller = "lqr-i"\nduration_s = 2.0\n"formation.shape" = "chain"\n'
+    bad.write_text('[base]\ncontroller = "lqr-i"\nduration_s = 25.0\n"formation.shape" = "chain"\n'
                    '"formation.n_drones" = 3\n[[axis]]\nparam = "disturbance.force_N"\n'
                    'values = [0.0, -1e4, -0.5]\n')      # -1e4 N: the drones diverge
     p = _hiform("sweep", "run", str(bad), "--out", str(tmp_path / "o"), "--workers", "0", "--chunk", "1",
@@ -355,6 +359,16 @@ def test_progress_bar_counts_runs_and_failures(spec, tmp_path):
     assert p.returncode == 0, err
     last = err.replace("\r", "\n").strip().splitlines()[-1]
     assert re.search(r"sweep: 100%.* 3/3 \[[0-9:]+<00:00, .*run/s, failed=1\]", last), err
+    # the rows carry the outcome, and show counts the runs by it, with the commonest reason
+    df = read_results(tmp_path / "o")
+    assert list(df["outcome"]) == ["settled", "diverged", "settled"]
+    assert df.loc[1, "outcome_reason"] == df.loc[1, "message"] and "diverged at t =" in df.loc[1, "message"]
+    assert df.loc[0, "outcome_reason"].startswith("settled (t_PE = ")
+    assert main(["sweep", "show", str(tmp_path / "o")]) == 0
+    text = capsys.readouterr().out
+    assert "  outcome: settled 2, diverged 1\n" in text
+    assert f"    diverged: 1 x {df.loc[1, 'outcome_reason']}\n" in text
+    assert "  lqr-i: 1 of 3 runs, p = 0.333" in text
     q = _hiform("sweep", "run", str(spec), "--out", str(tmp_path / "q"), "--workers", "0")
     out, err = q.communicate(timeout=180)
     assert q.returncode == 0 and err == "", err        # not a terminal: quiet

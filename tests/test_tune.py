@@ -17,7 +17,9 @@ from hiform.cli import main  # noqa: E402
 from hiform.studies.tune import evaluate_round, tune  # noqa: E402
 from hiform.studies.tune_spec import tune_spec_from_dict  # noqa: E402
 
-CHAIN = {"controller": "lqr-i", "reference": "step", "duration_s": 10.0,
+# long enough to settle: a trial whose outcome is not settled is pruned (a 3-drone chain needs
+# 25 s, 2 drones 15 s, by hiform.outcome's settling)
+CHAIN = {"controller": "lqr-i", "reference": "step", "duration_s": 25.0,
          "formation.shape": "chain", "formation.n_drones": 3}
 Z_WEIGHT = {"key": "lqr-i.q_diag.11", "low": 100.0, "high": 30000.0, "log": True}
 
@@ -127,7 +129,7 @@ def test_cli_writes_gains_that_run_accepts(tmp_path, capsys):
     the re-flown trial's metrics; best.json has the control cost; both figures are written."""
     import tomli_w
 
-    base = {"controller": "lqr-i", "reference": "step", "duration_s": 6.0}
+    base = {"controller": "lqr-i", "reference": "step", "duration_s": 25.0}
     d = {"seed": 4, "sampler": "nsga2", "base": base, "param": [dict(Z_WEIGHT)],
          "objective": [{"name": "settling", "metric": "t_PE_s"},
                        {"name": "cost", "metric": "control_cost"}]}
@@ -141,7 +143,7 @@ def test_cli_writes_gains_that_run_accepts(tmp_path, capsys):
     step = best["scenarios"]["step"]
     assert step["control_cost"]["total"] > 0 and step["status"] == "success"
     capsys.readouterr()
-    assert main(["run", "--controller", "lqr-i", "--duration", "6", "--gains",
+    assert main(["run", "--controller", "lqr-i", "--duration", "25", "--gains",
                  str(out / "best_gains.toml"), "--json"]) == 0
     ran = json.loads(capsys.readouterr().out)
     assert ran["KE_max_J"] == pytest.approx(step["KE_max_J"], rel=1e-12, abs=0.0)
@@ -158,6 +160,23 @@ def test_constraint_violations_are_pruned(tmp_path, capsys):
     assert "no trial met the constraints" in capsys.readouterr().out
     trials = _trials(tmp_path / "o")
     assert {s for _, _, s in trials.values()} == {"PRUNED"}
+
+
+def test_any_outcome_but_settled_is_infeasible(tmp_path, capsys):
+    """Runs too short to settle (4 s): every trial is pruned with its outcome and reason, and
+    the tuner picks nothing (exit 1), instead of ranking runs that never settled."""
+    import tomli_w
+
+    d = _spec(base=dict(TINY, duration_s=4.0), objective=[{"metric": "KE_max_J"}])
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(tomli_w.dumps(d), encoding="utf-8")
+    assert main(["tune", str(spec_file), "--out", str(tmp_path / "o"), "--trials", "3", "--batch", "3"]) == 1
+    assert "no trial met the constraints" in capsys.readouterr().out
+    import pandas as pd
+
+    trials = pd.read_csv(tmp_path / "o" / "trials.csv")
+    assert (trials["state"] == "PRUNED").all()
+    assert trials["violation"].str.startswith("step: unsettled: ").all(), trials["violation"].tolist()
 
 
 BAD = {
@@ -220,7 +239,7 @@ def test_shipped_tuning_specs_validate(name):
 
 
 # ------------------------------------------------------------------ kills at any point (issue 24, 28)
-TINY = {"controller": "lqr-i", "reference": "step", "duration_s": 4.0,
+TINY = {"controller": "lqr-i", "reference": "step", "duration_s": 15.0,
         "formation.shape": "chain", "formation.n_drones": 2}
 
 _KILL_AT_ASK = """
@@ -347,7 +366,7 @@ def test_sigterm_ends_a_tune_cleanly_and_progress_bar(tmp_path):
                OPENBLAS_NUM_THREADS="1")
     code = "import sys; from hiform.cli import main; sys.exit(main())"
     proc = subprocess.Popen([sys.executable, "-c", code, "tune", str(spec_file), "--out", str(out),
-                             "--trials", "40", "--batch", "2"], env=env, stderr=subprocess.PIPE,
+                             "--trials", "400", "--batch", "2"], env=env, stderr=subprocess.PIPE,
                             stdout=subprocess.DEVNULL, text=True)
     try:
         deadline = time.monotonic() + 120
@@ -369,10 +388,11 @@ def test_sigterm_ends_a_tune_cleanly_and_progress_bar(tmp_path):
     assert rest.strip().splitlines()[-1].startswith("hiform: terminated (SIGTERM)"), rest
     assert "Traceback" not in rest and not (out / "_lock.json").exists()
     told = len(_trials(out))
-    assert 2 <= told < 40
+    assert 2 <= told < 400
     spec = tune_spec_from_dict(d)
-    tune(spec, out, trials=8, batch=2, resume=True, outputs=False)
-    tune(spec, tmp_path / "whole", trials=8, batch=2, outputs=False)
+    total = told + 4          # however many rounds were told before the signal landed
+    tune(spec, out, trials=total, batch=2, resume=True, outputs=False)
+    tune(spec, tmp_path / "whole", trials=total, batch=2, outputs=False)
     assert _trials(out) == _trials(tmp_path / "whole")
     bar = subprocess.run([sys.executable, "-c", code, "tune", str(spec_file), "--out", str(tmp_path / "bar"),
                           "--trials", "4", "--batch", "2", "--progress"], env=env, capture_output=True,

@@ -84,7 +84,7 @@ def command(args) -> int:
                       progress=sys.stderr.isatty() if args.progress is None else args.progress)
         where = ", ".join(f"{w}: {k}" for w, k in sorted(s.workers.items())) or "none"
         print(f"{s.n_flown} runs in {s.n_chunks} chunks of up to {s.chunk} in {s.wall_s:.1f} s "
-              f"({s.runs_per_s:.1f} runs/s); {s.failures} not successful; "
+              f"({s.runs_per_s:.1f} runs/s); {s.failures} not settled; "
               f"{s.n_done_before} finished before; chunks by worker: {where}")
         print(f"results in {args.out} (pandas.read_parquet); hiform sweep show {args.out}")
         from hiform.studies.read import errors_line
@@ -109,8 +109,10 @@ def command(args) -> int:
 
     summary = rerun(args.dir, args.index, args.out)
     same = summary.get("matches_study")
-    print(f"run {args.index}: {summary['status']} ({summary['message']}); KE_max "
+    print(f"run {args.index}: {summary['outcome']} ({summary['outcome_reason']}); KE_max "
           f"{summary.get('KE_max_J')} J" + ("" if same is None else
                                             (", as in the study" if same else ", DIFFERS from the study"))
           + f"; written to {args.out}")
-    return 0 if summary["status"] == "success" else 1
+    from hiform.result import EXIT_STATUS, Outcome
+
+    return EXIT_STATUS[Outcome(summary["outcome"])]

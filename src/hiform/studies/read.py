@@ -33,8 +33,25 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 
 
 def failed(df):
-    """A run failed when it did not succeed (diverged, error) or did not end settled."""
-    return (df["status"] != "success") | ~df["settled"].astype(bool)
+    """A run failed when its outcome (:mod:`hiform.outcome`) is anything but ``settled``:
+    ``unsettled``, ``crashed``, ``diverged``, ``interrupted`` or ``error``."""
+    return df["outcome"] != "settled"
+
+
+def outcome_lines(df) -> list[str]:
+    """The runs counted by outcome, then for each outcome but ``settled`` its commonest reason."""
+    counts = df["outcome"].value_counts()
+    order = ["settled", "unsettled", "crashed", "diverged", "interrupted", "error"]
+    names = [o for o in order if o in counts] + sorted(set(counts.index) - set(order))
+    lines = ["  outcome: " + ", ".join(f"{o} {int(counts[o])}" for o in names)]
+    for o in names:
+        if o == "settled":
+            continue
+        reasons = df.loc[df["outcome"] == o, "outcome_reason"].fillna("").value_counts()
+        text, n = next(iter(reasons.items()))
+        more = f" (and {len(reasons) - 1} other reasons)" if len(reasons) > 1 else ""
+        lines.append(f"    {o}: {n} x {text[:160]}{more}")
+    return lines
 
 
 def errors_line(out_dir: str | Path) -> str:
@@ -45,10 +62,10 @@ def errors_line(out_dir: str | Path) -> str:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")   # a damaged chunk was said already
         df = read_results(out_dir)
-    bad = df[df["status"] == "error"]
+    bad = df[df["outcome"] == "error"]
     if bad.empty:
         return ""
-    reasons = bad["message"].fillna("").value_counts()
+    reasons = bad["outcome_reason"].fillna("").value_counts()
     why = "; ".join(f"{n} x {text[:120]}" for text, n in reasons.head(2).items())
     more = f"; and {len(reasons) - 2} other reasons" if len(reasons) > 2 else ""
     return (f"{len(bad)} of {len(df)} runs ended in error (runs "
@@ -96,8 +113,7 @@ def show(out_dir: str | Path) -> str:
     lines = [f"{out_dir}: {n} of {total} runs finished" + ("" if n == total else todo)]
     if study.description:
         lines.append(f"  {study.description}")
-    status = df["status"].value_counts().to_dict()
-    lines.append("  status: " + ", ".join(f"{k} {v}" for k, v in sorted(status.items())))
+    lines += outcome_lines(df)
     params = param_columns(study)
     for key in params:
         col = df[key]
@@ -105,7 +121,7 @@ def show(out_dir: str | Path) -> str:
             lines.append(f"  {key}: {col.min():.4g} .. {col.max():.4g} ({col.nunique()} values)")
         else:
             lines.append(f"  {key}: {', '.join(sorted(map(str, col.unique())))}")
-    lines.append("failure (diverged, error or not settled) by controller, 95 % Wilson interval:")
+    lines.append("failure (any outcome but settled) by controller, 95 % Wilson interval:")
     for ctrl, part in df.groupby("controller"):
         k = int(failed(part).sum())
         lo, hi = wilson_interval(k, len(part))
@@ -155,6 +171,7 @@ def rerun(out_dir: str | Path, index: int, out: str | Path) -> dict:
             res.save(tmp)
         summary = {"study": str(out_dir), "index": index, "parameters": args.columns[0],
                    "status": res.status.value, "message": res.message,
+                   "outcome": res.outcome.value, "outcome_reason": res.outcome_reason,
                    "hiform_version": res.settings["hiform_version"]}
         summary.update(to_json_metrics(res))
         listing = check_folder(out_dir, study)

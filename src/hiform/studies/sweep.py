@@ -7,8 +7,10 @@ Layout of an output folder ``DIR``:
   beside it renamed into place, :mod:`hiform.files`), with the fixed schema of :func:`schema` even when every
   run of the chunk failed: the run's ``index`` and ``seed``, ``controller``, ``reference``,
   ``case``, every swept and drawn parameter (by its dotted key), every metric of
-  :data:`METRICS`, ``status`` (``success``, ``diverged`` or ``error``), ``message`` and
-  ``hiform_version``;
+  :data:`METRICS`, ``status`` (the loop's: ``success``, ``diverged`` or ``error``), ``message``,
+  ``outcome`` and ``outcome_reason`` (:mod:`hiform.outcome`: ``settled``, ``unsettled``,
+  ``crashed``, ``diverged``, ``interrupted``, or ``error`` for a run that could not be set up or
+  raised) and ``hiform_version``;
 * ``_spec.toml``: the resolved spec (every axis as its values, a gains file's settings inlined,
   the checksums of the files it reads); ``--resume`` refuses a spec whose content differs;
 * ``_manifest.jsonl``: a line per finished chunk (its rows, run indices and SHA-256), appended
@@ -113,6 +115,7 @@ def schema(study: Study):
     fields += [pa.field(k, types[_param_type(k)]) for k in param_columns(study)]
     fields += [pa.field(k, types[t]) for k, (t, _) in METRICS.items()]
     fields += [pa.field("status", pa.string()), pa.field("message", pa.string()),
+               pa.field("outcome", pa.string()), pa.field("outcome_reason", pa.string()),
                pa.field("hiform_version", pa.string())]
     return pa.schema(fields)
 
@@ -157,6 +160,7 @@ def chunk_metrics(batch, onset_s=None) -> list[dict]:
         row = {"KE_max_J": float(ke_max[j]),
                "t_PE_s": float(metrics.t_pe(res)),
                "PE_overshoot_pct": float(info.overshoot), "settled": bool(verdict.settled),
+               "outcome": res.outcome.value, "outcome_reason": res.outcome_reason,
                "max_final_error_m": float(final[j]), "deepest_level": deepest,
                "deepest_level_mean_error_m": float(deep[j].mean()),
                "deepest_level_max_error_m": float(deep[j].max())}
@@ -193,7 +197,9 @@ def _fly(args, threads: int, row_metrics=None) -> list[dict]:
     if batch.status == ExitStatus.DIVERGED and m and int(m.group(1)) < n:
         bad = int(m.group(1))
         rows: list[dict | None] = [None] * n
-        rows[bad] = {"status": "diverged", "message": batch.message[m.end():], "settled": False}
+        why = batch.message[m.end():]
+        rows[bad] = {"status": "diverged", "message": why, "settled": False, "outcome": "diverged",
+                     "outcome_reason": why}
         rest = [j for j in range(n) if j != bad]
         if rest:
             for j, r in zip(rest, _fly(args.select(rest), threads, row_metrics)):
@@ -203,7 +209,8 @@ def _fly(args, threads: int, row_metrics=None) -> list[dict]:
         half = n // 2
         parts = [list(range(half)), list(range(half, n))]
         return [r for part in parts for r in _fly(args.select(part), threads, row_metrics)]
-    return [{"status": "diverged", "message": batch.message, "settled": False}]
+    return [{"status": "diverged", "message": batch.message, "settled": False, "outcome": "diverged",
+             "outcome_reason": batch.message}]
 
 
 def _first_onset(case) -> float:
@@ -233,7 +240,8 @@ def run_chunk(study: Study, indices, *, threads: int = 1) -> tuple[Any, dict]:
         results = _fly(args, threads)
     except Exception as exc:  # noqa: BLE001 - every failure becomes data, in one line
         text = " ".join(f"{type(exc).__name__}: {exc}".split())
-        results = [{"status": "error", "message": text[:500], "settled": False} for _ in indices]
+        results = [{"status": "error", "message": text[:500], "settled": False, "outcome": "error",
+                    "outcome_reason": text[:500]} for _ in indices]
         for r, i in zip(base_rows, indices):
             try:
                 values = study.run_values(i)
@@ -352,7 +360,7 @@ class SweepSummary:
     chunk : int
         Runs per chunk.
     failures : int
-        Runs of this call whose status is not ``success``.
+        Runs of this call whose outcome is not ``settled``.
     wall_s : float
     runs_per_s : float
     workers : dict
@@ -642,7 +650,7 @@ def run_study(spec: str | Path | Study, out_dir: str | Path, *, scheduler: str |
         def finished(c: Chunk, table, info):
             nonlocal failures
             _write_chunk(table, out_dir, c.name)
-            failures += int(sum(s != "success" for s in table.column("status").to_pylist()))
+            failures += int(sum(o != "settled" for o in table.column("outcome").to_pylist()))
             by_worker[info["worker"]] = by_worker.get(info["worker"], 0) + 1
             if "numba_threads" in info:
                 threads[info["worker"]] = (info["numba_threads"], info["blas_threads_env"])
@@ -733,7 +741,8 @@ def _failed_table(study: Study, c: Chunk, exc: BaseException):
     for i in c.indices:
         values = study.run_values(int(i))
         row = {"index": int(i), "seed": study.run_seed(int(i)), "status": "error", "message": text,
-               "settled": False, "hiform_version": hiform.__version__}
+               "settled": False, "outcome": "error", "outcome_reason": text,
+               "hiform_version": hiform.__version__}
         row.update({k: values.get(k) for k in ("controller", "reference", "case")})
         row.update({k: values[k] for k in study.swept_keys})
         rows.append(row)

@@ -18,10 +18,12 @@ Layout of the output folder ``DIR``:
   (potential and kinetic energy and the closest distance over time, trial 0 against the best,
   first scenario); ``pareto.png`` with several objectives.
 
-**Constraints.** A trial that diverges in any scenario (a divergence stops its flight at once),
-comes closer than ``min_separation_m``, exceeds a bound of ``max`` or (``settled = true``) does
-not end settled is told as
-*pruned*, with the reason in its ``violation`` user attribute.
+**Constraints.** A trial is feasible only when every scenario's run ends ``settled``
+(:mod:`hiform.outcome`): one that ends ``unsettled``, ``crashed``, ``diverged`` (a divergence
+stops its flight at once), ``interrupted`` or in ``error`` in any scenario, comes closer than
+``min_separation_m`` or exceeds a bound of ``max`` is told as *pruned*, with the scenario, the
+outcome and its reason in its ``violation`` user attribute, so the tuner cannot pick gains that
+crash or never settle (``settled = true`` in ``[constraints]`` is implied).
 
 **Determinism and resume.** Every ask of round ``r``, slot ``j`` is made by a sampler made afresh
 with the seed ``SeedSequence(seed, spawn_key=(2, r, j))``, and the trial's round and slot are
@@ -143,7 +145,8 @@ def evaluate_chunk(study, indices, d_min: bool = False, cost: bool = False) -> l
     except Exception as exc:  # noqa: BLE001 - becomes data
         if len(indices) > 1:
             return [r for i in indices for r in evaluate_chunk(study, [i], d_min, cost)]
-        rows = [{"status": "error", "message": " ".join(f"{type(exc).__name__}: {exc}".split())[:300]}]
+        text = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+        rows = [{"status": "error", "message": text, "outcome": "error", "outcome_reason": text}]
     for i, r in zip(indices, rows):
         r["index"] = i
     return rows
@@ -225,6 +228,9 @@ def trial_values(spec: TuneSpec, rows: list[dict]) -> tuple[list[float] | None, 
     """``(objective values, "")`` of a trial, or ``(None, why)`` if it violates a constraint."""
     names = [n for n, _ in spec.scenarios]
     for name, r in zip(names, rows):
+        outcome = r.get("outcome")
+        if outcome is not None and outcome != "settled":     # any outcome but settled: infeasible
+            return None, f"{name}: {outcome}: {r.get('outcome_reason') or r.get('message', '')}"[:300]
         if r.get("status") != "success":
             return None, f"{name}: {r.get('status')}: {r.get('message', '')}"[:300]
         sep = r.get("min_separation_m")
@@ -555,7 +561,7 @@ def at_bounds(spec: TuneSpec, trial) -> list[str]:
 def _compact(spec: TuneSpec, rows: list[dict]) -> dict:
     """A trial's metrics per scenario, as a user attribute (pair distances left out)."""
     keep = ("KE_max_J", "t_PE_s", "PE_overshoot_pct", "min_separation_m", "control_cost",
-            "deepest_level_mean_error_m", "status")
+            "deepest_level_mean_error_m", "status", "outcome", "outcome_reason")
     out = {}
     for (name, _), r in zip(spec.scenarios, rows):
         out[name] = {k: (None if isinstance(r.get(k), float) and not math.isfinite(r[k]) else r.get(k))

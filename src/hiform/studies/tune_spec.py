@@ -39,7 +39,8 @@ A spec is a TOML file:
 
     [constraints]
     min_separation_m = 0.5            # default 0.5; a trial closer than this is pruned
-    settled = false                   # true: a trial that does not end settled is pruned
+    settled = true                    # implied: a trial whose outcome is not settled in every
+                                      # scenario (unsettled, crashed, diverged, error) is pruned
     max = { KE_max_J = 200.0 }        # upper bounds of metrics, in every scenario
 
 A term is ``metric`` (:data:`METRICS`), optionally ``scenario`` (one scenario's value instead of
@@ -48,8 +49,8 @@ the metric for the scenario's reference and controller, or for ``d_min`` Tables 
 of that reference without :data:`hiform.paper.published.UNRELIABLE_PAIRS`), ``scale`` (the
 deviation is divided by it; ``relative = true`` divides by the target) and ``weight``. Without a
 target a term is ``weight * value``; with one it is ``weight * ((value - target) / scale) ** 2``
-(``d_min``: the mean of the squares over the pairs). ``t_PE_s`` of a run that does not end
-settled counts as the run's duration.
+(``d_min``: the mean of the squares over the pairs). Only trials whose every run ends
+``settled`` (:mod:`hiform.outcome`) are told a value; the others are pruned.
 """
 
 from __future__ import annotations
