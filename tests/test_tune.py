@@ -141,7 +141,7 @@ def test_cli_writes_gains_that_run_accepts(tmp_path, capsys):
         assert (out / name).stat().st_size > 0
     best = json.loads((out / "best.json").read_text())
     step = best["scenarios"]["step"]
-    assert step["control_cost"]["total"] > 0 and step["status"] == "success"
+    assert step["control_cost"]["total"] > 0 and step["status"] == "success" and step["outcome"] == "settled"
     capsys.readouterr()
     assert main(["run", "--controller", "lqr-i", "--duration", "25", "--gains",
                  str(out / "best_gains.toml"), "--json"]) == 0

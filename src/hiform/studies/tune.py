@@ -631,7 +631,8 @@ def refly(spec: TuneSpec, params: dict, results: dict | None = None) -> dict:
         if results is not None:
             results[name] = res
         row: dict[str, Any] = {"reference": args.references[0], "status": res.status.value,
-                               "message": res.message}
+                               "message": res.message, "outcome": res.outcome.value,
+                               "outcome_reason": res.outcome_reason}
         row.update(to_json_metrics(res))
         row["PE_overshoot_pct"] = float(metrics.stepinfo(res.t, metrics.potential_energy(res)).overshoot)
         cost = metrics.control_cost(res)
