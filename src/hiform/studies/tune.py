@@ -18,17 +18,24 @@ Layout of the output folder ``DIR``:
   (potential and kinetic energy and the closest distance over time, trial 0 against the best,
   first scenario); ``pareto.png`` with several objectives.
 
-**Constraints.** A trial that diverges in any scenario (a divergence stops its flight at once),
-comes closer than ``min_separation_m``, exceeds a bound of ``max`` or (``settled = true``) does
-not end settled is told as
-*pruned*, with the reason in its ``violation`` user attribute.
+**Constraints.** A trial is feasible only when every scenario's run ends ``settled``
+(:mod:`hiform.outcome`): one that ends ``unsettled``, ``crashed``, ``diverged`` (a divergence
+stops its flight at once), ``interrupted`` or in ``error`` in any scenario, comes closer than
+``min_separation_m`` or exceeds a bound of ``max`` is told as *pruned*, with the scenario, the
+outcome and its reason in its ``violation`` user attribute, so the tuner cannot pick gains that
+crash or never settle (``settled = true`` in ``[constraints]`` is implied).
 
-**Determinism and resume.** Round ``r``'s sampler is made afresh with the seed
-``SeedSequence(seed, spawn_key=(2, r))``, so a round's trials depend only on the seed, the batch
-size and the trials told before it, not on the process that asks them. Optuna's heartbeat does
-not cover the journal storage, so a trial whose process died stays RUNNING: ``--resume`` marks
-such trials failed and enqueues their parameters again, in their order, as the rest of their
-round; the study then goes on as if never interrupted (the same trials, resumed or not).
+**Determinism and resume.** Every ask of round ``r``, slot ``j`` is made by a sampler made afresh
+with the seed ``SeedSequence(seed, spawn_key=(2, r, j))``, and the trial's round and slot are
+set right after its ask, so a trial depends only on the seed, the batch size and the trials in
+the journal when it is asked, not on the process that asks it. Optuna's heartbeat does not
+cover the journal storage, so a trial whose process died stays RUNNING: ``--resume`` finishes
+such trials under their own numbers (a trial killed before its round and slot were set gets
+the round in progress and the next free slot) and asks the rest of their round; the study then
+goes on as if never interrupted: the same trials, resumed or not, wherever the kill fell (in a
+round's asks, its flight, its tells, or the outputs). The folder is locked while a process
+writes in it (:mod:`hiform.studies.folder`); every output file is written whole
+(:mod:`hiform.files`).
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ import functools
 import json
 import math
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass
@@ -45,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from hiform.errors import ConfigError, shown
+from hiform.errors import ConfigError, HiformWarning, shown
 from hiform.studies.tune_spec import TuneSpec, load_tune_spec, round_dict, spec_fingerprint
 
 __all__ = ["tune", "TuneSummary", "storage_of", "evaluate_round", "trial_values", "best_gains",
@@ -77,10 +85,17 @@ def _round_seed(seed: int, r: int) -> int:
     return int(np.random.SeedSequence(seed, spawn_key=(2, r)).generate_state(1, np.uint32)[0])
 
 
-def _sampler(spec: TuneSpec, seed: int, r: int, batch: int):
+def _slot_seed(seed: int, r: int, slot: int) -> int:
+    return int(np.random.SeedSequence(seed, spawn_key=(2, r, slot)).generate_state(1, np.uint32)[0])
+
+
+def _sampler(spec: TuneSpec, seed: int, r: int, batch: int, slot: int = 0):
+    """The sampler of slot ``slot`` of round ``r``, made afresh for every ask: what it asks
+    depends on the seed and on the trials in the journal only, not on what this process asked
+    before (a resumed round asks what an uninterrupted one asks)."""
     import optuna
 
-    s = _round_seed(seed, r)
+    s = _slot_seed(seed, r, slot)
     if spec.sampler == "random":
         return optuna.samplers.RandomSampler(seed=s)
     if spec.sampler == "cmaes":
@@ -130,7 +145,8 @@ def evaluate_chunk(study, indices, d_min: bool = False, cost: bool = False) -> l
     except Exception as exc:  # noqa: BLE001 - becomes data
         if len(indices) > 1:
             return [r for i in indices for r in evaluate_chunk(study, [i], d_min, cost)]
-        rows = [{"status": "error", "message": " ".join(f"{type(exc).__name__}: {exc}".split())[:300]}]
+        text = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+        rows = [{"status": "error", "message": text, "outcome": "error", "outcome_reason": text}]
     for i, r in zip(indices, rows):
         r["index"] = i
     return rows
@@ -212,6 +228,9 @@ def trial_values(spec: TuneSpec, rows: list[dict]) -> tuple[list[float] | None, 
     """``(objective values, "")`` of a trial, or ``(None, why)`` if it violates a constraint."""
     names = [n for n, _ in spec.scenarios]
     for name, r in zip(names, rows):
+        outcome = r.get("outcome")
+        if outcome is not None and outcome != "settled":     # any outcome but settled: infeasible
+            return None, f"{name}: {outcome}: {r.get('outcome_reason') or r.get('message', '')}"[:300]
         if r.get("status") != "success":
             return None, f"{name}: {r.get('status')}: {r.get('message', '')}"[:300]
         sep = r.get("min_separation_m")
@@ -239,20 +258,33 @@ class TuneSummary:
     n_trials: int            # finished trials in the study (complete or pruned)
     n_flown: int             # trials flown by this call
     n_rounds: int            # rounds flown by this call
-    n_resumed: int           # running trials re-enqueued
+    n_resumed: int           # trials a killed process left running, finished by this call
     best_number: int | None
     best_values: list | None
     best_params: dict | None
     wall_s: float
 
 
+SAMPLING = 2
+"""How trials are asked (``_tune.json``'s ``sampling``): 2, a fresh sampler per slot
+(:func:`_sampler`). A study asked otherwise is not resumed."""
+
+
 def _check_out_dir(spec: TuneSpec, out_dir: Path, seed: int, batch: int, resume: bool) -> None:
-    state = {"fingerprint": spec_fingerprint(spec), "seed": seed, "batch": batch}
+    from hiform.files import write_text_atomic
+
+    state = {"fingerprint": spec_fingerprint(spec), "seed": seed, "batch": batch, "sampling": SAMPLING}
     path = out_dir / STATE_FILE
     if path.exists():
         if not resume:
             raise ConfigError(f"{out_dir} holds a tuning study already: --resume to go on, or another --out")
-        old = json.loads(path.read_text(encoding="utf-8"))
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError:
+            raise ConfigError(f"{path}: damaged (not JSON)") from None
+        if old.get("sampling") != SAMPLING:
+            raise ConfigError(f"{out_dir}: the study was asked by an older hiform (sampling "
+                              f"{old.get('sampling', 1)}, not {SAMPLING}); start it afresh in another --out")
         for key in ("seed", "batch"):
             if old.get(key) != state[key]:
                 raise ConfigError(f"{out_dir}: the study ran with {key} {old.get(key)}, not "
@@ -265,10 +297,7 @@ def _check_out_dir(spec: TuneSpec, out_dir: Path, seed: int, batch: int, resume:
         raise ConfigError(f"{out_dir}: nothing to resume (no {STATE_FILE})")
     if out_dir.exists() and (out_dir / JOURNAL).exists():
         raise ConfigError(f"{out_dir} holds {JOURNAL} but no {STATE_FILE}: choose another --out")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / "_tmp-tune.json"
-    tmp.write_text(json.dumps(state, indent=1), encoding="utf-8")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(state, indent=1))
 
 
 def _client(scheduler: str | None, workers: int):
@@ -303,7 +332,7 @@ def _finished(study) -> list:
 def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None = None,
          batch: int | None = None, seed: int | None = None, scheduler: str | None = None,
          workers: int | None = 0, resume: bool = False, outputs: bool = True,
-         progress=None) -> TuneSummary:
+         progress=None, bar: bool = False) -> TuneSummary:
     """Run (or, ``resume``, go on with) a tuning study in ``out_dir`` (module docstring).
 
     Parameters
@@ -322,9 +351,11 @@ def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None
         Write the best gains, the re-flown best trial and the figures at the end.
     progress : callable, optional
         Called with a line of text after every round.
+    bar : bool
+        A progress bar on stderr (trials told, pruned so far, rate, time left); the round lines
+        then go above it.
     """
     import optuna
-    from optuna.trial import TrialState
 
     t0 = time.perf_counter()
     spec = spec if isinstance(spec, TuneSpec) else load_tune_spec(spec)
@@ -338,69 +369,30 @@ def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None
         raise ConfigError(f"trials and batch must be >= 1, got {total} and {k}")
     if workers is not None and workers < 0:
         raise ConfigError(f"workers must be >= 0, got {workers}")
-    _check_out_dir(spec, out_dir, seed, k, resume)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = storage_of(out_dir)
-    directions = [o.direction for o in spec.objectives]
-    study = optuna.create_study(study_name=STUDY_NAME, storage=storage, directions=directions,
-                                load_if_exists=True)
-    dists = {p.key: p.distribution() for p in spec.params}
-    n_resumed = 0
-    if resume:
-        running = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.RUNNING]
-        for t in sorted(running, key=lambda t: t.number):
-            study.enqueue_trial(dict(t.params), user_attrs={"round": t.user_attrs.get("round"),
-                                                            "slot": t.user_attrs.get("slot"),
-                                                            "resumed_from": t.number})
-            study.tell(t.number, state=TrialState.FAIL)
-            n_resumed += 1
-    elif not study.get_trials(deepcopy=False):
-        study.enqueue_trial({p.key: p.default for p in spec.params},
-                            user_attrs={"round": 0, "slot": 0, "defaults": True})
+    from hiform.studies.folder import folder_lock
+    from hiform.studies.sweep import terminate_cleanly
 
-    nw = workers if workers is not None else (os.cpu_count() or 1)
-    client, cluster = _client(scheduler, nw)
-    n_flown = n_rounds = 0
-    try:
-        while True:
-            done = _finished(study)
-            waiting = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.WAITING]
-            if waiting:   # trial 0, or the rest of a round a killed process left unfinished
-                r = waiting[0].user_attrs.get("round", 0)
-            else:
-                r = max((t.user_attrs.get("round", -1) for t in done), default=-1) + 1
-            in_round = sum(1 for t in done if t.user_attrs.get("round") == r)
-            n_ask = min(k - in_round, total - len(done))
-            if n_ask <= 0:
-                break
-            study.sampler = _sampler(spec, seed, r, k)
-            asked = [study.ask(dists) for _ in range(n_ask)]
-            for j, t in enumerate(asked):
-                if t.user_attrs.get("slot") is None:
-                    t.set_user_attr("round", r)
-                    t.set_user_attr("slot", in_round + j)
-            values = [[t.params[p.key] for p in spec.params] for t in asked]
-            results = evaluate_round(spec, values, client)
-            for t, rows in zip(asked, results):
-                vals, why = trial_values(spec, rows)
-                t.set_user_attr("metrics", _compact(spec, rows))
-                if vals is None:
-                    t.set_user_attr("violation", why)
-                    study.tell(t, state=TrialState.PRUNED)
-                else:
-                    study.tell(t, vals if len(vals) > 1 else vals[0])
-            n_flown += n_ask
-            n_rounds += 1
-            if progress is not None:
-                progress(_round_line(study, r, n_ask, len(spec.objectives)))
-    finally:
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
-    best = _best(study, len(spec.objectives))
-    if outputs:
-        write_outputs(spec, study, out_dir)
+    with folder_lock(out_dir, "hiform tune" + (" --resume" if resume else "")), \
+            terminate_cleanly("the told trials are kept in the journal; --resume goes on"):
+        _check_out_dir(spec, out_dir, seed, k, resume)
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        storage = storage_of(out_dir)
+        directions = [o.direction for o in spec.objectives]
+        study = optuna.create_study(study_name=STUDY_NAME, storage=storage, directions=directions,
+                                    load_if_exists=True)
+        adopted = _adopt_running(spec, study) if resume else []
+        n_resumed = len(adopted)
+        if not resume and not study.get_trials(deepcopy=False):
+            study.enqueue_trial({p.key: p.default for p in spec.params},
+                                user_attrs={"round": 0, "slot": 0, "defaults": True})
+        n_flown, n_rounds = _rounds(spec, study, seed, k, total, scheduler, workers, progress, bar,
+                                    adopted)
+        best = _best(study, len(spec.objectives))
+        if best is not None:
+            for line in at_bounds(spec, best):
+                warnings.warn(line, HiformWarning, stacklevel=2)
+        if outputs:
+            write_outputs(spec, study, out_dir)
     return TuneSummary(out_dir=out_dir, n_trials=len(_finished(study)), n_flown=n_flown,
                        n_rounds=n_rounds, n_resumed=n_resumed,
                        best_number=None if best is None else best.number,
@@ -409,10 +401,167 @@ def tune(spec: str | Path | TuneSpec, out_dir: str | Path, *, trials: int | None
                        wall_s=time.perf_counter() - t0)
 
 
+class _Adopted:
+    """A trial a killed process left RUNNING, finished by this one under its own number (its
+    user attributes set through the storage: no sampler runs again for it)."""
+
+    def __init__(self, study, frozen):
+        self._study, self._frozen = study, frozen
+        self.number, self.params = frozen.number, frozen.params
+        self.user_attrs = dict(frozen.user_attrs)
+
+    def set_user_attr(self, key: str, value) -> None:
+        self._study._storage.set_trial_user_attr(self._frozen._trial_id, key, value)
+        self.user_attrs[key] = value
+
+
+def _adopt_running(spec: TuneSpec, study) -> list:
+    """``--resume``: the trials a killed process left RUNNING (Optuna's heartbeat does not
+    cover the journal storage). Every one belongs to the round in progress (a round is told
+    before the next is asked). A trial with all its parameters is finished under its own number,
+    so that the trials asked after it get the numbers, and so the parameters (CMA-ES seeds by
+    the number), of an uninterrupted study; one killed before its round and slot were set gets
+    the round in progress and the next free slot, in trial order. A trial killed inside its ask
+    (a parameter missing) is failed, and its slot asked again."""
+    import itertools
+
+    from optuna.trial import TrialState
+
+    trials = study.get_trials(deepcopy=False)
+    running = sorted((t for t in trials if t.state == TrialState.RUNNING), key=lambda t: t.number)
+    if not running:
+        return []
+    told = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+    rounds = {t.user_attrs.get("round") for t in running} - {None}
+    r = (min(rounds) if rounds
+         else max((t.user_attrs.get("round", -1) for t in told), default=-1) + 1)
+    whole = [t for t in running if all(p.key in t.params for p in spec.params)]
+    for t in running:
+        if t not in whole:
+            study.tell(t.number, state=TrialState.FAIL)
+    used = {t.user_attrs.get("slot") for t in told + whole if t.user_attrs.get("round") == r} - {None}
+    free = (j for j in itertools.count() if j not in used)
+    adopted = []
+    for t in whole:
+        a = _Adopted(study, t)
+        if a.user_attrs.get("round") is None or a.user_attrs.get("slot") is None:
+            a.set_user_attr("round", r)
+            a.set_user_attr("slot", next(free))
+        a.set_user_attr("resumed", True)
+        adopted.append(a)
+    return adopted
+
+
+def _rounds(spec: TuneSpec, study, seed: int, k: int, total: int, scheduler, workers, progress,
+            bar: bool, adopted: list) -> tuple[int, int]:
+    """Ask, fly and tell rounds until ``total`` trials are told (the ``adopted`` running trials
+    first, in their round); returns (trials, rounds) flown."""
+    import itertools
+
+    from hiform.studies.sweep import interruptible, stop_if_terminated
+
+    from tqdm import tqdm
+
+    from optuna.trial import TrialState
+
+    dists = {p.key: p.distribution() for p in spec.params}
+    nw = workers if workers is not None else (os.cpu_count() or 1)
+    shown_bar = tqdm(total=total, initial=min(total, len(_finished(study))), unit="trial",
+                     desc="tune", disable=not bar, file=sys.stderr, dynamic_ncols=True)
+    pruned = sum(1 for t in _finished(study) if t.state == TrialState.PRUNED)
+    shown_bar.set_postfix(pruned=pruned)
+    client, cluster = _client(scheduler, nw)
+    n_flown = n_rounds = 0
+    try:
+        while True:
+            done = _finished(study)
+            waiting = sorted((t for t in study.get_trials(deepcopy=False) if t.state == TrialState.WAITING),
+                             key=lambda t: t.number)
+            if adopted:
+                r = adopted[0].user_attrs["round"]
+            elif waiting:   # trial 0
+                r = waiting[0].user_attrs.get("round", 0)
+            else:
+                r = max((t.user_attrs.get("round", -1) for t in done), default=-1) + 1
+            in_round = [t for t in done if t.user_attrs.get("round") == r]
+            n_ask = min(k - len(in_round) - len(adopted), total - len(done) - len(adopted))
+            if n_ask <= 0 and not adopted:
+                break
+            taken = {t.user_attrs.get("slot") for t in in_round + waiting + adopted}
+            fresh = (j for j in itertools.count() if j not in taken)
+            asked = list(adopted)
+            adopted = []
+            for _ in range(max(n_ask, 0)):
+                # the slot of this ask: a waiting trial's own (asks pop them first, in order)
+                slot = waiting.pop(0).user_attrs.get("slot") if waiting else next(fresh)
+                study.sampler = _sampler(spec, seed, r, k, slot)
+                t = study.ask(dists)
+                if t.user_attrs.get("slot") is None:   # set at once: a kill here loses nothing
+                    t.set_user_attr("round", r)
+                    t.set_user_attr("slot", slot)
+                asked.append(t)
+            values = [[t.params[p.key] for p in spec.params] for t in asked]
+            with interruptible():      # flying: SIGTERM may stop here at once
+                results = evaluate_round(spec, values, client)
+            for t, rows in zip(asked, results):
+                vals, why = trial_values(spec, rows)
+                t.set_user_attr("metrics", _compact(spec, rows))
+                if vals is None:
+                    t.set_user_attr("violation", why)
+                    study.tell(t.number, state=TrialState.PRUNED)
+                    pruned += 1
+                else:
+                    study.tell(t.number, vals if len(vals) > 1 else vals[0])
+            n_flown += len(asked)
+            n_rounds += 1
+            shown_bar.set_postfix(pruned=pruned, refresh=False)
+            shown_bar.update(len(asked))
+            if progress is not None:
+                line = _round_line(study, r, len(asked), len(spec.objectives))
+                shown_bar.write(line, file=sys.stderr) if bar else progress(line)
+            stop_if_terminated()
+    finally:
+        shown_bar.close()
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    return n_flown, n_rounds
+
+
+BOUND_FRACTION = 0.01
+"""A best value within this fraction of its range (in log space with ``log = true``) of a
+search bound is said to sit on it (:func:`at_bounds`)."""
+
+
+def at_bounds(spec: TuneSpec, trial) -> list[str]:
+    """One line per tuned number of ``trial`` that sits on a search bound: the optimum may lie
+    beyond it (a Z weight of 103 against a bound of 100)."""
+    out = []
+    for p in spec.params:
+        if p.choices or p.key not in trial.params:
+            continue
+        v = float(trial.params[p.key])
+        lo, hi = float(p.low), float(p.high)
+        if p.integer:
+            near = {lo: v <= lo, hi: v >= hi}
+        else:
+            f = (lambda x: math.log(x)) if p.log else (lambda x: x)
+            u = (f(v) - f(lo)) / (f(hi) - f(lo))
+            near = {lo: u <= BOUND_FRACTION, hi: u >= 1 - BOUND_FRACTION}
+        for bound, hit in near.items():
+            if hit:
+                out.append(f"the best trial ({trial.number}) has {p.key} = {v:.6g}, on its search "
+                           f"bound {'low' if bound == lo else 'high'} = {bound:g} (within "
+                           f"{BOUND_FRACTION:.0%} of the range{', log scale' if p.log else ''}): "
+                           f"the optimum may lie beyond it; widen the range")
+    return out
+
+
 def _compact(spec: TuneSpec, rows: list[dict]) -> dict:
     """A trial's metrics per scenario, as a user attribute (pair distances left out)."""
     keep = ("KE_max_J", "t_PE_s", "PE_overshoot_pct", "min_separation_m", "control_cost",
-            "deepest_level_mean_error_m", "status")
+            "deepest_level_mean_error_m", "status", "outcome", "outcome_reason")
     out = {}
     for (name, _), r in zip(spec.scenarios, rows):
         out[name] = {k: (None if isinstance(r.get(k), float) and not math.isfinite(r[k]) else r.get(k))
@@ -482,7 +631,8 @@ def refly(spec: TuneSpec, params: dict, results: dict | None = None) -> dict:
         if results is not None:
             results[name] = res
         row: dict[str, Any] = {"reference": args.references[0], "status": res.status.value,
-                               "message": res.message}
+                               "message": res.message, "outcome": res.outcome.value,
+                               "outcome_reason": res.outcome_reason}
         row.update(to_json_metrics(res))
         row["PE_overshoot_pct"] = float(metrics.stepinfo(res.t, metrics.potential_energy(res)).overshoot)
         cost = metrics.control_cost(res)
@@ -516,10 +666,13 @@ def write_outputs(spec: TuneSpec, study, out_dir: Path) -> dict:
         row.update({o.name: v for o, v in zip(spec.objectives, vals)})
         row.update(t.params)
         row["violation"] = t.user_attrs.get("violation", "")
+        row["resumed"] = bool(t.user_attrs.get("resumed", False))
         rows.append(row)
     import pandas as pd
 
-    pd.DataFrame(rows).to_csv(out_dir / "trials.csv", index=False)
+    from hiform.files import write_text_atomic
+
+    write_text_atomic(out_dir / "trials.csv", pd.DataFrame(rows).to_csv(index=False))
     plot_history(spec, study, out_dir / "history.png")
     if len(spec.objectives) > 1:
         plot_pareto(spec, study, out_dir / "pareto.png")
@@ -527,16 +680,18 @@ def write_outputs(spec: TuneSpec, study, out_dir: Path) -> dict:
     if best is None:
         return {}
     gains = best_gains(spec, dict(best.params))
-    (out_dir / "best_gains.toml").write_text(
-        f"# hiform tune: trial {best.number} of {out_dir}\n" + tomli_w.dumps(gains), encoding="utf-8")
+    write_text_atomic(out_dir / "best_gains.toml",
+                      f"# hiform tune: trial {best.number} of {out_dir}\n" + tomli_w.dumps(gains))
     flown: dict = {}
     summary = {"trial": best.number, "values": dict(zip([o.name for o in spec.objectives], best.values)),
                "params": dict(best.params),
                "other_params": {k: v for k, v in best.params.items() if not k.startswith(spec.controller + ".")},
-               "defaults_values": None, "defaults_state": None,
+               "defaults_values": None, "defaults_state": None, "defaults_trial": None,
+               "at_bounds": at_bounds(spec, best),
                "scenarios": refly(spec, dict(best.params), flown)}
-    t0 = next((t for t in study.get_trials(deepcopy=False) if t.user_attrs.get("defaults")), None)
+    t0 = defaults_trial(study)
     if t0 is not None:
+        summary["defaults_trial"] = t0.number
         summary["defaults_state"] = t0.state.name
         if t0.values is not None:
             summary["defaults_values"] = dict(zip([o.name for o in spec.objectives], t0.values))
@@ -545,6 +700,13 @@ def write_outputs(spec: TuneSpec, study, out_dir: Path) -> dict:
         first = spec.scenarios[0][0]
         plot_before_after(before[first], flown[first], out_dir / "before_after.png",
                           f"{first}: trial 0 (defaults) and trial {best.number} (best)")
-    (out_dir / "best.json").write_text(json.dumps(summary, indent=1, default=_json_default),
-                                       encoding="utf-8")
+    write_text_atomic(out_dir / "best.json", json.dumps(summary, indent=1, default=_json_default))
     return summary
+
+
+def defaults_trial(study):
+    """Trial 0, the defaults: the trial marked ``defaults`` (a told one before any other)."""
+    marked = [t for t in study.get_trials(deepcopy=False) if t.user_attrs.get("defaults")]
+    if not marked:
+        return None
+    return max(marked, key=lambda t: (t.state.name in ("COMPLETE", "PRUNED"), t.number))
