@@ -52,10 +52,17 @@ def atomic_path(path: str | Path, *, suffix: str | None = None) -> Iterator[Path
             tmp.unlink()
 
 
-def _umask() -> int:
+def _read_umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+_UMASK = _read_umask()  # read once, at import: os.umask is process-wide and threads write files
+
+
+def _umask() -> int:
+    return _UMASK
 
 
 def write_text_atomic(path: str | Path, text: str, encoding: str = "utf-8") -> Path:
