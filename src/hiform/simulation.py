@@ -22,7 +22,7 @@ from hiform.engine import (STATUS_NONFINITE, STATUS_OK, ClosedLoopProblem, close
                            get_controller, integrate)
 from hiform.engine.loop import METHOD_CODES
 from hiform.errors import ConfigError, HiformWarning, shown
-from hiform.conditions import as_rotors
+from hiform.conditions import as_conditions
 from hiform.ground import Ground, as_ground
 from hiform.params import PAPER_PARAMS, QuadParams
 from hiform.references import Reference
@@ -157,7 +157,7 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
              plant_mass_kg: np.ndarray | None = None, threads: int | None = None,
              control_rate_hz: float | None = None, network=None, faults=None, ground: bool | Ground = False,
              seed: int = 0, clock_phase: bool = False, discrete_design: bool = True,
-             rotors=None) -> SimResult:
+             conditions=None) -> SimResult:
     """Fly a formation: the continuous-time closed loop of every drone, sampled every ``dt_s``.
 
     A follower's setpoint is its leader's current position plus its offset, and its setpoint
@@ -223,10 +223,11 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
         With a control rate, run the controller's design for that period
         (:meth:`~hiform.control.base.Controller.sampled`; LQR-I: ``control.dlqr``); False holds
         the continuous design (the paper's LQR-I gains diverge when held, even at 2 kHz).
-    rotors : hiform.conditions.Rotors, optional
-        The actuator model (sampled-data control; :mod:`hiform.conditions.rotors`): rotor thrusts
-        from the mixer's inverse, clipped to ``[0, T_max]``, lagging their commands, optionally
-        noisy. None (default): the paper's ideal plant.
+    conditions : hiform.conditions.Conditions or str, optional
+        The plant's conditions (sampled-data control; :mod:`hiform.conditions`), or a preset's
+        name (:data:`hiform.conditions.PRESETS`): the rotors (thrusts from the mixer's inverse,
+        clipped to ``[0, T_max]``, lagging, optionally noisy), the air (wind, Dryden turbulence,
+        drag) and the downwash. None (default): the paper's ideal plant.
 
     Returns
     -------
@@ -245,14 +246,14 @@ def simulate(formation=None, controller: str | Controller = "lqr-i",
     wall0 = time.perf_counter()
     case_obj = get_case(case)
     if control_rate_hz is not None or network is not None or faults or ground or clock_phase \
-            or rotors is not None:
+            or conditions is not None:
         return _simulate_sampled(formation, controller, reference, duration_s, dt_s=dt_s,
                                  case=case_obj, substeps=substeps, method=method,
                                  record_every=record_every, model=model,
                                  plant_mass_kg=plant_mass_kg, threads=threads,
                                  control_rate_hz=control_rate_hz, network=network, faults=faults,
                                  ground=ground, seed=seed, clock_phase=clock_phase,
-                                 discrete_design=discrete_design, rotors=rotors, wall0=wall0)
+                                 discrete_design=discrete_design, conditions=conditions, wall0=wall0)
     if getattr(formation, "network", None) is not None:
         warnings.warn("the formation's [network] table applies to sampled-data control only: give "
                       "control_rate_hz (--rate-hz) to fly it; this run is the continuous loop",
@@ -336,7 +337,7 @@ def event_list(prob, stats) -> list[dict]:
 
 def _simulate_sampled(formation, controller, reference, duration_s, *, dt_s, case, substeps,
                       method, record_every, model, plant_mass_kg, threads, control_rate_hz,
-                      network, faults, ground, seed, clock_phase, discrete_design, wall0, rotors=None):
+                      network, faults, ground, seed, clock_phase, discrete_design, wall0, conditions=None):
     """:func:`simulate` in the sampled-data mode (its parameters)."""
     from hiform.engine.sampling import integrate_sampled
 
@@ -347,18 +348,20 @@ def _simulate_sampled(formation, controller, reference, duration_s, *, dt_s, cas
     run = sampled_setup(formation, controller, reference, duration_s, dt_s=dt_s, case=case,
                         record_every=record_every, model=model, plant_mass_kg=plant_mass_kg,
                         control_rate_hz=control_rate_hz, network=network, faults=faults, ground=ground,
-                        seed=seed, clock_phase=clock_phase, discrete_design=discrete_design, rotors=rotors)
+                        seed=seed, clock_phase=clock_phase, discrete_design=discrete_design,
+                        conditions=conditions)
     n = run.prob.z0.shape[0]
     status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
         run.prob, run.timing, run.n_out, int(record_every), run.network, run.f_time, run.f_kind,
-        run.ground, np.full(n, run.seed, dtype=np.int64), bool(clock_phase), rotors=run.rotors, model=run.model)
+        run.ground, np.full(n, run.seed, dtype=np.int64), bool(clock_phase), conditions=run.conditions,
+        model=run.model)
     return sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0)
 
 
 def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, case="nominal",
                   record_every=1, model=PAPER_PARAMS, plant_mass_kg=None, control_rate_hz=None,
                   network=None, faults=None, ground=False, seed=0, clock_phase=False,
-                  discrete_design=True, rotors=None):
+                  discrete_design=True, conditions=None):
     """The checked inputs of a sampled-data run (the keywords of :func:`simulate`) as a namespace:
     ``prob`` (the :class:`ClosedLoopProblem` with the sampled design), ``timing``, ``n_out``,
     ``network``, ``faults``, ``f_time``, ``f_kind``, ``seed`` and the arguments; shared by
@@ -370,7 +373,7 @@ def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, ca
     from hiform.network import Network
 
     if control_rate_hz is None:
-        raise ConfigError("network, faults, ground, clock_phase and rotors need sampled-data control: "
+        raise ConfigError("network, faults, ground, clock_phase and conditions need sampled-data control: "
                           "give control_rate_hz (e.g. 100)")
     case = get_case(case)
     seed = _checked_seed(seed)
@@ -400,7 +403,7 @@ def sampled_setup(formation, controller, reference, duration_s, *, dt_s=0.01, ca
                            dt_s=float(dt_s), record_every=int(record_every), model=model,
                            control_rate_hz=control_rate_hz, ground=as_ground(ground),
                            clock_phase=bool(clock_phase), discrete_design=bool(discrete_design),
-                           rotors=as_rotors(rotors))
+                           conditions=as_conditions(conditions))
 
 
 def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0, *,
@@ -424,7 +427,8 @@ def sampled_result(run, status, rec, drone, step, comp, z, out, st, stats, wall0
         "ground": False if run.ground is None else run.ground.as_dict(), "seed": run.seed,
         "clock_phase": run.clock_phase,
         "discrete_design": run.discrete_design,
-        "rotors": None if run.rotors is None else run.rotors.as_dict(), "hiform_version": hiform.__version__,
+        "conditions": None if run.conditions is None else run.conditions.as_dict(),
+        "hiform_version": hiform.__version__,
         "wall_time_s": time.perf_counter() - wall0, "compiled": prob.kernel != "python",
     }
     return _sim_result(

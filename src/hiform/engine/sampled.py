@@ -25,10 +25,11 @@ import numpy as np
 
 from hiform._jit import njit
 from hiform._laws import call_law
-from hiform.dynamics import P_G, P_MASS, PHI, THETA, X, Z, derivatives_into, world_velocity_into
+from hiform.dynamics import P_G, P_MASS, PHI, PSI, THETA, VX, VY, VZ, X, Y, Z, derivatives_into, \
+    world_velocity_into
 from hiform.engine.bundles import Eval
 from hiform.engine.rhs import STATUS_OK, check_live, record
-from hiform.network.keyed import BURST, JITTER, LOSS, ROTOR, keyed_uniform
+from hiform.network.keyed import AIR, BURST, JITTER, LOSS, ROTOR, keyed_uniform
 
 __all__ = ["Sampling", "Links", "Faults", "NetState", "Stats", "run_sampled", "run_window", "net_state", "new_stats",
            "ALIVE", "SILENT", "MOTOR_OFF", "CRASHED", "AGE_BINS"]
@@ -66,13 +67,18 @@ level, name), ``succ_lo`` (N,) where each root's block starts; ``ref_of`` (N,) e
 tree's reference row; ``cap`` the ring size of messages."""
 
 Faults = namedtuple("Faults", ["time", "kind", "ground", "limits", "rotors", "mix", "inv", "tmax", "tau",
-                               "noise"])
+                               "noise", "air", "wind", "drag", "turb", "gphi", "glq", "gc", "gx", "down", "dwp"])
 """The plant's events and conditions: fault ``time`` (N,) [s] (inf: never) and ``kind`` (N,)
 (SILENT, MOTOR_OFF); ``ground``: a ground plane at z = 0 (:mod:`hiform.ground`), ``limits`` (2,)
 its crash speed [m/s] and tilt [rad]; ``rotors``: the actuator model of
 :mod:`hiform.conditions.rotors`, with each drone's mixer ``mix`` (N, 4, 4) and its inverse ``inv``,
 rotor thrust limit ``tmax`` (N,) [N], time constant ``tau`` (N,) [s] and relative noise ``noise``
-(N,)."""
+(N,); ``air``: the air of :mod:`hiform.conditions.air`, each drone's steady wind ``wind`` (N, 5:
+the vector at the reference height, the height, the profile's exponent), drag ``drag`` (N, 2: k1,
+k2), with ``turb`` its Dryden turbulence: the filters' transition ``gphi`` (N, 5, 5), noise factor
+``glq`` (N, 5, 5), output ``gc`` (N, 3, 5) and state ``gx`` (N, 5, advanced in place);
+``down``: the downwash of :mod:`hiform.conditions.downwash`, ``dwp`` (N, 3: equivalent disc
+radius, range, spread)."""
 
 NetState = namedtuple("NetState", ["pub_t", "pub_k", "pub_d", "npub", "qi", "qf", "held_d", "if_j",
                                    "if_a", "cur", "status", "fail_t", "frozen", "sp", "spd", "u",
@@ -361,6 +367,163 @@ def _plant_step_rotors(z, i, rot, fcmd, mix, tau, p, gain, amp, onset, t, h, x, 
 
 
 @njit(inline="always")
+def _add_air(x, aw, fdown, kd1, kd2, m, out):
+    """Add to ``out`` (a state derivative) the drag against the air moving at ``aw`` (world frame,
+    3,) and the downward force ``fdown`` [N] (downwash) on a drone of mass ``m`` in state ``x``
+    (:mod:`hiform.conditions.air`, :mod:`hiform.conditions.downwash`): world to body by the
+    transpose of Eq. 5's matrix."""
+    th, ph, ps = x[THETA], x[PHI], x[PSI]
+    ct, st, cp, sp, cs, ss = math.cos(th), math.sin(th), math.cos(ph), math.sin(ph), math.cos(ps), math.sin(ps)
+    r00, r01, r02 = cs * ct, -ss * cp + cs * st * sp, ss * sp + cs * st * cp
+    r10, r11, r12 = ss * ct, cs * cp + ss * st * sp, -cs * sp + ss * st * cp
+    r20, r21, r22 = st, -ct * sp, -ct * cp
+    rx = x[VX] - (r00 * aw[0] + r10 * aw[1] + r20 * aw[2])
+    ry = x[VY] - (r01 * aw[0] + r11 * aw[1] + r21 * aw[2])
+    rz = x[VZ] - (r02 * aw[0] + r12 * aw[1] + r22 * aw[2])
+    c = (kd1 + kd2 * math.sqrt(rx * rx + ry * ry + rz * rz)) / m
+    fm = fdown / m
+    out[VX] -= c * rx + fm * r20
+    out[VY] -= c * ry + fm * r21
+    out[VZ] -= c * rz + fm * r22
+
+
+@njit
+def _plant_step_air(z, i, rotors, rot, fcmd, mix, tau, u, p, gain, amp, onset, t, h, aw, fdown, kd1, kd2,
+                    x, k1, k2, k3, k4, ub, fb):
+    """One RK4 step of drone ``i``'s plant with the air's drag and the downwash force (held air
+    velocity ``aw`` and force ``fdown`` over the step), with its rotors (as
+    :func:`_plant_step_rotors`) or its held input (as :func:`_plant_step`)."""
+    pi = p[i]
+    m = pi[P_MASS]
+    if rotors and tau[i] > 0.0:
+        e_half, e_full = math.exp(-0.5 * h / tau[i]), math.exp(-h / tau[i])
+        e0 = 1.0
+    else:
+        e0, e_half, e_full = 0.0, 0.0, 0.0
+    for k in range(12):
+        x[k] = z[i, k]
+    if rotors:
+        _delivered(i, rot, fcmd, mix, e0, gain, amp, onset, t, fb, ub)
+    else:
+        _applied(u, i, gain, amp, onset, t, ub)
+    derivatives_into(x, ub, pi, k1)
+    _add_air(x, aw, fdown, kd1, kd2, m, k1)
+    for k in range(12):
+        x[k] = z[i, k] + 0.5 * h * k1[k]
+    if rotors:
+        _delivered(i, rot, fcmd, mix, e_half, gain, amp, onset, t + 0.5 * h, fb, ub)
+    else:
+        _applied(u, i, gain, amp, onset, t + 0.5 * h, ub)
+    derivatives_into(x, ub, pi, k2)
+    _add_air(x, aw, fdown, kd1, kd2, m, k2)
+    for k in range(12):
+        x[k] = z[i, k] + 0.5 * h * k2[k]
+    derivatives_into(x, ub, pi, k3)
+    _add_air(x, aw, fdown, kd1, kd2, m, k3)
+    for k in range(12):
+        x[k] = z[i, k] + h * k3[k]
+    if rotors:
+        _delivered(i, rot, fcmd, mix, e_full, gain, amp, onset, t + h, fb, ub)
+    else:
+        _applied(u, i, gain, amp, onset, t + h, ub)
+    derivatives_into(x, ub, pi, k4)
+    _add_air(x, aw, fdown, kd1, kd2, m, k4)
+    for k in range(12):
+        z[i, k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+    if rotors:
+        for r in range(4):
+            rot[i, r] = fcmd[i, r] + (rot[i, r] - fcmd[i, r]) * e_full
+
+
+@njit(inline="always")
+def _air_velocity(z, i, wind, gc, gx, turb, aw):
+    """The air's velocity at drone ``i`` (world frame) into ``aw``: the steady wind at its
+    altitude plus its gust."""
+    scale = 1.0
+    if wind[i, 4] != 0.0:
+        scale = (max(z[i, Z], 0.1) / wind[i, 3]) ** wind[i, 4]
+    for r in range(3):
+        aw[r] = wind[i, r] * scale
+    if turb:
+        for r in range(3):
+            acc = 0.0
+            for c in range(5):
+                acc += gc[i, r, c] * gx[i, c]
+            aw[r] += acc
+
+
+@njit(inline="always")
+def _advance_gusts(i, gphi, glq, gx, seed, key, k, gn, gs):
+    """Drone ``i``'s turbulence filters over plant step ``k``: ``gx = Phi gx + Lq n``, five keyed
+    standard normals (Box-Muller on pairs of keyed uniforms)."""
+    for q in range(3):
+        u1 = keyed_uniform(seed, AIR, key, q, 2 * k)
+        u2 = keyed_uniform(seed, AIR, key, q, 2 * k + 1)
+        r = math.sqrt(-2.0 * math.log(1.0 - u1))
+        gn[2 * q] = r * math.cos(2.0 * math.pi * u2)
+        gn[2 * q + 1] = r * math.sin(2.0 * math.pi * u2)
+    for r in range(5):
+        acc = 0.0
+        for c in range(5):
+            acc += gphi[i, r, c] * gx[i, c] + glq[i, r, c] * gn[c]
+        gs[r] = acc
+    for r in range(5):
+        gx[i, r] = gs[r]
+
+
+@njit
+def _downwash_forces(z, n, only, frozen, status, u, rot, rotors, gain, amp, onset, t, dwp, fdw):
+    """Each drone's downward force [N] from the jets of the drones above it
+    (:mod:`hiform.conditions.downwash`), into ``fdw`` (N,): the drones sorted by x, each scanned
+    against those within the largest horizontal reach."""
+    thrust = np.zeros(n)
+    reach = 0.0
+    for i in range(n):
+        fdw[i] = 0.0
+        if frozen[i] or status[i] >= MOTOR_OFF:
+            continue
+        if rotors:
+            tt = rot[i, 0] + rot[i, 1] + rot[i, 2] + rot[i, 3]
+        else:
+            tt = u[i, 0]
+        tt *= gain[i]
+        if t >= onset[i] - 1e-9:
+            tt += amp[i]
+        thrust[i] = max(tt, 0.0)
+        reach = max(reach, 3.0 * (dwp[i, 0] + dwp[i, 2] * dwp[i, 1]))
+    ox = np.argsort(z[:, X])
+    for a in range(n):
+        i = ox[a]
+        if frozen[i]:
+            continue
+        for b in range(a + 1, n):
+            j = ox[b]
+            dx = z[j, X] - z[i, X]
+            if dx > reach:
+                break
+            if frozen[j]:
+                continue
+            dz = z[j, Z] - z[i, Z]
+            if dz > 0.0:
+                up, lo = j, i
+            elif dz < 0.0:
+                up, lo = i, j
+                dz = -dz
+            else:
+                continue
+            if thrust[up] == 0.0 or dz > dwp[up, 1]:
+                continue
+            dy = z[j, Y] - z[i, Y]
+            d2 = dx * dx + dy * dy
+            bb = dwp[up, 0] + dwp[up, 2] * dz
+            b2 = bb * bb
+            if d2 > 9.0 * b2:
+                continue
+            rl = dwp[lo, 0]
+            fdw[lo] += thrust[up] * (1.0 - math.exp(-2.0 * rl * rl / b2)) * math.exp(-2.0 * d2 / b2)
+
+
+@njit(inline="always")
 def _pressed_down(z, i, u, p, gain, amp, onset, t):
     """Whether drone ``i``'s net vertical force points down (or is zero): its thrust's vertical
     component at most its weight (:mod:`hiform.ground`); ``u[i, 0]`` its thrust before the gain."""
@@ -406,7 +569,8 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
     amp, onset = drones.dist
     ref_r, ref_rd = refs
     cfg, keys, pc, root_of, succ, succ_lo, ref_of, cap = lk
-    f_time, f_kind, ground, limits, rotors, mix, inv, tmax, tau, noise = flt
+    f_time, f_kind, ground, limits, rotors, mix, inv, tmax, tau, noise = flt[:10]
+    air, wind, drag, turb, gphi, glq, gc, gx, down, dwp = flt[10:]
     crash_speed, crash_tilt = limits[0], limits[1]
     pub_t, pub_k, pub_d, npub, qi, qf, held_d, if_j, if_a = st[:9]
     cur, status, fail_t, frozen, sp, spd, u, aux, cdot, xs, ts, ks, down_t, impact, rot, fcmd = st[9:]
@@ -420,6 +584,10 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
     wv = np.zeros(3)
     fb = np.zeros(4)
     thrust_now = np.zeros((n, 4))  # with rotors: the thrust they deliver, for the ground contact
+    cond = air or down
+    aw = np.zeros(3)
+    fdw = np.zeros(n)  # downwash forces [N]
+    gn, gs = np.zeros(6), np.zeros(5)
     never = np.full(n, np.inf)  # a motor-off drone's thrust disturbance: its motors are off
     worst = np.zeros(n)
     for i in range(n):
@@ -550,11 +718,37 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
                 return code, rec, drone, k_out, comp
         if tick == n_ticks:
             break
+        if down:
+            _downwash_forces(z, n, only, frozen, status, u, rot, rotors, gain, amp, onset, t, dwp, fdw)
         for i in range(n):
             if frozen[i] or (only >= 0 and i != only):
                 continue
             on = onset if status[i] != MOTOR_OFF else never
-            if rotors:
+            if cond:  # the air and the downwash (hiform.conditions), with or without rotors
+                if air:
+                    _air_velocity(z, i, wind, gc, gx, turb, aw)
+                    if turb:
+                        _advance_gusts(i, gphi, glq, gx, keys[i, 1], keys[i, 0], tick, gn, gs)
+                    kd1, kd2 = drag[i, 0], drag[i, 1]
+                else:
+                    kd1, kd2 = 0.0, 0.0
+                pressed = False
+                if ground and z[i, Z] <= 0.0:
+                    if rotors:
+                        thrust_now[i, 0] = rot[i, 0] + rot[i, 1] + rot[i, 2] + rot[i, 3]
+                        pressed = _pressed_down(z, i, thrust_now, params, gain, amp, on, t)
+                    else:
+                        pressed = _pressed_down(z, i, u, params, gain, amp, on, t)
+                if pressed:
+                    _rest(z, i)  # resting on the ground (the air's and the jets' forces aside)
+                    if rotors:
+                        for r in range(4):
+                            e = math.exp(-h / tau[i]) if tau[i] > 0.0 else 0.0
+                            rot[i, r] = fcmd[i, r] + (rot[i, r] - fcmd[i, r]) * e
+                    continue
+                _plant_step_air(z, i, rotors, rot, fcmd, mix, tau, u, params, gain, amp, on, t, h, aw, fdw[i],
+                                kd1, kd2, px, k1, k2, k3, k4, ubuf, fb)
+            elif rotors:
                 thrust_now[i, 0] = rot[i, 0] + rot[i, 1] + rot[i, 2] + rot[i, 3]
                 if ground and z[i, Z] <= 0.0 and _pressed_down(z, i, thrust_now, params, gain, amp, on, t):
                     _rest(z, i)  # resting on the ground; its rotors still follow their commands

@@ -26,7 +26,7 @@ from hiform.network.settings import Fault, Network
 
 __all__ = ["SampledTiming", "sampled_timing", "integrate_sampled", "link_rows", "fault_arrays", "sampled_bundles",
            "MAX_PLANT_STEP_S", "PHASE_TICKS", "STATUS_NAMES", "memory_update", "MAX_TICKS", "check_sampled_cost",
-           "rotor_arrays"]
+           "rotor_arrays", "air_arrays"]
 
 MAX_PLANT_STEP_S = 0.01
 """Longest RK4 step of a plant with its input held [s]: the held plant is not stiff; on the paper's
@@ -223,7 +223,7 @@ def check_sampled_cost(n: int, ns: int, na: int, n_out: int, record_every: int, 
 
 def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
                       network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground,
-                      seeds: np.ndarray, clock_phase: bool, n_local: int | None = None, *, rotors=None,
+                      seeds: np.ndarray, clock_phase: bool, n_local: int | None = None, *, conditions=None,
                       model=None):
     """Run the sampled-data loop on ``prob``; returns ``(status, n_recorded, drone, step,
     component)``, the final state, the :data:`~hiform.engine.bundles.Record`, the final
@@ -235,7 +235,7 @@ def integrate_sampled(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int
     from hiform.engine.threads import kernel_variant
 
     b = sampled_bundles(prob, timing, n_out, record_every, network, fault_time, fault_kind, ground, seeds,
-                        clock_phase, n_local, rotors=rotors, model=model)
+                        clock_phase, n_local, conditions=conditions, model=model)
     kernel = kernel_variant(prob.kernel)
     result = kernel.sampled.run_sampled(b.law, b.smp, b.z, b.drones, b.refs, b.links, b.flt, b.st, b.stats,
                                         b.out, b.s)
@@ -268,15 +268,53 @@ def rotor_arrays(rotors, model, n: int) -> tuple:
     return on, mix, inv, tmax, tau, noise
 
 
+def air_arrays(conditions, n: int, h: float, seeds: np.ndarray, keys: np.ndarray) -> tuple:
+    """``(air, wind, drag, turb, gphi, glq, gc, gx, down, dwp)`` of
+    :data:`~hiform.engine.sampled.Faults` for ``n`` drones and the plant step ``h`` [s]: the air
+    (:mod:`hiform.conditions.air`) and the downwash (:mod:`hiform.conditions.downwash`) of
+    ``conditions``, or off. Each drone's turbulence filters start in their stationary
+    distribution, drawn with keys (seed, AIR, drone, 16 + pair, 0 and 1)."""
+    from hiform.network.keyed import AIR
+
+    air = None if conditions is None else conditions.air
+    dw = None if conditions is None else conditions.downwash
+    wind, drag = np.zeros((n, 5)), np.zeros((n, 2))
+    wind[:, 3] = 1.0
+    gphi, glq, gc, gx = np.zeros((n, 5, 5)), np.zeros((n, 5, 5)), np.zeros((n, 3, 5)), np.zeros((n, 5))
+    dwp = np.zeros((n, 3))
+    turb = False
+    if air is not None:
+        from hiform.conditions.air import gust_filters
+
+        wind[:, :3] = air.wind_mps
+        wind[:, 3], wind[:, 4] = air.wind_height_m, air.wind_exponent
+        drag[:, 0], drag[:, 1] = air.drag_linear, air.drag_quadratic
+        turb = air._w20 > 0.0
+        if turb:
+            Phi, Lq, C, P0 = gust_filters(air, h)
+            gphi[:], glq[:], gc[:] = Phi, Lq, C
+            for i in range(n):
+                nrm = np.zeros(6)
+                for q in range(3):
+                    u1 = keyed_uniform(int(seeds[i]), AIR, int(keys[i]), 16 + q, 0)
+                    u2 = keyed_uniform(int(seeds[i]), AIR, int(keys[i]), 16 + q, 1)
+                    r = math.sqrt(-2.0 * math.log(1.0 - u1))
+                    nrm[2 * q], nrm[2 * q + 1] = r * math.cos(2 * math.pi * u2), r * math.sin(2 * math.pi * u2)
+                gx[i] = P0 @ nrm[:5]
+    if dw is not None:
+        dwp[:, 0], dwp[:, 1], dwp[:, 2] = dw.disc_radius_m, dw.range_m, dw.spread
+    return air is not None, wind, drag, turb, gphi, glq, gc, gx, dw is not None, dwp
+
+
 def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, record_every: int,
                     network: Network | list, fault_time: np.ndarray, fault_kind: np.ndarray, ground,
                     seeds: np.ndarray, clock_phase: bool, n_local: int | None = None,
-                    record: bool = True, *, rotors=None, model=None) -> SimpleNamespace:
+                    record: bool = True, *, conditions=None, model=None) -> SimpleNamespace:
     """The arguments of :func:`~hiform.engine.sampled.run_sampled` for ``prob`` (those of
     :func:`integrate_sampled`), as a namespace ``law, smp, z, drones, refs, links, flt, st, stats,
     out, s``; ``record=False`` leaves ``out`` None (the distributed runtime records per drone);
-    ``rotors`` (:class:`hiform.conditions.Rotors`, with the nominal drone ``model`` for its mixer
-    and thrust limit) puts the actuator model in the loop."""
+    ``conditions`` (:class:`hiform.conditions.Conditions`, with the nominal drone ``model`` for the
+    rotors' mixer and thrust limit) puts the rotors, the air and the downwash in the loop."""
     from hiform.engine.sampled import C_JIT, C_LAT, Faults, Links, Sampling, net_state, new_stats
 
     n, ns = prob.z0.shape
@@ -318,9 +356,13 @@ def sampled_bundles(prob: ClosedLoopProblem, timing: SampledTiming, n_out: int, 
     smp = Sampling(float(timing.h), int(timing.ticks), phase, P, bool(exact), int(timing.tpo),
                    int(n_ticks), int(record_every))
     plane = as_ground(ground)
-    act = rotor_arrays(rotors, model, n)
+    from hiform.conditions import as_conditions
+
+    cond = as_conditions(conditions)
+    act = rotor_arrays(None if cond is None else cond.rotors, model, n)
+    air = air_arrays(cond, n, float(timing.h), seeds, keys)
     flt = Faults(np.ascontiguousarray(fault_time, dtype=float), np.ascontiguousarray(fault_kind, dtype=np.int64),
-                 plane is not None, (plane or Ground()).limits(), *act)
+                 plane is not None, (plane or Ground()).limits(), *act, *air)
     st = net_state(n, nc, max(aux_size(ctrl), 1), cap, prob.leader, cfg)
     stats = new_stats(n, n // n_local)
     out = Record(np.zeros((n_rec, n, ns)), np.zeros((n_rec, n, 4)), np.zeros((n_rec, n, 3)),
