@@ -115,9 +115,10 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     run.add_argument("--animate", type=Path, default=None, metavar="FILE",
                      help="also write a movie of the run, FILE.mp4 or FILE.gif (options: hiform animate)")
-    from hiform.network.cli_args import add_network_arguments
+    from hiform.network.cli_args import add_condition_arguments, add_network_arguments
 
     add_network_arguments(run)
+    add_condition_arguments(run)
 
     rep = sub.add_parser("reproduce", help="run the paper's whole study and write the report")
     rep.add_argument("--out", type=Path, default=Path("hiform-report"),
@@ -242,9 +243,10 @@ def _cmd_run(args) -> int:
     record_every = args.record_every
     if record_every is None:
         record_every = auto_record_every(formation.n_drones, n_out, doubles)
-    from hiform.network.cli_args import network_kwargs, network_summary_lines
+    from hiform.network.cli_args import condition_kwargs, network_kwargs, network_summary_lines
 
     net = network_kwargs(args, formation)
+    net.update(condition_kwargs(args))
     result = simulate(formation, controller, args.reference, args.duration, dt_s=args.dt,
                       case=args.case, substeps=args.substeps, method=args.method,
                       record_every=record_every, threads=args.threads, **net)

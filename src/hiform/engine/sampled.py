@@ -472,6 +472,21 @@ def _advance_gusts(i, gphi, glq, gx, seed, key, k, gn, gs):
 
 
 @njit
+def gust_series_into(gphi, glq, gc, gx, seed, key, out):
+    """The gusts (world frame) of one drone's turbulence (``gphi, glq, gc`` (1, ...), state ``gx``
+    (1, 5) advanced in place) at plant steps 0, 1, ... into ``out`` (K, 3): the loop's own
+    generator (:func:`_advance_gusts`), for checks against the Dryden spectra."""
+    gn, gs = np.zeros(6), np.zeros(5)
+    for k in range(out.shape[0]):
+        for r in range(3):
+            acc = 0.0
+            for c in range(5):
+                acc += gc[0, r, c] * gx[0, c]
+            out[k, r] = acc
+        _advance_gusts(0, gphi, glq, gx, seed, key, k, gn, gs)
+
+
+@njit
 def _downwash_forces(z, n, only, frozen, status, u, rot, rotors, gain, amp, onset, t, dwp, fdw):
     """Each drone's downward force [N] from the jets of the drones above it
     (:mod:`hiform.conditions.downwash`), into ``fdw`` (N,): the drones sorted by x, each scanned

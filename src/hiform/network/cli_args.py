@@ -10,7 +10,8 @@ from typing import Any
 from hiform.errors import ConfigError
 from hiform.network.settings import POLICIES, Network, parse_burst, parse_fault
 
-__all__ = ["add_network_arguments", "network_kwargs", "network_summary_lines"]
+__all__ = ["add_network_arguments", "network_kwargs", "network_summary_lines", "add_condition_arguments",
+           "condition_kwargs"]
 
 
 def _number(text: str) -> float:
@@ -53,6 +54,59 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--continuous-gains", action="store_true",
                    help="hold the continuous design at the control rate (LQR-I: the paper's gains, "
                         "which diverge when held) instead of the discrete one")
+
+
+def add_condition_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--preset`` and the flags that change a preset's conditions (:mod:`hiform.conditions`)."""
+    from hiform.conditions import PRESETS
+    from hiform.conditions.air import TURBULENCE_W20_KT
+
+    g = parser.add_argument_group("flight conditions (hiform.conditions; need --rate-hz)")
+    g.add_argument("--preset", choices=list(PRESETS), default=None,
+                   help="named conditions: ideal (the paper's plant), indoor, outdoor (docs/conditions.md)")
+    g.add_argument("--wind", default=None, metavar="X,Y,Z", help="steady wind at 6 m, world frame [m/s]")
+    g.add_argument("--turbulence", choices=list(TURBULENCE_W20_KT) + ["none"], default=None,
+                   help="Dryden turbulence intensity (MIL-F-8785C)")
+    g.add_argument("--downwash", choices=("on", "off"), default=None, help="the jets below the drones")
+    g.add_argument("--thrust-to-weight", type=_number, default=None, metavar="T/W",
+                   help="rotors' thrust-to-weight ratio (inf: unbounded)")
+    g.add_argument("--rotor-tau-ms", type=_number, default=None, metavar="MS", help="rotor time constant [ms]")
+
+
+def condition_kwargs(args) -> dict[str, Any]:
+    """:func:`hiform.simulate`'s ``conditions`` from ``--preset`` and the flags over it (empty:
+    none given); the conditions need ``--rate-hz``."""
+    from hiform.conditions import PRESETS, Air, Conditions, Downwash, Rotors
+
+    flags = {k: getattr(args, k, None) for k in ("preset", "wind", "turbulence", "downwash", "thrust_to_weight",
+                                                   "rotor_tau_ms")}
+    if all(v is None for v in flags.values()):
+        return {}
+    if args.rate_hz is None:
+        raise ConfigError("--preset, --wind, --turbulence, --downwash, --thrust-to-weight and --rotor-tau-ms need "
+                          "sampled-data control: give --rate-hz (e.g. 100)")
+    c = PRESETS[args.preset] if args.preset is not None else Conditions()
+    air = c.air
+    if args.wind is not None:
+        parts = [p.strip() for p in str(args.wind).split(",")]
+        try:
+            wind = tuple(float(p) for p in parts)
+        except ValueError:
+            wind = ()
+        if len(wind) != 3:
+            raise ConfigError(f"--wind {args.wind!r} must be three numbers X,Y,Z [m/s]")
+        air = replace(air or Air(), wind_mps=wind)
+    if args.turbulence is not None:
+        air = replace(air or Air(), turbulence=None if args.turbulence == "none" else args.turbulence)
+    rotors = c.rotors
+    if args.thrust_to_weight is not None:
+        rotors = replace(rotors or Rotors(), thrust_to_weight=args.thrust_to_weight)
+    if args.rotor_tau_ms is not None:
+        rotors = replace(rotors or Rotors(), tau_s=args.rotor_tau_ms / 1e3)
+    down = c.downwash
+    if args.downwash is not None:
+        down = (down or Downwash()) if args.downwash == "on" else None
+    return {"conditions": Conditions(rotors=rotors, air=air, downwash=down)}
 
 
 def network_kwargs(args, formation) -> dict[str, Any]:
