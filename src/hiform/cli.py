@@ -265,7 +265,7 @@ def _cmd_run(args) -> int:
     if net:
         out["sampled"] = {k: result.settings[k] for k in ("control_rate_hz", "plant_step_s", "network",
                                                            "faults", "ground", "seed", "clock_phase",
-                                                           "discrete_design")}
+                                                           "discrete_design", "conditions")}
         out["network_stats"] = result.network
         out["events"] = list(result.events)
         out["drone_status"] = dict(zip(result.names, result.drone_status))
