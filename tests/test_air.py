@@ -12,7 +12,7 @@ from scipy.signal import welch
 
 from hiform import simulate
 from hiform.conditions import PRESETS, Air, Conditions, as_conditions
-from hiform.conditions.air import (DRAG_LINEAR, DRAG_QUADRATIC, FOOT_M, KNOT_MPS, dryden_psd, dryden_scales,
+from hiform.conditions.air import (DRAG_LINEAR, DRAG_QUADRATIC, FOOT_M, GUST_STEP_S, KNOT_MPS, dryden_psd, dryden_scales,
                                    dryden_sigmas, gust_series, terminal_velocity)
 from hiform.errors import ConfigError
 from hiform.formation import load_formation
@@ -48,19 +48,19 @@ def test_dryden_parameters_are_the_standards_low_altitude_forms():
 
 @pytest.mark.parametrize("level,wind", [("moderate", (5.0, 0.0, 0.0)), ("light", (0.0, 3.0, 0.0))])
 def test_generated_turbulence_has_the_dryden_spectrum(level, wind):
-    # Welch on 2^20 steps of 10 ms (2.9 h) from the loop's own generator, averaged over eight
+    # Welch on 2^18 gust updates of 50 ms (3.6 h) from the loop's own generator, averaged over eight
     # log-spaced bands from 0.05 to 2 Hz: each band within 20 % of the Dryden density (the
     # estimate's own scatter is about 5 % per band); the u axis is along the wind, v across, w up
     air = Air(wind_mps=wind, turbulence=level)
-    h = 0.01
-    g = gust_series(air, h, 2**20, seed=3)
+    h = GUST_STEP_S
+    g = gust_series(air, 2**18, seed=3)
     V = air.advection_mps()
     scales, sigmas = dryden_scales(6.0), dryden_sigmas(6.0, air._w20)
     along = np.array(wind[:2]) / np.hypot(*wind[:2])
     series = {"u": g[:, :2] @ along, "v": g[:, :2] @ np.array([-along[1], along[0]]), "w": g[:, 2]}
     edges = np.geomspace(0.05, 2.0, 9)
     for k, ax in enumerate("uvw"):
-        f, p = welch(series[ax], fs=1 / h, nperseg=2**14)
+        f, p = welch(series[ax], fs=1 / h, nperseg=2**12)
         model = dryden_psd(f, ax, sigmas[k], scales[k], V)
         for lo, hi in zip(edges[:-1], edges[1:]):
             band = (f >= lo) & (f < hi)
@@ -71,10 +71,10 @@ def test_generated_turbulence_has_the_dryden_spectrum(level, wind):
 
 def test_gusts_are_keyed_by_seed_and_drone():
     air = Air(wind_mps=(5.0, 0.0, 0.0), turbulence="severe")
-    a = gust_series(air, 0.01, 500, seed=1, drone=2)
-    assert np.array_equal(a, gust_series(air, 0.01, 500, seed=1, drone=2))
-    assert not np.array_equal(a, gust_series(air, 0.01, 500, seed=2, drone=2))
-    assert not np.array_equal(a, gust_series(air, 0.01, 500, seed=1, drone=3))
+    a = gust_series(air, 500, seed=1, drone=2)
+    assert np.array_equal(a, gust_series(air, 500, seed=1, drone=2))
+    assert not np.array_equal(a, gust_series(air, 500, seed=2, drone=2))
+    assert not np.array_equal(a, gust_series(air, 500, seed=1, drone=3))
 
 
 @pytest.mark.parametrize("wind,exponent", [((3.0, 0.0, 0.0), 0.0), ((0.0, -4.0, 0.0), 1.0 / 7.0)])

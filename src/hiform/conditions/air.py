@@ -72,7 +72,7 @@ import numpy as np
 
 from hiform.errors import ConfigError, shown
 
-__all__ = ["Air", "as_air", "TURBULENCE_W20_KT", "KNOT_MPS", "FOOT_M", "MIN_ADVECTION_MPS", "DRAG_LINEAR",
+__all__ = ["Air", "as_air", "TURBULENCE_W20_KT", "KNOT_MPS", "FOOT_M", "MIN_ADVECTION_MPS", "GUST_STEP_S", "DRAG_LINEAR",
            "DRAG_QUADRATIC", "dryden_scales", "dryden_sigmas", "dryden_psd", "gust_filters", "w20_mps",
            "terminal_velocity", "gust_series"]
 
@@ -82,6 +82,11 @@ FOOT_M = 0.3048
 """One foot [m]."""
 TURBULENCE_W20_KT = {"light": 15.0, "moderate": 30.0, "severe": 45.0}
 """MIL-F-8785C's wind speed at 20 ft for each low-altitude turbulence intensity [kt]."""
+GUST_STEP_S = 0.05
+"""The gusts are updated every this many seconds (or every plant step, if longer), held in
+between: 20 Hz, ten times the top of the band the spectra are checked over (0.05-2 Hz); the
+Dryden spectra at 6 m in a 5 m/s wind are 30 dB (u) and 20 dB (w) below their low-frequency level
+at 2 Hz."""
 MIN_ADVECTION_MPS = 1.0
 """Slowest advection speed of the frozen turbulence field [m/s] (in still air, the gusts still
 change at this pace)."""
@@ -285,19 +290,20 @@ def terminal_velocity(mass_kg: float, g: float = 9.81, k1: float = DRAG_LINEAR, 
     return (-k1 + math.sqrt(k1 * k1 + 4 * k2 * w)) / (2 * k2)
 
 
-def gust_series(air: Air, h: float, n_steps: int, *, seed: int = 0, drone: int = 0) -> np.ndarray:
+def gust_series(air: Air, n_steps: int, *, seed: int = 0, drone: int = 0) -> np.ndarray:
     """The gusts [m/s] (world frame, (n_steps, 3)) the sampled-data loop gives drone ``drone``
-    (its index in its formation) at its plant steps of ``h`` [s] under ``air`` with ``seed``:
-    the loop's own generator and start, for checks against the Dryden spectra."""
+    (its index in its formation) under ``air`` with ``seed``, at its gust updates, one every
+    :data:`GUST_STEP_S` (in a run whose plant step divides it): the loop's own generator, keys
+    and start, for checks against the Dryden spectra."""
     from hiform.engine.sampled import gust_series_into
     from hiform.engine.sampling import air_arrays
 
     from hiform.conditions import Conditions
 
-    arrays = air_arrays(Conditions(air=air), 1, float(h), np.array([seed], dtype=np.int64),
+    arrays = air_arrays(Conditions(air=air), 1, GUST_STEP_S, np.array([seed], dtype=np.int64),
                         np.array([drone], dtype=np.int64))
     _, _, _, turb, gphi, glq, gc, gx, _, _ = arrays
     out = np.zeros((int(n_steps), 3))
-    if turb:
+    if turb > 0:
         gust_series_into(gphi, glq, gc, gx, int(seed), int(drone), out)
     return out

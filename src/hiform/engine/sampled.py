@@ -25,8 +25,8 @@ import numpy as np
 
 from hiform._jit import njit
 from hiform._laws import call_law
-from hiform.dynamics import P_G, P_MASS, PHI, PSI, THETA, VX, VY, VZ, X, Y, Z, derivatives_into, \
-    world_velocity_into
+from hiform.dynamics import (P_G, P_MASS, PHI, PSI, THETA, VX, VY, VZ, WX, WY, WZ, X, Y, Z, derivatives_into,
+                             world_velocity_from_trig, world_velocity_into)
 from hiform.engine.bundles import Eval
 from hiform.engine.rhs import STATUS_OK, check_live, record
 from hiform.network.keyed import AIR, BURST, JITTER, LOSS, ROTOR, keyed_uniform
@@ -75,8 +75,9 @@ its crash speed [m/s] and tilt [rad]; ``rotors``: the actuator model of
 rotor thrust limit ``tmax`` (N,) [N], time constant ``tau`` (N,) [s] and relative noise ``noise``
 (N,); ``air``: the air of :mod:`hiform.conditions.air`, each drone's steady wind ``wind`` (N, 5:
 the vector at the reference height, the height, the profile's exponent), drag ``drag`` (N, 2: k1,
-k2), with ``turb`` its Dryden turbulence: the filters' transition ``gphi`` (N, 5, 5), noise factor
-``glq`` (N, 5, 5), output ``gc`` (N, 3, 5) and state ``gx`` (N, 5, advanced in place);
+k2), with ``turb`` > 0 its Dryden turbulence, the gusts held over blocks of ``turb`` ticks: the
+filters' transition over a block ``gphi`` (N, 5, 5), noise factor ``glq`` (N, 5, 5), output ``gc``
+(N, 3, 5) and state ``gx`` (N, 5, advanced in place at each block's last tick);
 ``down``: the downwash of :mod:`hiform.conditions.downwash`, ``dwp`` (N, 3: equivalent disc
 radius, range, spread)."""
 
@@ -336,15 +337,12 @@ def _delivered(i, rot, fcmd, mix, e, gain, amp, onset, t, fb, ub):
 
 
 @njit
-def _plant_step_rotors(z, i, rot, fcmd, mix, tau, p, gain, amp, onset, t, h, x, k1, k2, k3, k4, ub, fb):
+def _plant_step_rotors(z, i, rot, fcmd, mix, lag, p, gain, amp, onset, t, h, x, k1, k2, k3, k4, ub, fb):
     """One RK4 step of drone ``i``'s plant with its rotors following their held commands (exact
-    first-order lag within the step); the rotor thrusts advance to the step's end."""
+    first-order lag within the step, ``lag[i]`` = ``exp(-s / tau)`` at s = 0, h/2, h: 1 or 0, as
+    :func:`_rotor_lags`); the rotor thrusts advance to the step's end."""
     pi = p[i]
-    if tau[i] > 0.0:
-        e_half, e_full = math.exp(-0.5 * h / tau[i]), math.exp(-h / tau[i])
-        e0 = 1.0
-    else:
-        e0, e_half, e_full = 0.0, 0.0, 0.0
+    e0, e_half, e_full = lag[i, 0], lag[i, 1], lag[i, 2]
     for k in range(12):
         x[k] = z[i, k]
     _delivered(i, rot, fcmd, mix, e0, gain, amp, onset, t, fb, ub)
@@ -367,67 +365,75 @@ def _plant_step_rotors(z, i, rot, fcmd, mix, tau, p, gain, amp, onset, t, h, x, 
 
 
 @njit(inline="always")
-def _add_air(x, aw, fdown, kd1, kd2, m, out):
-    """Add to ``out`` (a state derivative) the drag against the air moving at ``aw`` (world frame,
-    3,) and the downward force ``fdown`` [N] (downwash) on a drone of mass ``m`` in state ``x``
-    (:mod:`hiform.conditions.air`, :mod:`hiform.conditions.downwash`): world to body by the
-    transpose of Eq. 5's matrix."""
-    th, ph, ps = x[THETA], x[PHI], x[PSI]
-    ct, st, cp, sp, cs, ss = math.cos(th), math.sin(th), math.cos(ph), math.sin(ph), math.cos(ps), math.sin(ps)
+def _derivatives_air_into(x, u, p, aw, fdown, kd1, kd2, out):
+    """:func:`hiform.dynamics.derivatives_into` (the same operations, Eqs. 1, 2, 5, 6) plus the drag
+    against the air moving at ``aw`` (world frame, 3,) and the downward force ``fdown`` [N]
+    (:mod:`hiform.conditions.air`, :mod:`hiform.conditions.downwash`), world to body by the
+    transpose of Eq. 5's matrix; one evaluation of the angles' sines and cosines for both (the
+    compiler does not merge those of two calls)."""
+    m, g, jx, jy, jz, jmp, kwt, kmt = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]
+    vx, vy, vz = x[VX], x[VY], x[VZ]
+    wx, wy, wz = x[WX], x[WY], x[WZ]
+    th, ph = x[THETA], x[PHI]
+    thrust, mx, my, mz = u[0], u[1], u[2], u[3]
+    ct, st = math.cos(th), math.sin(th)
+    cp, sp = math.cos(ph), math.sin(ph)
+    cs, ss = math.cos(x[PSI]), math.sin(x[PSI])
+    # the air's velocity in the body frame, relative velocity, drag and downwash per unit mass
     r00, r01, r02 = cs * ct, -ss * cp + cs * st * sp, ss * sp + cs * st * cp
     r10, r11, r12 = ss * ct, cs * cp + ss * st * sp, -cs * sp + ss * st * cp
     r20, r21, r22 = st, -ct * sp, -ct * cp
-    rx = x[VX] - (r00 * aw[0] + r10 * aw[1] + r20 * aw[2])
-    ry = x[VY] - (r01 * aw[0] + r11 * aw[1] + r21 * aw[2])
-    rz = x[VZ] - (r02 * aw[0] + r12 * aw[1] + r22 * aw[2])
+    rx = vx - (r00 * aw[0] + r10 * aw[1] + r20 * aw[2])
+    ry = vy - (r01 * aw[0] + r11 * aw[1] + r21 * aw[2])
+    rz = vz - (r02 * aw[0] + r12 * aw[1] + r22 * aw[2])
     c = (kd1 + kd2 * math.sqrt(rx * rx + ry * ry + rz * rz)) / m
     fm = fdown / m
-    out[VX] -= c * rx + fm * r20
-    out[VY] -= c * ry + fm * r21
-    out[VZ] -= c * rz + fm * r22
+    out[VX] = -vz * wy + vy * wz - g * st - (c * rx + fm * r20)
+    out[VY] = -vx * wz + vz * wx + g * ct * sp - (c * ry + fm * r21)
+    out[VZ] = -vy * wx + vx * wy + g * ct * cp - thrust / m - (c * rz + fm * r22)
+    gyro = kwt / kmt * jmp * mz
+    out[WX] = (-wy * wz * (jz - jy) + mx - gyro * wy) / jx
+    out[WY] = (-wx * wz * (jx - jz) + my - gyro * wx) / jy
+    out[WZ] = (-wx * wy * (jy - jx) + mz) / jz
+    tt = st / ct
+    out[THETA] = wy * cp - wz * sp
+    out[PHI] = wx + wy * sp * tt + wz * cp * tt
+    out[PSI] = (wy * sp + wz * cp) / ct
+    out[X], out[Y], out[Z] = world_velocity_from_trig(vx, vy, vz, ct, st, cp, sp, cs, ss)
 
 
 @njit
-def _plant_step_air(z, i, rotors, rot, fcmd, mix, tau, u, p, gain, amp, onset, t, h, aw, fdown, kd1, kd2,
+def _plant_step_air(z, i, rotors, rot, fcmd, mix, lag, u, p, gain, amp, onset, t, h, aw, fdown, kd1, kd2,
                     x, k1, k2, k3, k4, ub, fb):
     """One RK4 step of drone ``i``'s plant with the air's drag and the downwash force (held air
     velocity ``aw`` and force ``fdown`` over the step), with its rotors (as
     :func:`_plant_step_rotors`) or its held input (as :func:`_plant_step`)."""
     pi = p[i]
-    m = pi[P_MASS]
-    if rotors and tau[i] > 0.0:
-        e_half, e_full = math.exp(-0.5 * h / tau[i]), math.exp(-h / tau[i])
-        e0 = 1.0
-    else:
-        e0, e_half, e_full = 0.0, 0.0, 0.0
+    e0, e_half, e_full = lag[i, 0], lag[i, 1], lag[i, 2]
     for k in range(12):
         x[k] = z[i, k]
     if rotors:
         _delivered(i, rot, fcmd, mix, e0, gain, amp, onset, t, fb, ub)
     else:
         _applied(u, i, gain, amp, onset, t, ub)
-    derivatives_into(x, ub, pi, k1)
-    _add_air(x, aw, fdown, kd1, kd2, m, k1)
+    _derivatives_air_into(x, ub, pi, aw, fdown, kd1, kd2, k1)
     for k in range(12):
         x[k] = z[i, k] + 0.5 * h * k1[k]
     if rotors:
         _delivered(i, rot, fcmd, mix, e_half, gain, amp, onset, t + 0.5 * h, fb, ub)
     else:
         _applied(u, i, gain, amp, onset, t + 0.5 * h, ub)
-    derivatives_into(x, ub, pi, k2)
-    _add_air(x, aw, fdown, kd1, kd2, m, k2)
+    _derivatives_air_into(x, ub, pi, aw, fdown, kd1, kd2, k2)
     for k in range(12):
         x[k] = z[i, k] + 0.5 * h * k2[k]
-    derivatives_into(x, ub, pi, k3)
-    _add_air(x, aw, fdown, kd1, kd2, m, k3)
+    _derivatives_air_into(x, ub, pi, aw, fdown, kd1, kd2, k3)
     for k in range(12):
         x[k] = z[i, k] + h * k3[k]
     if rotors:
         _delivered(i, rot, fcmd, mix, e_full, gain, amp, onset, t + h, fb, ub)
     else:
         _applied(u, i, gain, amp, onset, t + h, ub)
-    derivatives_into(x, ub, pi, k4)
-    _add_air(x, aw, fdown, kd1, kd2, m, k4)
+    _derivatives_air_into(x, ub, pi, aw, fdown, kd1, kd2, k4)
     for k in range(12):
         z[i, k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
     if rotors:
@@ -487,55 +493,81 @@ def gust_series_into(gphi, glq, gc, gx, seed, key, out):
 
 
 @njit
-def _downwash_forces(z, n, only, frozen, status, u, rot, rotors, gain, amp, onset, t, dwp, fdw):
+def _downwash_forces(z, n, frozen, status, u, rot, rotors, gain, amp, onset, t, dwp, fdw, ox, ax, thrust, key,
+                     px, py, pz, pt):
     """Each drone's downward force [N] from the jets of the drones above it
-    (:mod:`hiform.conditions.downwash`), into ``fdw`` (N,): the drones sorted by x, each scanned
-    against those within the largest horizontal reach."""
-    thrust = np.zeros(n)
+    (:mod:`hiform.conditions.downwash`), into ``fdw`` (N,). The drones are kept sorted along the
+    horizontal axis ``ax`` (``ox``, kept from step to step: an insertion sort, linear when they
+    keep their order) and each is scanned against those within the largest horizontal reach along
+    it; ``thrust``, ``key``, ``px`` ... ``pt`` (N,) are scratch."""
     reach = 0.0
     for i in range(n):
         fdw[i] = 0.0
-        if frozen[i] or status[i] >= MOTOR_OFF:
-            continue
-        if rotors:
-            tt = rot[i, 0] + rot[i, 1] + rot[i, 2] + rot[i, 3]
-        else:
-            tt = u[i, 0]
-        tt *= gain[i]
-        if t >= onset[i] - 1e-9:
-            tt += amp[i]
+        tt = 0.0
+        if not frozen[i] and status[i] < MOTOR_OFF:
+            if rotors:
+                tt = rot[i, 0] + rot[i, 1] + rot[i, 2] + rot[i, 3]
+            else:
+                tt = u[i, 0]
+            tt *= gain[i]
+            if t >= onset[i] - 1e-9:
+                tt += amp[i]
         thrust[i] = max(tt, 0.0)
         reach = max(reach, 3.0 * (dwp[i, 0] + dwp[i, 2] * dwp[i, 1]))
-    ox = np.argsort(z[:, X])
-    for a in range(n):
+        key[i] = z[i, ax]
+    for a in range(1, n):  # insertion sort of ox by key
+        v = ox[a]
+        kv = key[v]
+        b = a - 1
+        while b >= 0 and key[ox[b]] > kv:
+            ox[b + 1] = ox[b]
+            b -= 1
+        ox[b + 1] = v
+    for a in range(n):  # the sorted drones' positions and thrusts, contiguous
         i = ox[a]
-        if frozen[i]:
+        px[a], py[a], pz[a] = z[i, X], z[i, Y], z[i, Z]
+        pt[a] = -1.0 if frozen[i] else thrust[i]
+    ka = px if ax == X else py
+    for a in range(n):
+        if pt[a] < 0.0:
             continue
         for b in range(a + 1, n):
-            j = ox[b]
-            dx = z[j, X] - z[i, X]
-            if dx > reach:
+            if ka[b] - ka[a] > reach:
                 break
-            if frozen[j]:
+            if pt[b] < 0.0:
                 continue
-            dz = z[j, Z] - z[i, Z]
+            dz = pz[b] - pz[a]
             if dz > 0.0:
-                up, lo = j, i
+                up, lo = b, a
             elif dz < 0.0:
-                up, lo = i, j
+                up, lo = a, b
                 dz = -dz
             else:
                 continue
-            if thrust[up] == 0.0 or dz > dwp[up, 1]:
+            iu, il = ox[up], ox[lo]
+            if pt[up] == 0.0 or dz > dwp[iu, 1]:
                 continue
-            dy = z[j, Y] - z[i, Y]
+            dx = px[b] - px[a]
+            dy = py[b] - py[a]
             d2 = dx * dx + dy * dy
-            bb = dwp[up, 0] + dwp[up, 2] * dz
+            bb = dwp[iu, 0] + dwp[iu, 2] * dz
             b2 = bb * bb
             if d2 > 9.0 * b2:
                 continue
-            rl = dwp[lo, 0]
-            fdw[lo] += thrust[up] * (1.0 - math.exp(-2.0 * rl * rl / b2)) * math.exp(-2.0 * d2 / b2)
+            rl = dwp[il, 0]
+            fdw[il] += pt[up] * (1.0 - math.exp(-2.0 * rl * rl / b2)) * math.exp(-2.0 * d2 / b2)
+
+
+@njit
+def _rotor_lags(tau, h):
+    """Each drone's ``exp(-s / tau)`` at s = 0, h/2 and h (N, 3) (with tau = 0: 0, the rotors
+    follow at once)."""
+    n = tau.shape[0]
+    lag = np.zeros((n, 3))
+    for i in range(n):
+        if tau[i] > 0.0:
+            lag[i, 0], lag[i, 1], lag[i, 2] = 1.0, math.exp(-0.5 * h / tau[i]), math.exp(-h / tau[i])
+    return lag
 
 
 @njit(inline="always")
@@ -600,9 +632,16 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
     fb = np.zeros(4)
     thrust_now = np.zeros((n, 4))  # with rotors: the thrust they deliver, for the ground contact
     cond = air or down
+    lag = _rotor_lags(tau, h)
     aw = np.zeros(3)
-    fdw = np.zeros(n)  # downwash forces [N]
     gn, gs = np.zeros(6), np.zeros(5)
+    fdw = np.zeros(n)  # downwash forces [N], and the drones sorted along the wider horizontal axis
+    dw_ax = X
+    ox = np.arange(n)
+    dw_s = np.zeros((6, n))
+    if down and n > 0:
+        dw_ax = X if np.ptp(z[:, X]) >= np.ptp(z[:, Y]) else Y
+        ox = np.argsort(z[:, dw_ax])
     never = np.full(n, np.inf)  # a motor-off drone's thrust disturbance: its motors are off
     worst = np.zeros(n)
     for i in range(n):
@@ -734,16 +773,17 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
         if tick == n_ticks:
             break
         if down:
-            _downwash_forces(z, n, only, frozen, status, u, rot, rotors, gain, amp, onset, t, dwp, fdw)
+            _downwash_forces(z, n, frozen, status, u, rot, rotors, gain, amp, onset, t, dwp, fdw, ox, dw_ax,
+                             dw_s[0], dw_s[1], dw_s[2], dw_s[3], dw_s[4], dw_s[5])
         for i in range(n):
             if frozen[i] or (only >= 0 and i != only):
                 continue
             on = onset if status[i] != MOTOR_OFF else never
             if cond:  # the air and the downwash (hiform.conditions), with or without rotors
                 if air:
-                    _air_velocity(z, i, wind, gc, gx, turb, aw)
-                    if turb:
-                        _advance_gusts(i, gphi, glq, gx, keys[i, 1], keys[i, 0], tick, gn, gs)
+                    _air_velocity(z, i, wind, gc, gx, turb > 0, aw)
+                    if turb > 0 and (tick + 1) % turb == 0:  # the gust's block of turb ticks ends
+                        _advance_gusts(i, gphi, glq, gx, keys[i, 1], keys[i, 0], tick // turb, gn, gs)
                     kd1, kd2 = drag[i, 0], drag[i, 1]
                 else:
                     kd1, kd2 = 0.0, 0.0
@@ -761,7 +801,7 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
                             e = math.exp(-h / tau[i]) if tau[i] > 0.0 else 0.0
                             rot[i, r] = fcmd[i, r] + (rot[i, r] - fcmd[i, r]) * e
                     continue
-                _plant_step_air(z, i, rotors, rot, fcmd, mix, tau, u, params, gain, amp, on, t, h, aw, fdw[i],
+                _plant_step_air(z, i, rotors, rot, fcmd, mix, lag, u, params, gain, amp, on, t, h, aw, fdw[i],
                                 kd1, kd2, px, k1, k2, k3, k4, ubuf, fb)
             elif rotors:
                 thrust_now[i, 0] = rot[i, 0] + rot[i, 1] + rot[i, 2] + rot[i, 3]
@@ -771,7 +811,7 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
                         e = math.exp(-h / tau[i]) if tau[i] > 0.0 else 0.0
                         rot[i, r] = fcmd[i, r] + (rot[i, r] - fcmd[i, r]) * e
                     continue
-                _plant_step_rotors(z, i, rot, fcmd, mix, tau, params, gain, amp, on, t, h, px, k1, k2, k3,
+                _plant_step_rotors(z, i, rot, fcmd, mix, lag, params, gain, amp, on, t, h, px, k1, k2, k3,
                                    k4, ubuf, fb)
             elif ground and z[i, Z] <= 0.0 and _pressed_down(z, i, u, params, gain, amp, on, t):
                 _rest(z, i)  # resting on the ground (hiform.ground)

@@ -282,16 +282,18 @@ def air_arrays(conditions, n: int, h: float, seeds: np.ndarray, keys: np.ndarray
     wind[:, 3] = 1.0
     gphi, glq, gc, gx = np.zeros((n, 5, 5)), np.zeros((n, 5, 5)), np.zeros((n, 3, 5)), np.zeros((n, 5))
     dwp = np.zeros((n, 3))
-    turb = False
+    turb = 0
     if air is not None:
         from hiform.conditions.air import gust_filters
 
         wind[:, :3] = air.wind_mps
         wind[:, 3], wind[:, 4] = air.wind_height_m, air.wind_exponent
         drag[:, 0], drag[:, 1] = air.drag_linear, air.drag_quadratic
-        turb = air._w20 > 0.0
-        if turb:
-            Phi, Lq, C, P0 = gust_filters(air, h)
+        if air._w20 > 0.0:
+            from hiform.conditions.air import GUST_STEP_S
+
+            turb = max(int(round(GUST_STEP_S / h)), 1)
+            Phi, Lq, C, P0 = gust_filters(air, turb * h)
             gphi[:], glq[:], gc[:] = Phi, Lq, C
             for i in range(n):
                 nrm = np.zeros(6)
