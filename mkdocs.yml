@@ -61,6 +61,7 @@ nav:
           - Running it: guide/networked.md
           - The model: networked-control.md
       - Outcomes: outcome.md
+      - Flight conditions: conditions.md
       - "Studies: sweeps and tuning": guide/studies.md
       - "The distributed runtime (hiform fly)": guide/runtime.md
       - Paper notes: paper-notes.md

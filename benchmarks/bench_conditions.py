@@ -8,9 +8,12 @@ the same run with the ideal plant, measured in the same process after a warm-up.
 
 A tree of 1,000 drones (branching 10), the step reference, LQR-I sampled at 100 Hz (10 ms plant
 steps); conditions: the ``outdoor`` preset (rotors T/W 2.5, 30 ms, 2 % noise; 5 m/s wind with the
-1/7 profile, moderate turbulence, drag; downwash), then each part alone. "Drone-steps" count
-output steps (10 ms) times drones. The target: the conditions cost at most 1.5x the ideal plant per
-drone-step. Each timing is the best of ``--repeats`` runs (shared machines); nothing is asserted.
+1/7 profile, moderate turbulence, drag; downwash), the air and the downwash together, then each
+part alone. "Drone-steps" count
+output steps (10 ms) times drones, per second of this process's CPU time (the whole run, set-up
+included; on a shared machine wall time says more about the neighbours). The target: the
+conditions cost at most 1.5x the ideal plant per drone-step. Each timing is the best of
+``--repeats`` runs; nothing is asserted.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import warnings  # noqa: E402
+from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -40,7 +44,8 @@ def _best(formation, duration_s, repeats, **kw):
         with CpuMeter() as cpu:
             res = hiform.simulate(formation, "lqr-i", "step", duration_s, record_every=100, control_rate_hz=100,
                                   seed=1, **kw)
-        if best is None or cpu.wall < best[1].wall:
+        cpu.seconds = cpu.own_cpus * cpu.wall  # this process's CPU time: other processes aside
+        if best is None or cpu.seconds < best[1].seconds:
             best = (res, cpu)
     return best
 
@@ -59,7 +64,10 @@ def main(argv=None) -> int:
     print(f"tree of {args.drones} drones (branching 10, depth {f.depth}), step reference, LQR-I at 100 Hz, "
           f"{duration:g} s = {steps} output steps")
     out = PRESETS["outdoor"]
-    cases = [("ideal plant", None), ("outdoor (all on)", out), ("rotors only", Conditions(rotors=out.rotors)),
+    cases = [("ideal plant", None), ("outdoor (all on)", out),
+             ("air + downwash (no rotors)", Conditions(air=out.air, downwash=out.downwash)),
+             ("rotors only", Conditions(rotors=out.rotors)),
+             ("rotors without noise", Conditions(rotors=replace(out.rotors, noise=0.0))),
              ("air only (turbulence, drag)", Conditions(air=out.air)),
              ("downwash only", Conditions(downwash=out.downwash))]
     for _, cond in cases:  # warm-up: compile (or load) every variant of the loop
@@ -67,9 +75,9 @@ def main(argv=None) -> int:
     base_rate = None
     for name, cond in cases:
         res, cpu = _best(f, duration, args.repeats, conditions=cond)
-        rate = args.drones * steps / cpu.wall
+        rate = args.drones * steps / cpu.seconds
         base_rate = base_rate or rate
-        print(f"{name:28s}: {fmt_s(cpu.wall):>8s} -> {rate / 1e6:6.3f} M drone-steps/s; cost per drone-step "
+        print(f"{name:28s}: {fmt_s(cpu.seconds):>8s} CPU -> {rate / 1e6:6.3f} M drone-steps/s; cost per drone-step "
               f"{base_rate / rate:.2f} x the ideal plant (target <= 1.50); {res.status.value}; CPU {cpu}")
     return 0
 

@@ -73,8 +73,10 @@ def test_gusts_are_keyed_by_seed_and_drone():
     air = Air(wind_mps=(5.0, 0.0, 0.0), turbulence="severe")
     a = gust_series(air, 500, seed=1, drone=2)
     assert np.array_equal(a, gust_series(air, 500, seed=1, drone=2))
-    assert not np.array_equal(a, gust_series(air, 500, seed=2, drone=2))
-    assert not np.array_equal(a, gust_series(air, 500, seed=1, drone=3))
+    # not only their starts differ: 25 s in (21 w time constants, where the start is forgotten)
+    # the vertical gusts of another seed or another drone are still apart by their own draws
+    for other in (gust_series(air, 500, seed=2, drone=2), gust_series(air, 500, seed=1, drone=3)):
+        assert np.abs(a[-50:, 2] - other[-50:, 2]).max() > 0.1
 
 
 @pytest.mark.parametrize("wind,exponent", [((3.0, 0.0, 0.0), 0.0), ((0.0, -4.0, 0.0), 1.0 / 7.0)])
