@@ -74,6 +74,7 @@ nav:
       - hiform.formation: api/formation.md
       - hiform.metrics: api/metrics.md
       - hiform.network: api/network.md
+      - hiform.conditions: api/conditions.md
       - hiform.engine: api/engine.md
       - hiform.studies: api/studies.md
       - hiform.runtime: api/runtime.md

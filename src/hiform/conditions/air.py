@@ -72,8 +72,8 @@ import numpy as np
 
 from hiform.errors import ConfigError, shown
 
-__all__ = ["Air", "as_air", "TURBULENCE_W20_KT", "KNOT_MPS", "FOOT_M", "MIN_ADVECTION_MPS", "GUST_STEP_S", "DRAG_LINEAR",
-           "DRAG_QUADRATIC", "dryden_scales", "dryden_sigmas", "dryden_psd", "gust_filters", "w20_mps",
+__all__ = ["Air", "as_air", "TURBULENCE_W20_KT", "KNOT_MPS", "FOOT_M", "MIN_ADVECTION_MPS", "GUST_STEP_S",
+           "DRAG_LINEAR", "DRAG_QUADRATIC", "dryden_scales", "dryden_sigmas", "dryden_psd", "gust_filters", "w20_mps",
            "terminal_velocity", "gust_series"]
 
 KNOT_MPS = 0.514444
