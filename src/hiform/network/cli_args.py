@@ -172,6 +172,19 @@ def network_summary_lines(result) -> list[str]:
              f"{(link['rate_hz'] or s['control_rate_hz']):g} Hz, latency {link['latency_s'] * 1e3:g} ms"
              f" + jitter {link['jitter_s'] * 1e3:g} ms, loss {link['loss']:g}"
              + (f", burst {link['burst']}" if link["burst"] else "") + f", {link['policy']}"]
+    cond = s.get("conditions")
+    if cond:
+        bits = []
+        if cond["rotors"]:
+            r = cond["rotors"]
+            bits.append(f"rotors T/W {r['thrust_to_weight']:g}, tau {r['tau_s'] * 1e3:g} ms, noise {r['noise']:g}")
+        if cond["air"]:
+            a = cond["air"]
+            bits.append(f"wind {','.join(f'{w:g}' for w in a['wind_mps'])} m/s, turbulence {a['turbulence'] or 'none'}"
+                        f", drag {a['drag_linear']:g} + {a['drag_quadratic']:g} |v|")
+        if cond["downwash"]:
+            bits.append(f"downwash (rotor radius {cond['downwash']['rotor_radius_m']:g} m)")
+        parts.append("  conditions: " + "; ".join(bits))
     if net.get("sent"):
         age = net.get("age_mean_s")
         parts.append(f"  messages to followers: {net['sent']} sent, {net['lost']} lost "
