@@ -104,9 +104,10 @@ def test_summary_marks_a_settled_energy_in_an_unsettled_run_and_close_pairs(tmp_
 def test_a_formation_that_stops_short_of_its_altitude_has_not_settled():
     """Criterion 3: constant energy and an unchanging error, yet 10 m short of the setpoint (rotors
     too weak to lift the drones off the ground) is not settled."""
-    from hiform.conditions import Rotors
+    from hiform.conditions import Conditions, Rotors
     from hiform.metrics import settling
 
-    r = simulate(None, "lqr-i", "step", 10.0, control_rate_hz=100, ground=True, rotors=Rotors(thrust_to_weight=0.9))
+    r = simulate(None, "lqr-i", "step", 10.0, control_rate_hz=100, ground=True,
+                 conditions=Conditions(rotors=Rotors(thrust_to_weight=0.9)))
     v = settling(r)
     assert v.pe_settled and not v.settled and "below its altitude setpoint" in v.reason
