@@ -308,16 +308,23 @@ def _plant_step(z, i, u, p, gain, amp, onset, t, h, x, k1, k2, k3, k4, ub):
 @njit(inline="always")
 def _rotor_commands(i, u, inv, tmax, noise, seed, key, k, fcmd):
     """Drone ``i``'s rotor commands from its held input (:mod:`hiform.conditions.rotors`): the
-    mixer's inverse, the keyed thrust noise of sample ``k``, clipped to ``[0, tmax]``."""
+    mixer's inverse, the keyed thrust noise of sample ``k``, clipped to ``[0, tmax]``. The four
+    normals of a sample are the two pairs of one Box-Muller transform each, on the keyed uniforms
+    (rotor 2 j, sample k) and (rotor 2 j + 1, sample k)."""
     for r in range(4):
         acc = 0.0
         for c in range(4):
             acc += inv[i, r, c] * u[i, c]
-        if noise[i] > 0.0:  # Box-Muller on two keyed uniforms
-            u1 = keyed_uniform(seed, ROTOR, key, r, 2 * k)
-            u2 = keyed_uniform(seed, ROTOR, key, r, 2 * k + 1)
-            acc *= 1.0 + noise[i] * math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
-        fcmd[i, r] = min(max(acc, 0.0), tmax[i])
+        fcmd[i, r] = acc
+    if noise[i] > 0.0:
+        for j in range(2):
+            u1 = keyed_uniform(seed, ROTOR, key, 2 * j, k)
+            u2 = keyed_uniform(seed, ROTOR, key, 2 * j + 1, k)
+            rad = math.sqrt(-2.0 * math.log(1.0 - u1))
+            fcmd[i, 2 * j] *= 1.0 + noise[i] * rad * math.cos(2.0 * math.pi * u2)
+            fcmd[i, 2 * j + 1] *= 1.0 + noise[i] * rad * math.sin(2.0 * math.pi * u2)
+    for r in range(4):
+        fcmd[i, r] = min(max(fcmd[i, r], 0.0), tmax[i])
 
 
 @njit(inline="always")
