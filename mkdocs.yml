@@ -62,6 +62,7 @@ nav:
           - Running it: guide/networked.md
           - The model: networked-control.md
       - Outcomes: outcome.md
+      - Flight conditions: conditions.md
       - "Studies: sweeps and tuning": guide/studies.md
       - "The distributed runtime (hiform fly)": guide/runtime.md
       - Paper notes: paper-notes.md
@@ -74,6 +75,7 @@ nav:
       - hiform.formation: api/formation.md
       - hiform.metrics: api/metrics.md
       - hiform.network: api/network.md
+      - hiform.conditions: api/conditions.md
       - hiform.engine: api/engine.md
       - hiform.studies: api/studies.md
       - hiform.runtime: api/runtime.md

@@ -10,8 +10,8 @@ API main had before the change: ``simulate``, ``simulate_batch``, ``run_study``)
     python scripts/runspec_ab.py time /tmp/base-spec/src $PWD/src
 
 ``save`` flies the paper's 16 runs (:data:`hiform.paper.plan.RUNS`, as ``hiform reproduce`` flies
-them), a sampled-data run with a network, faults, a ground and clock phases, one with rotors
-(when the checkout has them), a continuous and a sampled batch, and a small sweep, and writes
+them), a sampled-data run with a network, faults, a ground and clock phases, one with flight
+conditions (when the checkout has them), a continuous and a sampled batch, and a small sweep, and writes
 every run's ``t``, ``x``, ``u``, ``setpoint`` (the sweep: its metric columns). ``compare``
 checks them with ``np.array_equal``. ``time`` measures, alternating the two checkouts in fresh
 processes: the first use (import and a 1 s run of each controller) with empty kernel caches
@@ -73,13 +73,13 @@ def save(path: str) -> None:
     _keep(out, "sampled-faults", res)
     print(f"  sampled-faults: {res.drone_status}")
     try:
-        from hiform.conditions import Rotors
-    except ImportError:  # a checkout before the rotors (issue 26)
-        Rotors = None
-    if Rotors is not None:
+        from hiform.conditions import Conditions
+    except ImportError:  # a checkout before the flight conditions (issue 26)
+        Conditions = None
+    if Conditions is not None:
         res = simulate(controller="smc-pd", duration_s=10.0, control_rate_hz=200.0, faults=["f2@4"],
-                       rotors=Rotors(thrust_to_weight=2.2, tau_s=0.03, noise=0.02), seed=5)
-        _keep(out, "sampled-rotors", res)
+                       conditions="outdoor", seed=5)
+        _keep(out, "sampled-conditions", res)
     masses = np.random.default_rng(1).uniform(0.7, 0.9, size=(4, 10))
     batch = simulate_batch(controller="smc-pd", reference="step", duration_s=5.0, plant_mass_kg=masses)
     for b in range(batch.n_samples):

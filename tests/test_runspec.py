@@ -16,7 +16,7 @@ from hiform import simulate
 from hiform.batch import BATCH_EXECUTION_ONLY, simulate_batch
 from hiform.cases import Case
 from hiform.cli import main
-from hiform.conditions import Rotors
+from hiform.conditions import PRESETS, Air, Conditions, Downwash, Rotors
 from hiform.errors import ConfigError
 from hiform.ground import Ground
 from hiform.network import Fault, GilbertElliott, LinkSettings, Network
@@ -30,7 +30,7 @@ SAMPLED = dict(controller="lqr-i", reference="step", duration_s=1.5, control_rat
                network=Network(link=LinkSettings(latency_s=0.02, loss=0.2,
                                                  burst=GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=0.5))),
                faults=("f4@0.6:motor-off", Fault("f7", 0.9)), ground=True, seed=11, clock_phase=True,
-               rotors=Rotors(thrust_to_weight=2.5, tau_s=0.03, noise=0.02))
+               conditions=PRESETS["outdoor"].replace(downwash=None))   # rotors, wind, turbulence
 
 
 def same_arrays(a, b) -> bool:
@@ -85,6 +85,9 @@ def test_prepare_resolves_once_what_run_flies():
 
 
 def test_a_batch_of_specs_must_share_what_a_batch_shares():
+    down = RunSpec(duration_s=1.0, control_rate_hz=100.0, conditions="indoor")
+    with pytest.raises(ConfigError, match="downwash acts between drones"):
+        simulate_batch([down, down])
     spec = RunSpec(**CONTINUOUS)
     with pytest.raises(ConfigError, match="spec 1's dt_s differs"):
         simulate_batch([spec, spec.replace(dt_s=0.005)])
@@ -148,13 +151,15 @@ def cli_json(capsys, argv):
 @pytest.mark.parametrize("argv", [
     ["--duration", "1", "--controller", "smc-pd"],
     ["--duration", "1.5", "--rate-hz", "100", "--loss", "0.2", "--latency-ms", "20", "--fault", "f4@0.6:motor-off",
-     "--ground", "--seed", "11", "--clock-phase"],
+     "--ground", "--seed", "11", "--clock-phase", "--preset", "outdoor", "--thrust-to-weight", "2.2"],
 ], ids=["continuous", "sampled"])
 def test_cli_figures_are_the_specs(capsys, argv):
     from hiform.metrics import to_json_metrics
 
     status, out = cli_json(capsys, argv)
     spec = RunSpec.from_dict(out["spec"])
+    if "--preset" in argv:
+        assert spec.conditions.rotors.thrust_to_weight == 2.2 and spec.conditions.downwash is not None
     assert out["spec_digest"] == spec.digest()
     res = run(spec)
     assert res.exit_status == status
@@ -212,9 +217,10 @@ def test_network_options_without_a_rate_are_refused():
         RunSpec(ground=True)
     with pytest.raises(ConfigError, match="need sampled-data control"):
         RunSpec(network=Network())
-    with pytest.raises(ConfigError, match="rotors need sampled-data control"):
-        RunSpec(rotors=Rotors())
-    assert RunSpec(control_rate_hz=100.0, rotors=Rotors()).rotors is None   # ideal: the paper's plant
+    with pytest.raises(ConfigError, match="conditions need sampled-data control"):
+        RunSpec(conditions="ideal")
+    assert RunSpec(control_rate_hz=100.0, conditions=Conditions(rotors=Rotors())).conditions is None  # ideal
+    assert RunSpec(control_rate_hz=100.0, conditions="outdoor").conditions == PRESETS["outdoor"]
 
 
 # ------------------------------------------------------------------ round trips and digests
@@ -227,7 +233,9 @@ EVERYTHING = dict(
                                       policy="extrapolate"),
                     links={"f4": LinkSettings(latency_s=0.1 / 3)}, timeout_s=math.inf),
     faults=("f4@1.1", "f7@0.3333333333:motor-off"), ground=Ground(crash_speed_mps=2.5),
-    rotors=Rotors(tau_s=0.02, noise=0.01, mixer="cross"),
+    conditions=Conditions(rotors=Rotors(tau_s=0.02, noise=0.01, mixer="cross"),
+                          air=Air(wind_mps=(1.5, -0.25, 0.1), wind_exponent=1 / 7, turbulence="light"),
+                          downwash=Downwash(spread=0.3)),
     plant_mass_kg=tuple(0.8 + 0.01 * np.arange(10) / 3), seed=2**40 + 1,   # latency_s: not exact in ms
     case=Case(name="custom", thrust_gain_by_level=(1.0, 0.9), disturbance_N=-1.5,
               disturbance_onset_by_level_s=(math.inf, 0.5)))
@@ -243,7 +251,7 @@ def test_round_trips_toml_and_json(kw):
     back = RunSpec.from_toml(spec.to_toml())
     assert back.digest() == spec.digest()
     assert back.network == spec.network and back.faults == spec.faults and back.case == spec.case
-    assert back.rotors == spec.rotors
+    assert back.conditions == spec.conditions
 
 
 def test_a_run_file_is_a_formation_file_with_a_run_table(tmp_path):
@@ -279,7 +287,7 @@ CHANGES = dict(
 )
 SAMPLED_CHANGES = dict(control_rate_hz=50.0, discrete_design=False, clock_phase=True,
                        network=Network(link=LinkSettings(loss=0.5)), faults=("f4@1",), ground=Ground(),
-                       rotors=Rotors(tau_s=0.05), seed=2)
+                       conditions="indoor", seed=2)
 
 
 def changed(spec, name, value):

@@ -117,7 +117,8 @@ def test_results_schema_and_read_parquet_reads_exactly_the_results(small_study):
     # a per-drone draw replaces the level-4 axis' masses: every drone's mass is drawn
     drawn = df[[c for c in df.columns if c.startswith("plant.mass_kg.drone.")]].to_numpy()
     assert drawn.shape == (8, 10) and np.all((drawn >= 0.75) & (drawn <= 0.85))
-    assert sorted(p.name for p in out.iterdir()) == ["_spec.toml", "runs-000000000.parquet",
+    # the lock (_lock.json) is gone once the writer has ended
+    assert sorted(p.name for p in out.iterdir()) == ["_manifest.jsonl", "_spec.toml", "runs-000000000.parquet",
                                                     "runs-000000003.parquet", "runs-000000006.parquet"]
 
 
@@ -125,7 +126,7 @@ def test_chunk_size_does_not_change_any_result(small_study, tmp_path):
     spec, out = small_study
     other = tmp_path / "one_by_one"
     run_study(spec, other, workers=0, chunk=1)
-    pd.testing.assert_frame_equal(read_results(out), read_results(other))
+    pd.testing.assert_frame_equal(read_results(out), read_results(other), check_exact=True)
 
 
 def test_failed_chunk_keeps_the_schema(tmp_path, monkeypatch):
@@ -141,6 +142,26 @@ def test_failed_chunk_keeps_the_schema(tmp_path, monkeypatch):
     assert (df["status"] == "error").all() and df["message"].str.contains("engine went away").all()
     assert list(df.columns) == schema(load_study(spec)).names
     assert df["KE_max_J"].isna().all()
+
+
+def test_runs_in_error_make_sweep_run_exit_2_saying_how_many_and_why(tmp_path, monkeypatch, capsys):
+    import hiform.studies.sweep as sw
+
+    spec = write(tmp_path, SMALL)
+    real = sw.batch_args
+
+    def boom_on_3(study, indices):
+        if 3 in list(indices):
+            raise RuntimeError("engine went away")
+        return real(study, indices)
+    monkeypatch.setattr(sw, "batch_args", boom_on_3)
+    out = tmp_path / "out"
+    assert main(["sweep", "run", str(spec), "--out", str(out), "--workers", "0", "--chunk", "1"]) == 2
+    captured = capsys.readouterr()
+    assert captured.err == (f"hiform: error: 1 of 8 runs ended in error (runs 3): 1 x RuntimeError: "
+                            f"engine went away; their rows are in {out} (hiform sweep show {out})\n")
+    assert "8 runs in 8 chunks" in captured.out      # the summary first, on stdout
+    assert len(read_results(out)) == 8
 
 
 def test_diverged_run_is_data_and_the_others_fly(tmp_path):
@@ -159,7 +180,7 @@ values = [1.0, 0.02, 0.9]
     assert ok[0] == "success" and ok[2] == "success"
     # alone, the same runs give the same rows
     run_study(spec, tmp_path / "solo", workers=0, chunk=1)
-    pd.testing.assert_frame_equal(df, read_results(tmp_path / "solo"))
+    pd.testing.assert_frame_equal(df, read_results(tmp_path / "solo"), check_exact=True)
 
 
 def test_show_plot_rerun(small_study, tmp_path, capsys):
@@ -173,8 +194,14 @@ def test_show_plot_rerun(small_study, tmp_path, capsys):
     assert (tmp_path / "map.png").stat().st_size > 1000
     pd.read_parquet(out)  # the plots in DIR/_plots do not disturb the reader
     assert main(["sweep", "plot", str(out), "--x", "nope", "--metric", "KE_max_J"]) == 2
-    assert main(["sweep", "rerun", str(out), "--index", "5", "--out", str(tmp_path / "r5")]) == 0
-    assert "as in the study" in capsys.readouterr().out
+    # rerun exits with its outcome's status, as hiform run does (these 1 s runs do not settle)
+    from hiform.result import EXIT_STATUS, Outcome
+
+    row = read_results(out).set_index("index").loc[5]
+    assert main(["sweep", "rerun", str(out), "--index", "5", "--out", str(tmp_path / "r5")]) \
+        == EXIT_STATUS[Outcome(row["outcome"])]
+    text = capsys.readouterr().out
+    assert "as in the study" in text and f"run 5: {row['outcome']} ({row['outcome_reason']})" in text
     assert (tmp_path / "r5" / "result.npz").exists()
     assert main(["sweep", "rerun", str(out), "--index", "99", "--out", str(tmp_path / "r")]) == 2
 

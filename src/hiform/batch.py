@@ -18,7 +18,7 @@ import numpy as np
 
 import hiform
 from hiform.cases import PlantArrays, get_case
-from hiform.conditions import as_rotors
+from hiform.conditions import as_conditions
 from hiform.errors import ConfigError
 from hiform.ground import as_ground
 from hiform.params import PAPER_PARAMS, QuadParams
@@ -278,7 +278,7 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
                    model: QuadParams = PAPER_PARAMS, threads: int | None = None,
                    control_rate_hz: float | None = None, network=None, faults=None,
                    ground=False, seed=0, clock_phase: bool = False,
-                   discrete_design: bool = True, rotors=None, controller_settings=None,
+                   discrete_design: bool = True, conditions=None, controller_settings=None,
                    _buffers: dict | None = None) -> BatchResult:
     """Fly B independent samples of a formation in one compiled call.
 
@@ -305,8 +305,9 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
     threads : int, optional
         Threads to split the *samples* over (default: Numba's thread count when the batch has at
         least :data:`PARALLEL_MIN_DRONES` drones in all). Results do not depend on it.
-    control_rate_hz, ground, clock_phase, discrete_design, rotors
-        Sampled-data control, as in :func:`hiform.simulate` (shared by all samples; one thread).
+    control_rate_hz, ground, clock_phase, discrete_design, conditions
+        Sampled-data control, as in :func:`hiform.simulate` (shared by all samples; one thread);
+        conditions without downwash (it would act between the samples' drones).
     network : Network or list of Network, optional
         The links, shared or one per sample (a Monte Carlo over loss rates is one call).
     faults : list of faults, or a list of such lists (one per sample), optional
@@ -344,8 +345,8 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
             (names or [controller] * b_)[j], dict((tables or [controller_settings] * b_)[j]),
             where="controller_settings") for j in range(b_)]
     sampled = control_rate_hz is not None
-    if not sampled and (network is not None or faults or ground or clock_phase or rotors is not None):
-        raise ConfigError("network, faults, ground, clock_phase and rotors need sampled-data control: "
+    if not sampled and (network is not None or faults or ground or clock_phase or conditions is not None):
+        raise ConfigError("network, faults, ground, clock_phase and conditions need sampled-data control: "
                           "give control_rate_hz (e.g. 100)")
     lists = [len(v) for v in (controller, reference, case) if isinstance(v, (list, tuple))]
     if isinstance(network, (list, tuple)):
@@ -388,7 +389,7 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
                               threads=threads, control_rate_hz=control_rate_hz, network=network,
                               faults=faults if per_sample_faults else [faults or []] * b, ground=ground,
                               seed=seed, clock_phase=clock_phase, discrete_design=discrete_design,
-                              rotors=rotors, wall0=wall0)
+                              conditions=conditions, wall0=wall0)
     probs, prob, n = _stacked_problems(formation, ctrls, refs, cases, masses, model)
     duration_s, n_out, method, substeps, h = resolve_timing(  # the first sample's default duration
         prob.controller, _run_duration_s(duration_s, probs[0], cases[0]), dt_s, method, substeps,
@@ -409,7 +410,7 @@ def simulate_batch(formation=None, controller="lqr-i", reference="step",
 
 def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s, method, substeps,
                    record_every, model, threads, control_rate_hz, network, faults, ground, seed,
-                   clock_phase, discrete_design, wall0, rotors=None) -> BatchResult:
+                   clock_phase, discrete_design, wall0, conditions=None) -> BatchResult:
     """:func:`simulate_batch` in the sampled-data mode: one forest, one sampled loop."""
     from hiform.engine.problem import get_controller
     from hiform.engine.sampling import STATUS_NAMES, fault_arrays, integrate_sampled, sampled_timing
@@ -418,6 +419,9 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
                                    network_statistics)
 
     check_sampled_options(method, substeps, threads, control_rate_hz)
+    if as_conditions(conditions) is not None and as_conditions(conditions).downwash is not None:
+        raise ConfigError("simulate_batch: downwash acts between drones, and the samples of a batch fly in "
+                          "one forest at the same places: fly them one by one (hiform.simulate)")
     timing = sampled_timing(control_rate_hz, float(dt_s), bool(clock_phase))
     ctrls = [get_controller(c) for c in ctrls]
     if discrete_design:
@@ -433,7 +437,7 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
     f_time, f_kind = fault_arrays(prob, per_faults, n)
     status, rec, drone, step, comp, z, out, st, stats = integrate_sampled(
         prob, timing, n_out, int(record_every), nets, f_time, f_kind, as_ground(ground),
-        np.repeat(np.array(seeds, dtype=np.int64), n), bool(clock_phase), n, rotors=as_rotors(rotors),
+        np.repeat(np.array(seeds, dtype=np.int64), n), bool(clock_phase), n, conditions=as_conditions(conditions),
         model=model)
     exit_status, message = _batch_exit(prob, n, n_out, dt_s, status, drone, step, comp, z)
     ctrl = prob.controller
@@ -454,7 +458,7 @@ def _batch_sampled(formation, ctrls, refs, cases, masses, b, duration_s, *, dt_s
                 "faults": [[f.text() for f in fs] for fs in per_faults],
                 "ground": False if as_ground(ground) is None else as_ground(ground).as_dict(),
                 "clock_phase": bool(clock_phase), "discrete_design": bool(discrete_design),
-                "rotors": None if as_rotors(rotors) is None else as_rotors(rotors).as_dict(),
+                "conditions": None if as_conditions(conditions) is None else as_conditions(conditions).as_dict(),
                 "hiform_version": hiform.__version__, "n_samples": b,
                 "wall_time_s": time.perf_counter() - wall0}
     fail = np.where(np.isfinite(st.fail_t), st.fail_t, np.inf).reshape(b, n)
@@ -473,10 +477,10 @@ how a batch is executed (``n_samples``: how many copies of one spec)."""
 
 _SPEC_KEYWORDS = ("controller", "reference", "duration_s", "n_samples", "case", "plant_mass_kg", "dt_s",
                   "substeps", "method", "record_every", "model", "control_rate_hz", "network", "faults",
-                  "ground", "seed", "clock_phase", "discrete_design", "rotors", "controller_settings")
+                  "ground", "seed", "clock_phase", "discrete_design", "conditions", "controller_settings")
 
 _SHARED_FIELDS = ("formation", "dt_s", "record_every", "method", "substeps", "model", "control_rate_hz",
-                  "ground", "clock_phase", "discrete_design", "rotors")
+                  "ground", "clock_phase", "discrete_design", "conditions")
 """What the samples of a batch of specs must share (besides the resolved duration)."""
 
 
@@ -526,7 +530,7 @@ def _batch_of_specs(specs: list, *, threads, buffers, wall0, given) -> BatchResu
         kw.update(control_rate_hz=first.control_rate_hz, network=[s.network for s in specs],
                   faults=[list(s.faults) for s in specs], ground=first.ground or False,
                   seed=[s.seed for s in specs], clock_phase=first.clock_phase,
-                  discrete_design=first.discrete_design, rotors=first.rotors)
+                  discrete_design=first.discrete_design, conditions=first.conditions)
     batch = simulate_batch(formation, [s.controller_object() for s in specs], [s.reference for s in specs],
                            durations.pop(), **kw)
     settings = dict(batch.settings, spec_digest=[s.digest() for s in specs],

@@ -2,7 +2,7 @@
 
 A :class:`RunSpec` is a frozen, validated description of one flight: the formation (its tree and
 geometry), the controller (a name and its settings, or a user factory), the reference, the plant
-case, the timing, sampled-data control, the network, faults, ground, plant masses and the seed.
+case, the timing, sampled-data control, the network, faults, ground, flight conditions, plant masses and the seed.
 It is built by one function per front door:
 
 * :meth:`RunSpec.from_kwargs` -- the keywords of :func:`hiform.simulate`, one to one;
@@ -48,7 +48,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hiform.cases import CASES, Case
-from hiform.conditions import Rotors, as_rotors
+from hiform.conditions import Air, Conditions, Downwash, Rotors, as_conditions
 from hiform.errors import ConfigError, HiformWarning, shown
 from hiform.ground import Ground, as_ground
 from hiform.params import PAPER_PARAMS, QuadParams
@@ -66,7 +66,7 @@ PROVENANCE_FIELDS = ("gains_file",)
 """Fields of :class:`RunSpec` no keyword of :func:`hiform.simulate` sets: where a setting came
 from (``hiform run --gains FILE``), recorded so that a result names it."""
 
-_NEEDS_RATE = ("network, faults, ground, clock_phase and rotors need sampled-data control: "
+_NEEDS_RATE = ("network, faults, ground, clock_phase and conditions need sampled-data control: "
                "give control_rate_hz (e.g. 100)")
 
 _CONTROLLER_MEMO: dict = {}
@@ -164,6 +164,14 @@ def _paper_formation():
     return paper_formation()
 
 
+_CONDITION_PARTS = {"rotors": Rotors, "air": Air, "downwash": Downwash}
+
+
+def _fields(obj) -> dict:
+    """A frozen settings dataclass by its init fields (what rebuilds it exactly)."""
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init}
+
+
 def _named(obj) -> str:
     return f"{type(obj).__module__}.{type(obj).__qualname__}"
 
@@ -213,9 +221,9 @@ class RunSpec:
         Drone failures (strings ``"NAME@SECONDS[:KIND]"`` are parsed).
     ground : hiform.ground.Ground or None
         A ground plane (True: the default limits; False: None).
-    rotors : hiform.conditions.Rotors or None
-        The actuator model (sampled-data runs; :mod:`hiform.conditions.rotors`); None (and an
-        ideal :class:`~hiform.conditions.Rotors`): the paper's ideal plant.
+    conditions : hiform.conditions.Conditions or None
+        The plant's conditions, rotors, air and downwash (sampled-data runs; :mod:`hiform.conditions`;
+        a preset's name is resolved); None (and ideal conditions): the paper's plant.
     model : QuadParams
         The nominal drone.
     plant_mass_kg : float, tuple of float or None
@@ -241,7 +249,7 @@ class RunSpec:
     network: Any = None
     faults: tuple = ()
     ground: Ground | None = None
-    rotors: Any = None
+    conditions: Any = None
     model: QuadParams = PAPER_PARAMS
     plant_mass_kg: Any = None
     seed: int = 0
@@ -273,9 +281,9 @@ class RunSpec:
             put("network", Network())
         put("faults", tuple(checked_faults(self.faults)))
         put("ground", as_ground(self.ground))
-        if self.rotors is not None and self.control_rate_hz is None:
+        if self.conditions is not None and self.control_rate_hz is None:
             raise ConfigError(_NEEDS_RATE)
-        put("rotors", as_rotors(self.rotors))
+        put("conditions", as_conditions(self.conditions))
         if self.controller_settings is not None:
             put("controller_settings", _plain(self.controller_settings, "controller_settings"))
         if self.plant_mass_kg is not None:
@@ -434,8 +442,9 @@ class RunSpec:
             d["faults"] = [{"drone": f.drone, "time_s": float(f.time_s), "kind": f.kind} for f in self.faults]
         if self.ground is not None:
             d["ground"] = self.ground.as_dict()
-        if self.rotors is not None:
-            d["rotors"] = _plain(self.rotors.as_dict(), "rotors")
+        if self.conditions is not None:
+            d["conditions"] = _plain({k: _fields(v) for k in ("rotors", "air", "downwash")
+                                      if (v := getattr(self.conditions, k)) is not None}, "conditions")
         d["model"] = _plain(dataclasses.asdict(self.model), "model")
         if self.plant_mass_kg is not None:
             d["plant_mass_kg"] = _plain(self.plant_mass_kg, "plant_mass_kg")
@@ -478,8 +487,10 @@ class RunSpec:
                                  if isinstance(f, Mapping) else f for f in kw["faults"])
         if isinstance(kw.get("ground"), Mapping):
             kw["ground"] = Ground(**kw["ground"])
-        if isinstance(kw.get("rotors"), Mapping):
-            kw["rotors"] = Rotors(**{k: _inf_or_number(v) for k, v in kw["rotors"].items()})
+        if isinstance(kw.get("conditions"), Mapping):
+            kw["conditions"] = Conditions(**{k: _CONDITION_PARTS[k](**{
+                f: tuple(v) if isinstance(v, list) else _inf_or_number(v) for f, v in part.items()})
+                for k, part in kw["conditions"].items() if k in _CONDITION_PARTS})
         if "model" in kw:
             kw["model"] = QuadParams(**kw["model"])
         if isinstance(kw.get("plant_mass_kg"), list):
@@ -542,7 +553,7 @@ class RunSpec:
                     dt_s=0.01, case="nominal", substeps=None, method=None, record_every=1,
                     model=PAPER_PARAMS, plant_mass_kg=None, control_rate_hz=None, network=None,
                     faults=None, ground=False, seed=0, clock_phase=False, discrete_design=True,
-                    rotors=None, controller_settings=None) -> "RunSpec":
+                    conditions=None, controller_settings=None) -> "RunSpec":
         """The spec of :func:`hiform.simulate`'s keywords (one to one; :data:`EXECUTION_ONLY`
         ones are not taken)."""
         return cls(formation=formation, controller=controller, controller_settings=controller_settings,
@@ -550,7 +561,7 @@ class RunSpec:
                    record_every=record_every, method=method, substeps=substeps,
                    control_rate_hz=control_rate_hz, discrete_design=discrete_design,
                    clock_phase=clock_phase, network=network, faults=() if faults is None else faults,
-                   ground=ground, rotors=rotors, model=model, plant_mass_kg=plant_mass_kg, seed=seed)
+                   ground=ground, conditions=conditions, model=model, plant_mass_kg=plant_mass_kg, seed=seed)
 
     @classmethod
     def from_cli(cls, args) -> "RunSpec":
@@ -561,7 +572,7 @@ class RunSpec:
         from hiform.cases import get_case
         from hiform.cli import auto_record_every, record_doubles
         from hiform.formation import load_formation, paper_formation
-        from hiform.network.cli_args import network_kwargs
+        from hiform.network.cli_args import condition_kwargs, network_kwargs
         from hiform.references import get_reference
         from hiform.simulation import MAX_OUTPUT_STEPS, default_duration_s
 
@@ -577,6 +588,7 @@ class RunSpec:
                                   f"{args.controller} (tables: {', '.join(gains) or 'none'})")
             settings, gains_file = gains[args.controller], str(args.gains)
         net = network_kwargs(args, flown)
+        net.update(condition_kwargs(args))
         base = dict(formation=formation, controller=args.controller, controller_settings=settings,
                     gains_file=gains_file, reference=args.reference, case=args.case,
                     duration_s=args.duration, dt_s=args.dt, substeps=args.substeps,

@@ -2,11 +2,38 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
 
-__all__ = ["add_parser", "command", "command_node"]
+__all__ = ["add_parser", "command", "command_node", "FLY_RATE_HZ", "NOT_OFFERED"]
+
+FLY_RATE_HZ = 100.0
+"""``hiform fly``'s and ``hiform node``'s default control rate [Hz] (the runtime is sampled-data only)."""
+
+NOT_OFFERED = ("ground", "ground_crash_speed", "ground_crash_tilt", "clock_phase")
+"""``hiform run``'s options the runtime does not fly: neither listed nor taken."""
+
+
+def _add_runtime_network_arguments(p, runtime_faults: bool) -> None:
+    """``hiform run``'s network options as the runtime takes them: ``--rate-hz`` defaults to
+    :data:`FLY_RATE_HZ`, ``--fault`` lists its kinds (``runtime_faults``: kill and freeze too), the
+    options of :data:`NOT_OFFERED` are left out of the help and refused."""
+    from hiform.network.cli_args import add_network_arguments
+    from hiform.runtime.coordinator import RUNTIME_KINDS
+
+    add_network_arguments(p)
+    kinds = ("silent", "motor-off", *(RUNTIME_KINDS if runtime_faults else ()))
+    for a in p._actions:
+        if a.dest == "rate_hz":
+            a.default = FLY_RATE_HZ
+            a.help = f"control rate: each drone's law runs at its samples, inputs held (default: {FLY_RATE_HZ:g})"
+        elif a.dest == "fault":
+            a.help = (f"a drone fails: kind {kinds[0]} (default)" + "".join(f", {k}" for k in kinds[1:-1])
+                      + f" or {kinds[-1]}; repeatable")
+        elif a.dest in NOT_OFFERED:
+            a.help = argparse.SUPPRESS
 
 
 def _add_flight_options(p, positive_float) -> None:
@@ -22,7 +49,6 @@ def _add_flight_options(p, positive_float) -> None:
 
 def add_parser(sub, positive_float, positive_int) -> None:
     """Register ``hiform fly`` and ``hiform node`` on the ``hiform`` subparsers ``sub``."""
-    from hiform.network.cli_args import add_network_arguments
     from hiform.runtime.coordinator import MODES
 
     p = sub.add_parser("fly", help="fly a formation with every drone its own process, over Zenoh")
@@ -46,7 +72,7 @@ def add_parser(sub, positive_float, positive_int) -> None:
     p.add_argument("--out", type=Path, default=None, help="directory for result.npz and summary.json, and the record "
                    "written as it comes (record_*.npy)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    add_network_arguments(p)
+    _add_runtime_network_arguments(p, runtime_faults=True)
     q = sub.add_parser("node", help="one drone of a hiform fly --external swarm, on its own (one per host)")
     _add_flight_options(q, positive_float)
     q.add_argument("--swarm", required=True, help="the swarm's name, as given to hiform fly --external")
@@ -56,7 +82,7 @@ def add_parser(sub, positive_float, positive_int) -> None:
     q.add_argument("--lease-ms", type=positive_int, default=1000, help="Zenoh link lease [ms]")
     q.add_argument("--wait-s", type=positive_float, default=120.0,
                    help="longest wait for the coordinator [s] (default 120)")
-    add_network_arguments(q)
+    _add_runtime_network_arguments(q, runtime_faults=False)
 
 
 def _setup(args, formation):
@@ -64,16 +90,12 @@ def _setup(args, formation):
     from hiform.network.cli_args import network_kwargs
     from hiform.runtime.coordinator import parse_fly_fault, run_setup
 
-    if args.clock_phase:
-        raise ConfigError(f"hiform {args.command}: --clock-phase is not supported (lockstep runs the drones "
-                          f"on one clock)")
-    if args.ground:
-        raise ConfigError(f"hiform {args.command}: --ground is not supported")
+    for dest in NOT_OFFERED:
+        if getattr(args, dest, None) not in (None, False):
+            raise ConfigError(f"hiform {args.command}: --{dest.replace('_', '-')} is not flown by the runtime")
     faults, args.fault = list(args.fault), []
     for f in faults:
         parse_fly_fault(f)
-    if args.rate_hz is None:
-        args.rate_hz = 100.0
     net = network_kwargs(args, formation)
     return faults, net, run_setup(formation, args.controller, args.reference, args.duration, dt_s=args.dt,
                                   control_rate_hz=net["control_rate_hz"], network=net["network"], faults=faults,
@@ -89,27 +111,64 @@ def command_node(args) -> int:
     formation = load_formation(args.formation) if args.formation else paper_formation()
     if args.drone not in formation.names:
         raise ConfigError(f"--drone {args.drone!r}: no drone of that name in the formation")
-    _, _, setup = _setup(args, formation)
+    faults, _, setup = _setup(args, formation)
+    from hiform.runtime.coordinator import RUNTIME_KINDS, parse_fly_fault
+
+    for f in faults:
+        if parse_fly_fault(f)[2] in RUNTIME_KINDS:
+            raise ConfigError(f"--fault {f}: kill and freeze are hiform fly's, on the processes it spawns "
+                              f"(hiform node takes silent and motor-off)")
     print(f"hiform node: {args.drone} of swarm {args.swarm!r}, connecting to {args.endpoint}", file=sys.stderr)
     return run_node({"setup": setup, "drones": [args.drone], "swarm": args.swarm, "connect": args.endpoint,
                      "lease_ms": args.lease_ms, "wait_s": args.wait_s})
 
 
 def command(args) -> int:
-    """Run ``hiform fly``; exit status as ``hiform run``'s."""
+    """Run ``hiform fly``; exit status by outcome as ``hiform run``'s (:func:`_exit_status`; bad
+    input: 2, by :func:`hiform.cli.main`). While it flies, stderr has the drone -> pid, host table,
+    a status line a second and a line per drone lost."""
     from hiform.formation import load_formation, paper_formation
-    from hiform.metrics import level_error_stats, to_json_metrics
-    from hiform.network.cli_args import network_summary_lines
-    from hiform.runtime.coordinator import fly
 
     formation = load_formation(args.formation) if args.formation else paper_formation()
     faults, net, _ = _setup(args, formation)
-    run = fly(formation, args.controller, args.reference, args.duration, mode=args.mode,
-              control_rate_hz=net["control_rate_hz"], dt_s=args.dt, network=net["network"], faults=faults,
-              seed=net["seed"], discrete_design=net["discrete_design"],
-              drones_per_process=args.drones_per_process, swarm=args.swarm, endpoint=args.endpoint,
-              listen=args.listen, lease_ms=args.lease_ms, external=args.external, record_dir=args.out,
-              progress=None if args.json else (lambda m: print(f"hiform fly: {m}", file=sys.stderr)))
+    try:
+        run = _fly(args, formation, faults, net)
+    except KeyboardInterrupt:  # before fly() took over the signals (compiling, spawning)
+        from hiform.result import EXIT_STATUS, Outcome
+
+        print("hiform: interrupted before the flight started", file=sys.stderr)
+        return EXIT_STATUS[Outcome.INTERRUPTED]
+    result = run.result
+    out = _document(args, formation, faults, run)
+    if args.out is not None:
+        from hiform.files import write_text_atomic
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        result.save(args.out / "result.npz")
+        write_text_atomic(args.out / "summary.json", json.dumps(out, indent=1) + "\n")
+    if args.json:
+        print(json.dumps(out))
+    else:
+        _print_summary(args, formation, run, out)
+    return _exit_status(run)
+
+
+def _fly(args, formation, faults, net):
+    from hiform.runtime.coordinator import fly
+
+    return fly(formation, args.controller, args.reference, args.duration, mode=args.mode,
+               control_rate_hz=net["control_rate_hz"], dt_s=args.dt, network=net["network"], faults=faults,
+               seed=net["seed"], discrete_design=net["discrete_design"],
+               drones_per_process=args.drones_per_process, swarm=args.swarm, endpoint=args.endpoint,
+               listen=args.listen, lease_ms=args.lease_ms, external=args.external, record_dir=args.out,
+               progress=lambda m: print(f"hiform fly: {m}", file=sys.stderr, flush=True))
+
+
+def _document(args, formation, faults, run) -> dict:
+    """The ``--json`` object and ``summary.json``: ``hiform run``'s, plus ``runtime``."""
+    from hiform.metrics import level_error_stats, to_json_metrics
+    from hiform.outcome import outcome_json
+
     result = run.result
     out = {"controller": args.controller, "reference": args.reference, "case": "nominal",
            "duration_s": result.settings["duration_s"], "formation": str(args.formation or "paper"),
@@ -117,6 +176,9 @@ def command(args) -> int:
            "message": result.message, "hiform_version": result.settings["hiform_version"],
            "record_every": 1, "record_dt_s": float(args.dt)}
     out.update(to_json_metrics(result))
+    out.update(outcome_json(result))
+    # the judge's verdict, but the outcome the recorder set: a drone lost unasked makes it crashed
+    out.update(outcome=result.outcome.value, outcome_reason=result.outcome_reason, exit_status=result.exit_status)
     out["level_error_m"] = {str(k): v for k, v in level_error_stats(result).items()}
     out["sampled"] = {k: result.settings[k] for k in ("control_rate_hz", "plant_step_s", "network", "faults",
                                                        "seed", "discrete_design")}
@@ -126,26 +188,32 @@ def command(args) -> int:
     out["drone_status"] = dict(zip(result.names, result.drone_status))
     out["runtime"] = run.runtime
     out["wall_time_s"] = run.runtime["wall_time_s"]
-    if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        result.save(args.out / "result.npz")
-        (args.out / "summary.json").write_text(json.dumps(out, indent=1) + "\n")
-    if args.json:
-        print(json.dumps(out))
-    else:
-        from hiform.cli import _summary
+    return out
 
-        rt = run.runtime
-        lines = _summary(out, formation.n_drones).split("\n")
-        head, tail = lines[:-1], lines[-1]
-        extra = [f"  runtime: {args.mode}, {rt['processes']} processes, {rt['messages_sent']} state messages "
-                 f"sent and {rt['messages_received']} received through Zenoh"
-                 + (f", {rt['deadline_misses']} deadline misses" if args.mode == "realtime" else "")]
-        print("\n".join([*head, *network_summary_lines(result), *extra, tail]))
-    if result.status.value == "interrupted":
-        print(f"hiform: {result.message}", file=sys.stderr)
-        return 130
-    if not result.success:
-        print(f"hiform: {result.message}", file=sys.stderr)
-        return 1
-    return 0
+
+def _print_summary(args, formation, run, out) -> None:
+    from hiform.cli import _summary
+    from hiform.network.cli_args import network_summary_lines
+
+    rt = run.runtime
+    lines = _summary(out, formation.n_drones).split("\n")
+    head, tail = lines[:-1], lines[-1]
+    extra = [f"  runtime: {args.mode}, {rt['processes']} processes, {rt['messages_sent']} state messages "
+             f"sent and {rt['messages_received']} received through Zenoh"
+             + (f", {rt['deadline_misses']} deadline misses" if args.mode == "realtime" else "")]
+    for e in rt["events"]:
+        extra.append(f"  t = {e['time_s']:.2f} s: {e['drone']} {e['event']} (pid {e['pid']} on {e['host']}): "
+                     f"{e['cause']}")
+    print("\n".join([*head, *network_summary_lines(run.result), *extra, tail]))
+
+
+def _exit_status(run) -> int:
+    """The exit status of the run's outcome (:data:`hiform.result.EXIT_STATUS`, as ``hiform run``:
+    settled 0, diverged 1, unsettled 3, crashed 4 (also a drone lost that no fault asked for),
+    interrupted 130), with the outcome's reason on stderr unless it settled."""
+    from hiform.result import Outcome
+
+    result = run.result
+    if result.outcome is not Outcome.SETTLED:
+        print(f"hiform: {result.outcome.value}: {result.outcome_reason}", file=sys.stderr)
+    return result.exit_status
