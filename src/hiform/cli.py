@@ -115,6 +115,9 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     run.add_argument("--animate", type=Path, default=None, metavar="FILE",
                      help="also write a movie of the run, FILE.mp4 or FILE.gif (options: hiform animate)")
+    run.add_argument("--log", type=Path, default=None, metavar="FILE.mcap",
+                     help="also write the flight as MCAP with ROS 2 messages, for Foxglove and ros2 bag "
+                          "(docs/logging.md; needs hiform[log])")
     from hiform.network.cli_args import add_network_arguments
 
     add_network_arguments(run)
@@ -215,6 +218,10 @@ def _cmd_run(args) -> int:
         from hiform.report.animate import check_out_path
 
         check_out_path(args.animate)  # before the run: a bad name is a one-line error at once
+    if args.log is not None:
+        from hiform.report.mcap_log import check_log_path
+
+        check_log_path(args.log)
     formation = load_formation(args.formation) if args.formation else paper_formation()
     overridden = sum(1 for g in formation.gains if g)
     if overridden and args.controller != "smc-pd":
@@ -277,6 +284,10 @@ def _cmd_run(args) -> int:
         use_agg()
         ax = plot_trajectories_3d(result)
         save(ax.figure, args.out / "trajectory_3d.png")
+    if args.log is not None:
+        from hiform.report.mcap_log import write_mcap
+
+        write_mcap(result, args.log)
     if args.json:
         print(json.dumps(out))
     else:

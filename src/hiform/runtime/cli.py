@@ -72,6 +72,9 @@ def add_parser(sub, positive_float, positive_int) -> None:
     p.add_argument("--out", type=Path, default=None, help="directory for result.npz and summary.json, and the record "
                    "written as it comes (record_*.npy)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--log", type=Path, default=None, metavar="FILE.mcap",
+                   help="also write the flight as MCAP with ROS 2 messages, for Foxglove and ros2 bag "
+                        "(docs/logging.md; needs hiform[log])")
     _add_runtime_network_arguments(p, runtime_faults=True)
     q = sub.add_parser("node", help="one drone of a hiform fly --external swarm, on its own (one per host)")
     _add_flight_options(q, positive_float)
@@ -131,6 +134,10 @@ def command(args) -> int:
 
     formation = load_formation(args.formation) if args.formation else paper_formation()
     faults, net, _ = _setup(args, formation)
+    if args.log is not None:
+        from hiform.report.mcap_log import check_log_path
+
+        check_log_path(args.log)
     try:
         run = _fly(args, formation, faults, net)
     except KeyboardInterrupt:  # before fly() took over the signals (compiling, spawning)
@@ -146,6 +153,10 @@ def command(args) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         result.save(args.out / "result.npz")
         write_text_atomic(args.out / "summary.json", json.dumps(out, indent=1) + "\n")
+    if args.log is not None:
+        from hiform.report.mcap_log import write_mcap
+
+        write_mcap(result, args.log, extra_events=run.runtime["events"])
     if args.json:
         print(json.dumps(out))
     else:
