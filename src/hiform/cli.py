@@ -118,6 +118,10 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log", type=Path, default=None, metavar="FILE.mcap",
                      help="also write the flight as MCAP with ROS 2 messages, for Foxglove and ros2 bag "
                           "(docs/logging.md; needs hiform[log])")
+    run.add_argument("--view", action="store_true",
+                     help="after the flight, show it in a Rerun viewer it spawns (docs/logging.md; needs hiform[view])")
+    run.add_argument("--view-save", type=Path, default=None, metavar="FILE.rrd",
+                     help="after the flight, save it as a Rerun recording instead (open it with: rerun FILE.rrd)")
     from hiform.network.cli_args import add_network_arguments
 
     add_network_arguments(run)
@@ -222,6 +226,10 @@ def _cmd_run(args) -> int:
         from hiform.report.mcap_log import check_log_path
 
         check_log_path(args.log)
+    if args.view or args.view_save is not None:
+        from hiform.report.rerun_view import check_view
+
+        check_view(args.view_save)
     formation = load_formation(args.formation) if args.formation else paper_formation()
     overridden = sum(1 for g in formation.gains if g)
     if overridden and args.controller != "smc-pd":
@@ -288,6 +296,10 @@ def _cmd_run(args) -> int:
         from hiform.report.mcap_log import write_mcap
 
         write_mcap(result, args.log)
+    if args.view or args.view_save is not None:
+        from hiform.report.rerun_view import view_flight
+
+        view_flight(result, save=args.view_save, spawn=args.view_save is None)
     if args.json:
         print(json.dumps(out))
     else:

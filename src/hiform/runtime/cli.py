@@ -75,6 +75,10 @@ def add_parser(sub, positive_float, positive_int) -> None:
     p.add_argument("--log", type=Path, default=None, metavar="FILE.mcap",
                    help="also write the flight as MCAP with ROS 2 messages, for Foxglove and ros2 bag "
                         "(docs/logging.md; needs hiform[log])")
+    p.add_argument("--view", action="store_true",
+                   help="after the flight, show it in a Rerun viewer it spawns (docs/logging.md; needs hiform[view])")
+    p.add_argument("--view-save", type=Path, default=None, metavar="FILE.rrd",
+                   help="after the flight, save it as a Rerun recording instead (open it with: rerun FILE.rrd)")
     _add_runtime_network_arguments(p, runtime_faults=True)
     q = sub.add_parser("node", help="one drone of a hiform fly --external swarm, on its own (one per host)")
     _add_flight_options(q, positive_float)
@@ -138,6 +142,10 @@ def command(args) -> int:
         from hiform.report.mcap_log import check_log_path
 
         check_log_path(args.log)
+    if args.view or args.view_save is not None:
+        from hiform.report.rerun_view import check_view
+
+        check_view(args.view_save)
     try:
         run = _fly(args, formation, faults, net)
     except KeyboardInterrupt:  # before fly() took over the signals (compiling, spawning)
@@ -157,6 +165,10 @@ def command(args) -> int:
         from hiform.report.mcap_log import write_mcap
 
         write_mcap(result, args.log, extra_events=run.runtime["events"])
+    if args.view or args.view_save is not None:
+        from hiform.report.rerun_view import view_flight
+
+        view_flight(result, save=args.view_save, spawn=args.view_save is None, extra_events=run.runtime["events"])
     if args.json:
         print(json.dumps(out))
     else:
