@@ -63,6 +63,7 @@ nav:
       - Outcomes: outcome.md
       - "Studies: sweeps and tuning": guide/studies.md
       - "The distributed runtime (hiform fly)": guide/runtime.md
+      - "Logging and viewing: MCAP, Rerun": logging.md
       - Paper notes: paper-notes.md
       - SMC-PD calibration: tune/smc-calibration.md
   - Architecture: architecture.md

@@ -43,7 +43,8 @@ Events on ``/events`` (``std_msgs/msg/String``, JSON): ``{"event": "re-attachmen
 "drone", "old_leader", "new_leader"}``; ``{"event": "failure", "time_s", "drone", "status"}``
 (a drone's ``failed_at_s``, its final status: silent, motor-off, crashed, lost);
 ``{"event": "crash", "time_s", "drone", "impact_mps"}``; any ``extra_events`` given (``hiform
-fly``'s deaths: ``event``, ``drone``, ``pid``, ``host``, ``cause``); last, at the final sample,
+fly``'s drones lost: ``event`` lost, killed or frozen, ``drone``, ``cause``, ``requested``,
+``pid``, ``host``); last, at the final sample,
 ``{"event": "outcome", "time_s", "outcome", "reason", "status", "message", "converged"}``.
 """
 
