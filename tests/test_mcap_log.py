@@ -49,9 +49,12 @@ def _read(path):
         for conn, log_ns, raw in reader.messages():
             out[conn.topic].append([log_ns, None, conn.msgtype, HUMBLE.deserialize_cdr(raw, conn.msgtype)])
     seen = defaultdict(int)
-    with open(path, "rb") as f:
+    last_ns = -1
+    with open(path, "rb") as f:  # in the file's own order, which is time order (a stream can be cut)
         for schema, channel, message, msg in make_reader(f, decoder_factories=[DecoderFactory()]) \
-                .iter_decoded_messages(log_time_order=True):
+                .iter_decoded_messages(log_time_order=False):
+            assert message.log_time >= last_ns
+            last_ns = message.log_time
             row = out[channel.topic][seen[channel.topic]]
             seen[channel.topic] += 1
             assert (row[0], row[2]) == (message.log_time, schema.name)
@@ -213,10 +216,12 @@ def test_hiform_fly_log_reads_back_equal_to_its_result(tmp_path):
 
 def test_bad_log_path_and_missing_extra_are_one_line(tmp_path, monkeypatch):
     for cmd in (["run"], ["fly"]):
-        p = subprocess.run([*HEAD, *cmd, "--duration", "1", "--log", str(tmp_path / "x.txt")],
+        p = subprocess.run([*HEAD, *cmd, "--duration", "1", "--log", str(tmp_path / "x.txt"),
+                            "--out", str(tmp_path / "o")],
                            env=_env(), capture_output=True, text=True, timeout=120)
         assert p.returncode == 2 and p.stdout == ""
         assert p.stderr == f"hiform: error: --log {tmp_path / 'x.txt'}: the file must end in .mcap\n"
+        assert not (tmp_path / "o").exists()  # refused before the flight
     assert not (tmp_path / "x.txt").exists()
     monkeypatch.setitem(sys.modules, "mcap_ros2.writer", None)
     with pytest.raises(ConfigError, match=r"^--log needs the mcap and mcap-ros2-support packages: "

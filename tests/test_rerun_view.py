@@ -119,10 +119,12 @@ def test_hiform_run_view_save(tmp_path):
 
 def test_bad_view_path_and_missing_extra_are_one_line(tmp_path, monkeypatch):
     for cmd in (["run"], ["fly"]):
-        p = subprocess.run([*HEAD, *cmd, "--duration", "1", "--view-save", str(tmp_path / "x.txt")],
+        p = subprocess.run([*HEAD, *cmd, "--duration", "1", "--view-save", str(tmp_path / "x.txt"),
+                            "--out", str(tmp_path / "o")],
                            env=_env(), capture_output=True, text=True, timeout=120)
         assert p.returncode == 2 and p.stdout == ""
         assert p.stderr == f"hiform: error: --view-save {tmp_path / 'x.txt'}: the file must end in .rrd\n"
+        assert not (tmp_path / "o").exists()  # refused before the flight
     monkeypatch.setitem(sys.modules, "rerun", None)
     with pytest.raises(ConfigError, match=r"^--view needs rerun-sdk: pip install 'hiform\[view\]'$"):
         check_view(tmp_path / "x.rrd")
