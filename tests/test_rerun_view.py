@@ -128,3 +128,20 @@ def test_bad_view_path_and_missing_extra_are_one_line(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "rerun", None)
     with pytest.raises(ConfigError, match=r"^--view needs rerun-sdk: pip install 'hiform\[view\]'$"):
         check_view(tmp_path / "x.rrd")
+
+
+def test_hiform_fly_view_save(tmp_path):
+    from runtime_procs import SMALL
+
+    (tmp_path / "small.toml").write_text(SMALL)
+    p = subprocess.run([*HEAD, "fly", "--formation", str(tmp_path / "small.toml"), "--duration", "1.5",
+                        "--fault", "a@0.5:kill", "--timeout-s", "0.3", "--view-save", str(tmp_path / "fly.rrd"),
+                        "--out", str(tmp_path / "o"), "--json"],
+                       env=_env(), capture_output=True, text=True, timeout=300)
+    summary = json.loads(p.stdout)
+    r = SimResult.load(tmp_path / "o" / "result.npz")
+    assert p.returncode == r.exit_status, p.stderr
+    (death,) = summary["runtime"]["events"]
+    rec = _check(r, tmp_path / "fly.rrd", extra_events=[death])
+    assert [json.loads(row[0])["event"] for row in rec["/events"]["TextLog:text"]] == \
+        ["failure", "killed", "re-attachment", "outcome"]
