@@ -41,7 +41,7 @@ FLU +z), ``torque = (Mx, -My, -Mz)`` in FLU.
 
 Events on ``/events`` (``std_msgs/msg/String``, JSON): ``{"event": "re-attachment", "time_s",
 "drone", "old_leader", "new_leader"}``; ``{"event": "failure", "time_s", "drone", "status"}``
-(a drone's ``failed_at_s``, its final status: silent, motor-off, crashed, lost);
+(a drone's ``failed_at_s``, its final status: silent, motor-off, killed, frozen, ...);
 ``{"event": "crash", "time_s", "drone", "impact_mps"}``; any ``extra_events`` given (``hiform
 fly``'s drones lost: ``event`` lost, killed or frozen, ``drone``, ``cause``, ``requested``,
 ``pid``, ``host``); last, at the final sample,
