@@ -122,9 +122,10 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="after the flight, show it in a Rerun viewer it spawns (docs/logging.md; needs hiform[view])")
     run.add_argument("--view-save", type=Path, default=None, metavar="FILE.rrd",
                      help="after the flight, save it as a Rerun recording instead (open it with: rerun FILE.rrd)")
-    from hiform.network.cli_args import add_network_arguments
+    from hiform.network.cli_args import add_condition_arguments, add_network_arguments
 
     add_network_arguments(run)
+    add_condition_arguments(run)
 
     rep = sub.add_parser("reproduce", help="run the paper's whole study and write the report")
     rep.add_argument("--out", type=Path, default=Path("hiform-report"),
@@ -257,9 +258,10 @@ def _cmd_run(args) -> int:
     record_every = args.record_every
     if record_every is None:
         record_every = auto_record_every(formation.n_drones, n_out, doubles)
-    from hiform.network.cli_args import network_kwargs, network_summary_lines
+    from hiform.network.cli_args import condition_kwargs, network_kwargs, network_summary_lines
 
     net = network_kwargs(args, formation)
+    net.update(condition_kwargs(args))
     result = simulate(formation, controller, args.reference, args.duration, dt_s=args.dt,
                       case=args.case, substeps=args.substeps, method=args.method,
                       record_every=record_every, threads=args.threads, **net)
@@ -278,7 +280,7 @@ def _cmd_run(args) -> int:
     if net:
         out["sampled"] = {k: result.settings[k] for k in ("control_rate_hz", "plant_step_s", "network",
                                                            "faults", "ground", "seed", "clock_phase",
-                                                           "discrete_design")}
+                                                           "discrete_design", "conditions")}
         out["network_stats"] = result.network
         out["events"] = list(result.events)
         out["drone_status"] = dict(zip(result.names, result.drone_status))

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hiform.errors import ConfigError
+from hiform.errors import ConfigError, HiformWarning
 from hiform.studies.sweep import METRICS, param_columns, read_results, read_spec
 
-__all__ = ["wilson_interval", "failed", "show", "rerun", "worst_cases"]
+__all__ = ["wilson_interval", "failed", "show", "rerun", "worst_cases", "errors_line"]
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -33,8 +33,44 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 
 
 def failed(df):
-    """A run failed when it did not succeed (diverged, error) or did not end settled."""
-    return (df["status"] != "success") | ~df["settled"].astype(bool)
+    """A run failed when its outcome (:mod:`hiform.outcome`) is anything but ``settled``:
+    ``unsettled``, ``crashed``, ``diverged``, ``interrupted`` or ``error``."""
+    return df["outcome"] != "settled"
+
+
+def outcome_lines(df) -> list[str]:
+    """The runs counted by outcome, then for each outcome but ``settled`` its commonest reason."""
+    counts = df["outcome"].value_counts()
+    order = ["settled", "unsettled", "crashed", "diverged", "interrupted", "error"]
+    names = [o for o in order if o in counts] + sorted(set(counts.index) - set(order))
+    lines = ["  outcome: " + ", ".join(f"{o} {int(counts[o])}" for o in names)]
+    for o in names:
+        if o == "settled":
+            continue
+        reasons = df.loc[df["outcome"] == o, "outcome_reason"].fillna("").value_counts()
+        text, n = next(iter(reasons.items()))
+        more = f" (and {len(reasons) - 1} other reasons)" if len(reasons) > 1 else ""
+        lines.append(f"    {o}: {n} x {text[:160]}{more}")
+    return lines
+
+
+def errors_line(out_dir: str | Path) -> str:
+    """One line saying how many runs of a study ended in ``error`` (they could not be set up
+    or raised) and why, the commonest reasons first; '' when none did."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")   # a damaged chunk was said already
+        df = read_results(out_dir)
+    bad = df[df["outcome"] == "error"]
+    if bad.empty:
+        return ""
+    reasons = bad["outcome_reason"].fillna("").value_counts()
+    why = "; ".join(f"{n} x {text[:120]}" for text, n in reasons.head(2).items())
+    more = f"; and {len(reasons) - 2} other reasons" if len(reasons) > 2 else ""
+    return (f"{len(bad)} of {len(df)} runs ended in error (runs "
+            f"{', '.join(str(i) for i in bad['index'].head(5))}{', ...' if len(bad) > 5 else ''}): "
+            f"{why}{more}; their rows are in {out_dir} (hiform sweep show {out_dir})")
 
 
 def _fmt(v) -> str:
@@ -66,13 +102,18 @@ def show(out_dir: str | Path) -> str:
     probability with a 95 % Wilson interval per controller, and the worst runs."""
     study = read_spec(out_dir)
     df = read_results(out_dir)
+    from hiform.studies.folder import current_writer, writer_text
+
     n, total = len(df), study.n_runs
-    lines = [f"{out_dir}: {n} of {total} runs finished"
-             + ("" if n == total else f" ({total - n} missing: hiform sweep run --resume)")]
+    writer = current_writer(out_dir)
+    if writer is not None:
+        todo = f" ({total - n} to go: a writer is at work, {writer_text(writer)})"
+    else:
+        todo = f" ({total - n} missing: hiform sweep run --resume)"
+    lines = [f"{out_dir}: {n} of {total} runs finished" + ("" if n == total else todo)]
     if study.description:
         lines.append(f"  {study.description}")
-    status = df["status"].value_counts().to_dict()
-    lines.append("  status: " + ", ".join(f"{k} {v}" for k, v in sorted(status.items())))
+    lines += outcome_lines(df)
     params = param_columns(study)
     for key in params:
         col = df[key]
@@ -80,7 +121,7 @@ def show(out_dir: str | Path) -> str:
             lines.append(f"  {key}: {col.min():.4g} .. {col.max():.4g} ({col.nunique()} values)")
         else:
             lines.append(f"  {key}: {', '.join(sorted(map(str, col.unique())))}")
-    lines.append("failure (diverged, error or not settled) by controller, 95 % Wilson interval:")
+    lines.append("failure (any outcome but settled) by controller, 95 % Wilson interval:")
     for ctrl, part in df.groupby("controller"):
         k = int(failed(part).sum())
         lo, hi = wilson_interval(k, len(part))
@@ -103,42 +144,67 @@ def rerun(out_dir: str | Path, index: int, out: str | Path) -> dict:
     ``result.npz`` (:meth:`hiform.result.SimResult.save`), ``summary.json`` (its parameters and
     headline metrics, as ``hiform run --out`` writes them) and ``trajectory_3d.png``.
 
-    Returns the summary (with ``matches_study``: whether KE_max equals the study's row).
+    Returns the summary (with ``matches_study``: whether KE_max equals the study's row; a
+    damaged chunk of the study is left out of that comparison, said in one warning). ``out`` is
+    locked while it is written (:mod:`hiform.studies.folder`) and every file is written whole
+    (:mod:`hiform.files`).
     """
+    import warnings
+
+    from hiform.files import atomic_path, write_text_atomic
     from hiform.metrics import to_json_metrics
     from hiform.studies.build import batch_args
+    from hiform.studies.folder import folder_lock
+    from hiform.studies.sweep import check_folder
 
     study = read_spec(out_dir)
     if not (0 <= index < study.n_runs):
         raise ConfigError(f"--index {index}: the study has runs 0 .. {study.n_runs - 1}")
-    args = batch_args(study, [index])
-    batch = args.fly(threads=1)
-    res = batch.result(0)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    res.save(out / "result.npz")
-    summary = {"study": str(out_dir), "index": index, "parameters": args.columns[0],
-               "status": res.status.value, "message": res.message,
-               "hiform_version": res.settings["hiform_version"]}
-    summary.update(to_json_metrics(res))
-    try:
-        import pandas as pd
-
-        stored = pd.read_parquet(out_dir, filters=[("index", "==", index)])
-        if len(stored):
-            ke = float(stored["KE_max_J"].iloc[0])
+    if out.resolve() == Path(out_dir).resolve():
+        raise ConfigError(f"--out {out}: the study folder itself; give the run a folder of its own")
+    with folder_lock(out, "hiform sweep rerun"):
+        args = batch_args(study, [index])
+        batch = args.fly(threads=1)
+        res = batch.result(0)
+        with atomic_path(out / "result.npz") as tmp:
+            res.save(tmp)
+        summary = {"study": str(out_dir), "index": index, "parameters": args.columns[0],
+                   "status": res.status.value, "message": res.message,
+                   "outcome": res.outcome.value, "outcome_reason": res.outcome_reason,
+                   "hiform_version": res.settings["hiform_version"]}
+        summary.update(to_json_metrics(res))
+        listing = check_folder(out_dir, study)
+        if listing.problems:
+            warnings.warn(listing.summary(out_dir), HiformWarning, stacklevel=2)
+        stored = _stored_row(Path(out_dir), listing, index)
+        if stored is not None:
+            ke = float(stored["KE_max_J"])
             summary["matches_study"] = bool(ke == summary.get("KE_max_J")
                                             or (not np.isfinite(ke) and summary.get("KE_max_J") is None))
-    except (OSError, ValueError, KeyError):
-        pass
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
-    if len(res.t) >= 2:
-        from hiform.report.figures import plot_trajectories_3d, save, use_agg
+        write_text_atomic(out / "summary.json", json.dumps(summary, indent=1, default=str) + "\n")
+        if len(res.t) >= 2:
+            from hiform.report.figures import plot_trajectories_3d, save, use_agg
 
-        use_agg()
-        ax = plot_trajectories_3d(res)
-        save(ax.figure, out / "trajectory_3d.png")
+            use_agg()
+            ax = plot_trajectories_3d(res)
+            with atomic_path(out / "trajectory_3d.png") as tmp:
+                save(ax.figure, tmp)
     return summary
+
+
+def _stored_row(out_dir: Path, listing, index: int):
+    """The study's row of run ``index`` from its whole chunks (None if none holds it)."""
+    import pyarrow.parquet as pq
+
+    from hiform.studies.folder import indices_of
+
+    for e in listing.readable:
+        if index in set(indices_of(e["runs"]).tolist()):
+            df = pq.read_table(out_dir / e["file"]).to_pandas()
+            row = df[df["index"] == index]
+            return None if row.empty else row.iloc[0]
+    return None
 
 
 def metric_names() -> list[str]:
