@@ -13,7 +13,8 @@ Streams: :data:`LOSS`, :data:`JITTER`, :data:`BURST` (the Gilbert-Elliott move) 
 :data:`PHASE` per drone (sender = receiver = the drone, index 0), :data:`ROTOR` per drone, rotor
 and control sample (the thrust noise of :mod:`hiform.conditions.rotors`: sender = the drone,
 receiver = 0-3, index = sample k; one Box-Muller pair from receivers 0 and 1, one from 2 and 3),
-:data:`AIR` per drone, normal pair and plant step (the Dryden turbulence of :mod:`hiform.conditions.air`: sender = the drone,
+:data:`AIR` per drone, normal pair and plant step (the Dryden turbulence of
+:mod:`hiform.conditions.air`: sender = the drone,
 receiver = the pair p (0-2; 16 + p for the stationary start), index = 2 k and 2 k + 1 for step k).
 """
 
