@@ -65,6 +65,7 @@ nav:
       - Flight conditions: conditions.md
       - "Studies: sweeps and tuning": guide/studies.md
       - "The distributed runtime (hiform fly)": guide/runtime.md
+      - "Logging and viewing: MCAP, Rerun": logging.md
       - Paper notes: paper-notes.md
       - SMC-PD calibration: tune/smc-calibration.md
   - Architecture: architecture.md
