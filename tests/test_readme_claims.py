@@ -1,4 +1,5 @@
-"""README's claims about the reproduction, each held at the precision README prints it with.
+"""README's and the user guide's claims about the reproduction, each held at the precision they
+print it with.
 
 One reproduction of the runs the claims are about; every assertion reads the metrics.json that
 README describes, formats the figure as README prints it and compares the text (and checks that
@@ -12,9 +13,11 @@ import pytest
 
 from hiform.paper.reproduce import reproduce
 
-README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-# README wraps lines: compare with its whitespace collapsed
-README_FLAT = " ".join(README.split())
+ROOT = Path(__file__).resolve().parents[1]
+# README and the user guide it points to (docs/guide/reproduction.md holds the figures in full);
+# both wrap lines: compare with the whitespace collapsed
+README_FLAT = " ".join(" ".join(f.read_text() for f in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))])
+                       .split())
 
 RUNS = ["lqr-i/step", "lqr-i/eight", "lqr-i/spiral", "lqr-i/eight-printed", "lqr-i/spiral-printed",
         "smc-pd/step", "smc-pd/eight", "smc-pd/spiral",
@@ -23,8 +26,8 @@ RUNS = ["lqr-i/step", "lqr-i/eight", "lqr-i/spiral", "lqr-i/eight-printed", "lqr
 
 
 def said(text: str) -> None:
-    """README prints ``text`` (whitespace aside)."""
-    assert " ".join(text.split()) in README_FLAT, f"README no longer says {text!r}"
+    """README or the docs print ``text`` (whitespace aside)."""
+    assert " ".join(text.split()) in README_FLAT, f"neither README nor the docs say {text!r} any more"
 
 
 def at_most(value: float, printed: str) -> bool:

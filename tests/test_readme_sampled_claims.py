@@ -1,5 +1,6 @@
-"""README's sampled-data and network figures, each held at the precision README prints it with
-(and checked to be still printed, so that the two cannot drift apart)."""
+"""The sampled-data and network figures of README's user guide (docs/guide/networked.md), each held
+at the precision it prints them with (and checked to be still printed, so that the two cannot drift
+apart)."""
 
 from __future__ import annotations
 
@@ -10,11 +11,13 @@ import pytest
 
 from hiform import metrics, simulate
 
-README_FLAT = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]  # README and the guide it points to
+README_FLAT = " ".join(" ".join(f.read_text() for f in DOCS).split())
 
 
 def said(text: str) -> None:
-    assert " ".join(text.split()) in README_FLAT, f"README no longer says {text!r}"
+    assert " ".join(text.split()) in README_FLAT, f"neither README nor the docs say {text!r} any more"
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +71,7 @@ def test_smc_pd_discrete_variant_as_printed(continuous):
 
 def _table_rows() -> dict:
     rows = {}
-    for line in (Path(__file__).resolve().parents[1] / "README.md").read_text().splitlines():
+    for line in (ROOT / "docs" / "guide" / "networked.md").read_text().splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) == 6 and cells[0] in ("lqr-i", "smc-pd") and cells[1].split()[0] in ("latency", "loss"):
             rows[(cells[0], cells[1])] = cells[2:]
@@ -77,7 +80,8 @@ def _table_rows() -> dict:
 
 @pytest.mark.parametrize("controller", ["lqr-i", "smc-pd"])
 def test_the_network_table_as_printed(controller):
-    # README's table is examples/network_study.py's output (its rows at 0/100/200 ms and 10/30/50 %)
+    # the guide's table (docs/guide/networked.md) is examples/network_study.py's output (its rows at
+    # 0/100/200 ms and 10/30/50 %)
     from hiform.examples import network_study as ns
     from hiform.network import LinkSettings, Network
 

@@ -367,8 +367,9 @@ def test_help_says_what_the_command_takes(command, capsys):
 
 
 def test_readme_fly_section_agrees_with_the_help():
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = readme[readme.index("## Fly it distributed"):]
+    # the user guide's page on hiform fly, which README's tour points to
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "guide" / "runtime.md").read_text()
+    section = readme[readme.index("## Fly it distributed"):] + "\n## "
     section = section[:section.index("\n## ", 5)]
     assert "`--rate-hz`, default 100 here" in section
     for kind in ("`silent`", "`motor-off`", "`kill`", "`freeze`"):
