@@ -98,3 +98,11 @@ def test_the_network_table_as_printed(controller):
         assert printed[(controller, setting)] == [f"{r['min_separation_m']:.4f}", r["pair"],
                                                  f"{r['deepest_mean_error_m']:.4f}",
                                                  f"{r['deepest_spacing_error_m']:.4f}"], setting
+
+
+def test_the_outdoor_preset_claim_as_printed():
+    said("Under the `outdoor` preset (moderate turbulence) LQR-I's step ends unsettled and its closest pair "
+         "comes within 2.4 cm (seed 1)")
+    r = simulate(None, "lqr-i", "step", control_rate_hz=100, conditions="outdoor", seed=1)
+    assert r.outcome.value == "unsettled"
+    assert f"{metrics.min_separation(r).distance_m * 100:.1f}" == "2.4"
