@@ -149,3 +149,32 @@ def test_bad_air_settings_are_one_line_errors(kwargs, needle):
 def test_conditions_need_a_control_rate():
     with pytest.raises(ConfigError, match="sampled-data"):
         simulate(None, "lqr-i", "step", 1.0, conditions=Conditions(air=Air()))
+
+
+def test_the_air_derivatives_are_the_dynamics_plus_the_air_force():
+    """engine.sampled._derivatives_air_into copies dynamics.derivatives_into's operations (to share
+    the sines and cosines with the drag): with no air force it must equal it bit for bit, on random
+    states, and the drag it adds is the model's force rotated into the body frame."""
+    from hiform.dynamics import derivatives_into, params_array, world_velocity
+    from hiform.engine.sampled import _derivatives_air_into
+    from hiform.params import PAPER_PARAMS
+
+    rng = np.random.default_rng(3)
+    p = params_array(PAPER_PARAMS)
+    for _ in range(200):
+        x = rng.normal(size=12) * np.array([3, 3, 3, 2, 2, 2, 0.5, 0.5, 3, 10, 10, 10])
+        u = rng.normal(size=4) * np.array([5.0, 0.1, 0.1, 0.05]) + np.array([8.0, 0, 0, 0])
+        a, b = np.zeros(12), np.zeros(12)
+        derivatives_into(x, u, p, a)
+        _derivatives_air_into(x, u, p, np.zeros(3), 0.0, 0.0, 0.0, b)
+        assert np.array_equal(a, b)
+        # linear drag k1 in still air: the world acceleration changes by -k1 v_world / m
+        k1 = 0.2
+        c = np.zeros(12)
+        _derivatives_air_into(x, u, p, np.zeros(3), 0.0, k1, 0.0, c)
+        # body-frame velocity derivative difference, rotated to the world frame, is -k1 v_w / m
+        vw = world_velocity(x)
+        dv_body = c[:3] - a[:3]
+        xr = x.copy()
+        xr[:3] = dv_body
+        np.testing.assert_allclose(world_velocity(xr), -k1 * vw / PAPER_PARAMS.mass, rtol=1e-9, atol=1e-12)
