@@ -115,14 +115,9 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     run.add_argument("--animate", type=Path, default=None, metavar="FILE",
                      help="also write a movie of the run, FILE.mp4 or FILE.gif (options: hiform animate)")
-    run.add_argument("--log", type=Path, default=None, metavar="FILE.mcap",
-                     help="also write the flight as MCAP with ROS 2 messages, for Foxglove and ros2 bag "
-                          "(docs/logging.md; needs hiform[log])")
-    run.add_argument("--view", action="store_true",
-                     help="after the flight, show it in a Rerun viewer it spawns (docs/logging.md; needs hiform[view])")
-    run.add_argument("--view-save", type=Path, default=None, metavar="FILE.rrd",
-                     help="after the flight, save it as a Rerun recording instead (open it with: rerun FILE.rrd)")
-    from hiform.network.cli_args import add_condition_arguments, add_network_arguments
+    from hiform.network.cli_args import add_condition_arguments, add_log_arguments, add_network_arguments
+
+    add_log_arguments(run)
 
     add_network_arguments(run)
     add_condition_arguments(run)

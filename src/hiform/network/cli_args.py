@@ -109,6 +109,21 @@ def condition_kwargs(args) -> dict[str, Any]:
     return {"conditions": Conditions(rotors=rotors, air=air, downwash=down)}
 
 
+def add_log_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--log``, ``--view`` and ``--view-save`` (``hiform run`` and ``hiform fly``; docs/logging.md)."""
+    from pathlib import Path
+
+    parser.add_argument("--log", type=Path, default=None, metavar="FILE.mcap",
+                        help="also write the flight as MCAP with ROS 2 messages, for Foxglove and ros2 bag "
+                             "(docs/logging.md; needs hiform[log])")
+    parser.add_argument("--view", action="store_true",
+                        help="after the flight, show it in a Rerun viewer it spawns (docs/logging.md; needs "
+                             "hiform[view])")
+    parser.add_argument("--view-save", type=Path, default=None, metavar="FILE.rrd",
+                        help="after the flight, save it as a Rerun recording instead (open it with: rerun "
+                             "FILE.rrd)")
+
+
 def network_kwargs(args, formation) -> dict[str, Any]:
     """:func:`hiform.simulate`'s keyword arguments from the parsed options, over the formation
     file's ``[network]`` table; empty for the continuous loop."""

@@ -72,13 +72,9 @@ def add_parser(sub, positive_float, positive_int) -> None:
     p.add_argument("--out", type=Path, default=None, help="directory for result.npz and summary.json, and the record "
                    "written as it comes (record_*.npy)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--log", type=Path, default=None, metavar="FILE.mcap",
-                   help="also write the flight as MCAP with ROS 2 messages, for Foxglove and ros2 bag "
-                        "(docs/logging.md; needs hiform[log])")
-    p.add_argument("--view", action="store_true",
-                   help="after the flight, show it in a Rerun viewer it spawns (docs/logging.md; needs hiform[view])")
-    p.add_argument("--view-save", type=Path, default=None, metavar="FILE.rrd",
-                   help="after the flight, save it as a Rerun recording instead (open it with: rerun FILE.rrd)")
+    from hiform.network.cli_args import add_log_arguments
+
+    add_log_arguments(p)
     _add_runtime_network_arguments(p, runtime_faults=True)
     q = sub.add_parser("node", help="one drone of a hiform fly --external swarm, on its own (one per host)")
     _add_flight_options(q, positive_float)
