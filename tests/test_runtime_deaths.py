@@ -146,12 +146,15 @@ def test_node_crash_in_lockstep_is_that_drone_failing(small):
     (re_b,) = res.events
     assert (re_b["drone"], re_b["old_leader"], re_b["new_leader"]) == ("b", "a", "L")
     assert re_b["time_s"] == pytest.approx(1.3, abs=0.011)
-    # a published its sample at 1.00 s and none after: the simulator's silent fault within (1.00, 1.01]
-    ref = simulate(formation, controller="lqr-i", reference="step", duration_s=2.0, control_rate_hz=100,
-                   network=net, faults=["a@1.005"])
+    # a died in its 1.00 s period: its sample of 1.00 s went out, or did not, as the node's raise and
+    # its publication race (seen both ways on this machine): the run equals the simulator's silent
+    # fault within (1.00, 1.01] or within (0.99, 1.00], bit for bit, one or the other
     others = [0, 2, 3]
-    assert np.array_equal(res.x[:, others], ref.x[:, others])
-    assert np.array_equal(res.u[:, others], ref.u[:, others])
+    refs = [simulate(formation, controller="lqr-i", reference="step", duration_s=2.0, control_rate_hz=100,
+                     network=net, faults=[f"a@{t}"]) for t in (1.005, 0.995)]
+    assert any(np.array_equal(res.x[:, others], ref.x[:, others]) and np.array_equal(res.u[:, others],
+                                                                                   ref.u[:, others])
+               for ref in refs)
     assert wait_until(lambda: all(gone(p) for p in run.runtime["pids"]), 10)
 
 
