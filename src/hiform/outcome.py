@@ -149,12 +149,11 @@ def _unrequested_crash(result: SimResult) -> str | None:
     return f"drone {result.names[i]!r} crashed into the ground at t = {tc:.2f} s at {speed:.2f} m/s{more}"
 
 
-def _convergence(result: SimResult):
-    """``(converged, reason, final_error_m, final_horizontal_error_m)``."""
-    from hiform.metrics.stepinfo import final_window_s
-
-    t = np.asarray(result.t)
-    if t.size < 2:
+def _convergence(result: SimResult, at_rest: bool):
+    """``(converged, reason, final_error_m, final_horizontal_error_m)``; ``at_rest``: the roots'
+    setpoints were at rest over the final window (:attr:`hiform.metrics.settling.Settling.tracking_checked`,
+    judged once there)."""
+    if np.asarray(result.t).size < 2:
         return None, None, None, None
     live = result.final_formation_mask()
     alive = np.ones(result.n_drones, bool) if live is None else live[0]
@@ -166,11 +165,7 @@ def _convergence(result: SimResult):
     err_live, herr_live = np.where(alive, err, -np.inf), np.where(alive, herr, -np.inf)
     worst = int(np.argmax(err_live))
     final_err, final_h = float(err_live[worst]), float(np.max(herr_live))
-    window = final_window_s(float(t[-1] - t[0]))
-    final = t >= t[-1] - window - 1e-9
-    roots = np.flatnonzero(np.asarray(result.leader) < 0)
-    rsp = np.asarray(result.setpoint)[final][:, roots]
-    if not (rsp.size and np.ptp(rsp, axis=0).max() < 1e-3):
+    if not at_rest:
         return None, None, final_err, final_h
     if not np.isfinite(final_err):
         return False, "a live drone's final state is not finite", final_err, final_h
@@ -195,10 +190,10 @@ def judge(result: SimResult) -> Verdict:
     """
     from hiform.metrics.settling import settling
 
-    converged, conv_reason, final_err, final_h = _convergence(result)
     ev = last_event(result)
     t_pe, t_from, after, t_reason = None, "start", None, None
     settle = settling(result) if result.t.size >= 2 else None
+    converged, conv_reason, final_err, final_h = _convergence(result, settle is not None and settle.tracking_checked)
     live = result.final_formation_mask()
     nobody = live is not None and not live.any()
     if settle is not None and not nobody:
