@@ -578,13 +578,27 @@ def _rotor_lags(tau, h):
 
 
 @njit(inline="always")
-def _pressed_down(z, i, u, p, gain, amp, onset, t):
+def _pressed_down(z, i, thrust, p, gain, amp, onset, t):
     """Whether drone ``i``'s net vertical force points down (or is zero): its thrust's vertical
-    component at most its weight (:mod:`hiform.ground`); ``u[i, 0]`` its thrust before the gain."""
-    thrust = u[i, 0] * gain[i]
+    component at most its weight (:mod:`hiform.ground`); ``thrust`` is the thrust before the gain
+    (the held input's, or what the rotors deliver)."""
+    thrust = thrust * gain[i]
     if t >= onset[i] - 1e-9:
         thrust += amp[i]
     return thrust * math.cos(z[i, THETA]) * math.cos(z[i, PHI]) <= p[i, P_MASS] * p[i, P_G]
+
+
+@njit(inline="always")
+def _rotor_sum(rot, i):
+    return rot[i, 0] + rot[i, 1] + rot[i, 2] + rot[i, 3]
+
+
+@njit(inline="always")
+def _rotors_follow(i, rot, fcmd, lag):
+    """Drone ``i``'s rotors follow their commands over one plant step without a plant step (it
+    rests on the ground): ``lag[i, 2] = exp(-h / tau)``."""
+    for r in range(4):
+        rot[i, r] = fcmd[i, r] + (rot[i, r] - fcmd[i, r]) * lag[i, 2]
 
 
 @njit(inline="always")
@@ -637,7 +651,6 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
     px, k1, k2, k3, k4 = np.zeros(12), np.zeros(12), np.zeros(12), np.zeros(12), np.zeros(12)
     wv = np.zeros(3)
     fb = np.zeros(4)
-    thrust_now = np.zeros((n, 4))  # with rotors: the thrust they deliver, for the ground contact
     cond = air or down
     lag = _rotor_lags(tau, h)
     aw = np.zeros(3)
@@ -796,31 +809,23 @@ def run_window(law, smp, z, drones, refs, lk, flt, st, stats, out, s, only, tick
                     kd1, kd2 = 0.0, 0.0
                 pressed = False
                 if ground and z[i, Z] <= 0.0:
-                    if rotors:
-                        thrust_now[i, 0] = rot[i, 0] + rot[i, 1] + rot[i, 2] + rot[i, 3]
-                        pressed = _pressed_down(z, i, thrust_now, params, gain, amp, on, t)
-                    else:
-                        pressed = _pressed_down(z, i, u, params, gain, amp, on, t)
+                    thrust = _rotor_sum(rot, i) if rotors else u[i, 0]
+                    pressed = _pressed_down(z, i, thrust, params, gain, amp, on, t)
                 if pressed:
                     _rest(z, i)  # resting on the ground (the air's and the jets' forces aside)
                     if rotors:
-                        for r in range(4):
-                            e = math.exp(-h / tau[i]) if tau[i] > 0.0 else 0.0
-                            rot[i, r] = fcmd[i, r] + (rot[i, r] - fcmd[i, r]) * e
+                        _rotors_follow(i, rot, fcmd, lag)
                     continue
                 _plant_step_air(z, i, rotors, rot, fcmd, mix, lag, u, params, gain, amp, on, t, h, aw, fdw[i],
                                 kd1, kd2, px, k1, k2, k3, k4, ubuf, fb)
             elif rotors:
-                thrust_now[i, 0] = rot[i, 0] + rot[i, 1] + rot[i, 2] + rot[i, 3]
-                if ground and z[i, Z] <= 0.0 and _pressed_down(z, i, thrust_now, params, gain, amp, on, t):
+                if ground and z[i, Z] <= 0.0 and _pressed_down(z, i, _rotor_sum(rot, i), params, gain, amp, on, t):
                     _rest(z, i)  # resting on the ground; its rotors still follow their commands
-                    for r in range(4):
-                        e = math.exp(-h / tau[i]) if tau[i] > 0.0 else 0.0
-                        rot[i, r] = fcmd[i, r] + (rot[i, r] - fcmd[i, r]) * e
+                    _rotors_follow(i, rot, fcmd, lag)
                     continue
                 _plant_step_rotors(z, i, rot, fcmd, mix, lag, params, gain, amp, on, t, h, px, k1, k2, k3,
                                    k4, ubuf, fb)
-            elif ground and z[i, Z] <= 0.0 and _pressed_down(z, i, u, params, gain, amp, on, t):
+            elif ground and z[i, Z] <= 0.0 and _pressed_down(z, i, u[i, 0], params, gain, amp, on, t):
                 _rest(z, i)  # resting on the ground (hiform.ground)
                 continue
             else:
